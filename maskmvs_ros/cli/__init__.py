@@ -1,0 +1,1 @@
+"""The ``maskmvs`` command line: one module per subcommand."""

@@ -1,0 +1,66 @@
+"""Entry point of the ``maskmvs`` command.
+
+Each subcommand lives in its own module under :mod:`maskmvs_ros.cli` and
+exposes ``register(subparsers)``, which adds its parser and sets
+``func=run`` where ``run(args) -> int``. A user error (any
+:class:`~maskmvs_ros.errors.MaskMVSError`) prints one clear line and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from maskmvs_ros.errors import MaskMVSError
+
+__all__ = ["main", "build_parser", "SUBCOMMANDS"]
+
+SUBCOMMANDS: tuple[str, ...] = (
+    "demo",
+    "synth",
+    "convert",
+    "replay",
+    "planes",
+    "train",
+    "bench",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse parser whose usage errors exit 2 with one line (argparse's default)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the top-level parser with every available subcommand."""
+    parser = _Parser(prog="maskmvs", description="MaskMVS multi-view depth for ROS 2.")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers.required = True
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"maskmvs_ros.cli.{name}")
+        except ModuleNotFoundError as err:
+            if err.name != f"maskmvs_ros.cli.{name}":
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``maskmvs`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except MaskMVSError as err:
+        print(f"maskmvs {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"maskmvs {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""``maskmvs train run|export|plot``: two-stage training, weights export, curves."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from maskmvs_ros.errors import ConfigError, WeightsError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train`` subcommand."""
+    p = subparsers.add_parser("train", help="train MaskNet/DispNet, export weights, plot curves")
+    sub = p.add_subparsers(dest="train_command", metavar="ACTION")
+    sub.required = True
+    r = sub.add_parser("run", help="train (resumable)")
+    r.add_argument("--config", required=True, help="training YAML (see config/train_*.yaml)")
+    r.add_argument("--run-dir", required=True, help="folder for checkpoint.pt and log.jsonl (outside the repo)")
+    r.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
+    r.add_argument("--init-weights", help="start from a safetensors weights file with a fresh optimiser")
+    r.add_argument("--start-step", type=int, default=0, help="step to start at with --init-weights (selects the stage)")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=run)
+    e = sub.add_parser("export", help="write safetensors weights from a checkpoint")
+    e.add_argument("--run-dir", required=True)
+    e.add_argument("--out", required=True)
+    e.add_argument("--overwrite", action="store_true")
+    e.set_defaults(func=run)
+    pl = sub.add_parser("plot", help="draw loss and validation curves to PNG")
+    pl.add_argument("--run-dir", required=True)
+    pl.add_argument("--out", required=True)
+    pl.add_argument("--overwrite", action="store_true")
+    pl.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch ``train`` actions."""
+    if args.train_command == "run":
+        return _run(args)
+    if args.train_command == "export":
+        return _export(args)
+    return _plot(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from maskmvs_ros.training.config import load_train_config
+    from maskmvs_ros.training.trainer import Trainer
+
+    cfg = load_train_config(args.config)
+    init = Path(args.init_weights) if args.init_weights else None
+    if init is not None and args.resume:
+        raise ConfigError("--init-weights and --resume: pick one (resume restores the optimiser too)")
+    trainer = Trainer(cfg, Path(args.run_dir).expanduser(), init_weights=init, quiet=args.quiet)
+    if args.resume and not trainer.resume():
+        print(f"maskmvs train: no checkpoint in {args.run_dir}; starting fresh")
+    if init is not None:
+        trainer.step = args.start_step
+    trainer.run()
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import torch
+
+    from maskmvs_ros.config import ModelConfig
+    from maskmvs_ros.model import MaskMVSModel, save_weights
+
+    ckpt = Path(args.run_dir).expanduser() / "checkpoint.pt"
+    if not ckpt.is_file():
+        raise WeightsError(f"--run-dir: no checkpoint.pt in {str(ckpt.parent)!r}")
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    model = MaskMVSModel(ModelConfig(**json.loads(state["model_config"])))
+    model.load_state_dict(state["model"])
+    log = Path(args.run_dir).expanduser() / "log.jsonl"
+    last = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            rec = json.loads(line)
+            if any(k.startswith("val_") for k in rec):
+                last = rec
+    prov = {"step": int(state["step"]), "last_validation": last, "config": dataclasses.asdict(model.config)}
+    out = save_weights(args.out, model, provenance=prov, overwrite=args.overwrite)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, step {state['step']})")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from maskmvs_ros.training.plot import plot_log
+
+    out = plot_log(Path(args.run_dir).expanduser() / "log.jsonl", Path(args.out), overwrite=args.overwrite)
+    print(f"wrote {out}")
+    return 0

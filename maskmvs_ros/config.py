@@ -1,0 +1,186 @@
+"""Typed configuration: the model (stored in weights metadata) and the estimator.
+
+Configs are dataclasses filled from ``yaml.safe_load`` dictionaries (nothing
+is unpickled); unknown keys and bad values raise :class:`ConfigError` naming
+the key and the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import yaml
+
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+
+__all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]
+
+T = TypeVar("T")
+
+
+class Method(str, enum.Enum):
+    """Depth estimation method."""
+
+    MASKMVS = "maskmvs"
+    PLANESWEEP = "planesweep"
+
+
+class PhotoCost(str, enum.Enum):
+    """Photometric matching cost of the classical plane sweep."""
+
+    ZNCC = "zncc"
+    SAD = "sad"
+
+
+@dataclass
+class ModelConfig:
+    """Everything needed to rebuild a trained MaskMVS model (weights metadata).
+
+    Attributes:
+        planes_m: plane depths (m), nearest first.
+        masknet_width / dispnet_width: channel multipliers (1.0 = paper).
+        height / width: network resolution in pixels (training resolution).
+        normalisation: input normalisation; ``per_image`` = per-channel
+            zero-mean unit-variance per image.
+        min_depth_m / max_depth_m: clamp range of the output depth (m).
+        plane_set: provenance of the planes (``histogram``, ``inverse``, ``paper``).
+    """
+
+    planes_m: list[float] = field(default_factory=lambda: list(PAPER_HIST16_M))
+    masknet_width: float = 0.25
+    dispnet_width: float = 0.25
+    height: int = 240
+    width: int = 320
+    normalisation: str = "per_image"
+    min_depth_m: float = 0.1
+    max_depth_m: float = 100.0
+    plane_set: str = "paper"
+
+    def validate(self) -> ModelConfig:
+        """Raise :class:`ConfigError` on a bad value; return self."""
+        check_planes(self.planes_m, "model.planes_m")
+        for name in ("masknet_width", "dispnet_width"):
+            v = getattr(self, name)
+            if not 0 < v <= 4:
+                raise ConfigError(f"model.{name}: must be in (0, 4], got {v}")
+        for name in ("height", "width"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or not 16 <= v <= 4096:
+                raise ConfigError(f"model.{name}: must be an integer in [16, 4096] px, got {v!r}")
+        if self.normalisation != "per_image":
+            raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
+        if not 0 < self.min_depth_m < self.max_depth_m:
+            raise ConfigError(f"model depth clamp: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}")
+        return self
+
+    @property
+    def num_planes(self) -> int:
+        """D, the number of planes."""
+        return len(self.planes_m)
+
+
+@dataclass
+class EstimatorConfig:
+    """How the estimator runs (shared by node, replay, demo and bench).
+
+    Attributes:
+        method: ``maskmvs`` (networks) or ``planesweep`` (classical, no weights).
+        weights: safetensors path; empty = the shipped default weights.
+        device: ``auto | cpu | cuda | cuda:N``.
+        height / width: network resolution (px); 0 = the weights' resolution
+            (``maskmvs``) or 240 x 320 (``planesweep``).
+        planes: plane set for ``planesweep`` (and to override nothing for
+            ``maskmvs``, whose planes come from its weights): ``inverse``,
+            ``paper`` or a path to a planes YAML.
+        plane_min_depth_m / plane_max_depth_m / num_planes: for ``inverse``.
+        cost / window: plane-sweep photometric cost and window size (px, odd).
+        threads: torch CPU threads (0 = torch default).
+    """
+
+    method: Method = Method.MASKMVS
+    weights: str = ""
+    device: str = "auto"
+    height: int = 0
+    width: int = 0
+    planes: str = "inverse"
+    plane_min_depth_m: float = 0.5
+    plane_max_depth_m: float = 10.0
+    num_planes: int = 16
+    cost: PhotoCost = PhotoCost.ZNCC
+    window: int = 7
+    threads: int = 0
+
+    def validate(self) -> EstimatorConfig:
+        """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
+        self.method = _enum(Method, self.method, "method")
+        self.cost = _enum(PhotoCost, self.cost, "cost")
+        for name in ("height", "width"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):
+                raise ConfigError(f"{name}: must be 0 (default) or an integer in [16, 4096] px, got {v!r}")
+        if not isinstance(self.window, int) or self.window < 1 or self.window % 2 == 0 or self.window > 31:
+            raise ConfigError(f"window: must be an odd integer in [1, 31] px, got {self.window!r}")
+        if not isinstance(self.threads, int) or self.threads < 0:
+            raise ConfigError(f"threads: must be an integer >= 0, got {self.threads!r}")
+        if not isinstance(self.num_planes, int) or not 2 <= self.num_planes <= 256:
+            raise ConfigError(f"num_planes: must be an integer in [2, 256], got {self.num_planes!r}")
+        if not 0 < self.plane_min_depth_m < self.plane_max_depth_m:
+            raise ConfigError(
+                f"plane depth range: need 0 < plane_min_depth_m < plane_max_depth_m, "
+                f"got {self.plane_min_depth_m}, {self.plane_max_depth_m}"
+            )
+        return self
+
+
+def _enum(cls: type[enum.Enum], value: Any, name: str) -> Any:
+    try:
+        return cls(value)
+    except ValueError as err:
+        choices = ", ".join(m.value for m in cls)
+        raise ConfigError(f"{name}: expected one of {choices}, got {value!r}") from err
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T:
+    """Build dataclass ``cls`` from a dict; unknown keys raise :class:`ConfigError`."""
+    data = dict(data or {})
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    prefix = f"{section}." if section else ""
+    if unknown:
+        raise ConfigError(f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
+    obj = cls(**data)
+    validate = getattr(obj, "validate", None)
+    return validate() if validate else obj
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping with ``yaml.safe_load``."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as err:
+        raise ConfigError(f"config {str(p)!r}: cannot read: {err.strerror}") from err
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config {str(p)!r}: not valid YAML: {err}") from err
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {str(p)!r}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def resolve_planes(spec: str, d_min: float, d_max: float, num_planes: int) -> np.ndarray:
+    """Plane depths (m) from ``inverse``, ``paper`` or a planes-YAML path."""
+    if spec == "inverse":
+        return inverse_depth_planes(d_min, d_max, num_planes)
+    if spec == "paper":
+        return np.asarray(PAPER_HIST16_M, dtype=np.float64)
+    if spec.endswith((".yaml", ".yml")):
+        return load_planes(spec)
+    raise ConfigError(f"planes: expected 'inverse', 'paper' or a .yaml path, got {spec!r}")

@@ -1,0 +1,34 @@
+"""Compute-device selection: ``auto | cpu | cuda | cuda:N``."""
+
+from __future__ import annotations
+
+import torch
+
+from maskmvs_ros.errors import DeviceError
+
+__all__ = ["resolve_device"]
+
+
+def resolve_device(spec: str = "auto") -> torch.device:
+    """Turn a device spec into a :class:`torch.device`.
+
+    ``auto`` picks ``cuda`` when CUDA is available, else ``cpu``. An explicit
+    ``cuda`` or ``cuda:N`` without that GPU raises :class:`DeviceError`.
+    """
+    s = str(spec).strip().lower()
+    if s == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if s == "cpu":
+        return torch.device("cpu")
+    if s == "cuda" or s.startswith("cuda:"):
+        if not torch.cuda.is_available():
+            raise DeviceError(f"device: {spec!r} requested but CUDA is not available (torch {torch.__version__})")
+        if ":" in s:
+            try:
+                index = int(s.split(":", 1)[1])
+            except ValueError as err:
+                raise DeviceError(f"device: bad CUDA index in {spec!r}") from err
+            if not 0 <= index < torch.cuda.device_count():
+                raise DeviceError(f"device: {spec!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist")
+        return torch.device(s)
+    raise DeviceError(f"device: expected auto, cpu, cuda or cuda:N, got {spec!r}")

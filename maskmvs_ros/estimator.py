@@ -1,0 +1,185 @@
+"""The one depth estimator that the node, replay, demo, training eval and bench all call.
+
+``DepthEstimator.estimate(ref, neighbours)`` takes a reference
+:class:`~maskmvs_ros.types.PosedImage` and neighbour PosedImages (any size,
+each with its own pixel intrinsics and camera-to-world pose in metres),
+resizes them to the network resolution (scaling K to match), normalises them
+per image, warps every neighbour through every plane in one batched
+``grid_sample`` and runs the selected method under ``torch.inference_mode``.
+It returns metric depth at network resolution with the matching K.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from maskmvs_ros.config import EstimatorConfig, Method, ModelConfig, resolve_planes
+from maskmvs_ros.device import resolve_device
+from maskmvs_ros.errors import EstimatorError, GeometryError, WeightsError
+from maskmvs_ros.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
+from maskmvs_ros.geometry.warp import warp_to_planes
+from maskmvs_ros.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
+from maskmvs_ros.model import default_weights_path, load_weights
+from maskmvs_ros.types import PosedImage
+
+__all__ = ["DepthEstimator", "DepthResult", "normalise_image", "resize_view"]
+
+
+@dataclass(frozen=True)
+class DepthResult:
+    """Estimator output at network resolution (H, W).
+
+    Attributes:
+        depth_hw: float32 metric depth (m), dense and finite.
+        inv_depth_hw: float32 inverse depth (1/m).
+        masks_dhw: float32 P(depth <= d_i) per plane.
+        confidence_hw: float32 in [0, 1].
+        K_33: intrinsics (px) of the output resolution.
+        planes_m: plane depths (m).
+    """
+
+    depth_hw: np.ndarray
+    inv_depth_hw: np.ndarray
+    masks_dhw: np.ndarray
+    confidence_hw: np.ndarray
+    K_33: np.ndarray
+    planes_m: np.ndarray
+
+
+def resize_view(view: PosedImage, height: int, width: int) -> PosedImage:
+    """Resize a view's image to ``height x width`` px and scale its K to match."""
+    img = np.asarray(view.image_hw3)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise EstimatorError(f"image_hw3: expected uint8 (H, W, 3), got {img.dtype} {img.shape}")
+    h, w = img.shape[:2]
+    if (h, w) == (height, width):
+        return view
+    interp = cv2.INTER_AREA if h > height else cv2.INTER_LINEAR
+    out = cv2.resize(img, (width, height), interpolation=interp)
+    K = scale_intrinsics(view.K_33, (h, w), (height, width))
+    return PosedImage(out, K, view.world_T_cam, view.stamp_ns)
+
+
+def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
+    """uint8 RGB (H, W, 3) -> float32 (3, H, W), zero mean and unit std per channel."""
+    x = torch.from_numpy(np.ascontiguousarray(image_hw3)).permute(2, 0, 1).to(torch.float32) / 255.0
+    mean = x.mean(dim=(1, 2), keepdim=True)
+    std = x.std(dim=(1, 2), keepdim=True).clamp_min(1e-2)
+    return (x - mean) / std
+
+
+def _check_view(view: PosedImage, name: str) -> None:
+    img = np.asarray(view.image_hw3)
+    if img.ndim != 3 or img.shape[2] != 3 or img.size == 0:
+        raise EstimatorError(f"{name}.image_hw3: expected a non-empty (H, W, 3) image, got shape {img.shape}")
+    try:
+        K = check_intrinsics(view.K_33, f"{name}.K_33")
+        check_pose(view.world_T_cam, f"{name}.world_T_cam")
+    except GeometryError as err:
+        raise EstimatorError(str(err)) from err
+    h, w = img.shape[:2]
+    cx, cy = K[0, 2], K[1, 2]
+    if not (0 <= cx <= w and 0 <= cy <= h):
+        raise EstimatorError(
+            f"{name}: K principal point ({cx:.1f}, {cy:.1f}) px lies outside the {w}x{h} image; "
+            "K does not belong to this image size"
+        )
+
+
+class DepthEstimator:
+    """Metric depth from a reference view and posed neighbours.
+
+    Build it with :meth:`from_config`; it holds the method, the planes, the
+    network resolution and the device, loaded once.
+    """
+
+    def __init__(self, method: DepthMethod, planes_m: np.ndarray, height: int, width: int, device: torch.device,
+                 model_config: ModelConfig | None = None, weights_path: Path | None = None) -> None:
+        self.method = method
+        self.planes_m = np.asarray(planes_m, dtype=np.float64)
+        self.height = int(height)
+        self.width = int(width)
+        self.device = device
+        self.model_config = model_config
+        self.weights_path = weights_path
+        self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=device)
+        self.min_depth_m = model_config.min_depth_m if model_config else 0.1
+        self.max_depth_m = model_config.max_depth_m if model_config else 100.0
+
+    @classmethod
+    def from_config(cls, config: EstimatorConfig) -> DepthEstimator:
+        """Load the method (and weights) on the configured device."""
+        config.validate()
+        device = resolve_device(config.device)
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        if config.method is Method.PLANESWEEP:
+            planes = resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, config.num_planes)
+            h, w = config.height or 240, config.width or 320
+            return cls(PlaneSweepMethod(config.cost, config.window), planes, h, w, device)
+        path = Path(config.weights) if config.weights else default_weights_path()
+        if not path.is_file():
+            raise WeightsError(
+                f"weights: {str(path)!r} does not exist"
+                + ("" if config.weights else " (no shipped weights in this install; use method: planesweep)")
+            )
+        model = load_weights(path).to(device)
+        mc = model.config
+        h, w = config.height or mc.height, config.width or mc.width
+        return cls(MaskMVSMethod(model), np.asarray(mc.planes_m), h, w, device, mc, path)
+
+    @property
+    def name(self) -> str:
+        """The method name (``maskmvs`` or ``planesweep``)."""
+        return self.method.name
+
+    def describe(self) -> str:
+        """One line for start-up logs: method, weights, planes, resolution, device."""
+        planes = ", ".join(f"{d:.2f}" for d in self.planes_m)
+        weights = str(self.weights_path) if self.weights_path else "none"
+        return (
+            f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
+            f"resolution={self.width}x{self.height} device={self.device}"
+        )
+
+    def prepare(self, view: PosedImage) -> PosedImage:
+        """Resize a view to network resolution (the keyframe buffer stores these)."""
+        _check_view(view, "view")
+        return resize_view(view, self.height, self.width)
+
+    def estimate(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> DepthResult:
+        """Depth of ``ref`` from ``neighbours`` (at least one); see the module docstring."""
+        if len(neighbours) == 0:
+            raise EstimatorError("neighbours: need at least 1 neighbour view, got 0")
+        _check_view(ref, "ref")
+        for i, n in enumerate(neighbours):
+            _check_view(n, f"neighbours[{i}]")
+        r = resize_view(ref, self.height, self.width)
+        ns = [resize_view(n, self.height, self.width) for n in neighbours]
+        dev = self.device
+        with torch.inference_mode():
+            ref_b3hw = normalise_image(r.image_hw3).unsqueeze(0).to(dev)
+            src_bn3hw = torch.stack([normalise_image(n.image_hw3) for n in ns]).unsqueeze(0).to(dev)
+            K_b33 = torch.as_tensor(r.K_33, dtype=torch.float64, device=dev).unsqueeze(0)
+            K_src = torch.as_tensor(np.stack([n.K_33 for n in ns]), dtype=torch.float64, device=dev).unsqueeze(0)
+            src_T_ref = np.stack([relative_pose(r.world_T_cam, n.world_T_cam) for n in ns])
+            src_T_ref_bn44 = torch.as_tensor(src_T_ref, dtype=torch.float64, device=dev).unsqueeze(0)
+            warped, valid = warp_to_planes(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src)
+            out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
+            inv = out.inv_depth_b1hw[0, 0].float()
+            depth = 1.0 / inv.clamp_min(1.0 / self.max_depth_m)
+            depth = depth.clamp(self.min_depth_m, self.max_depth_m)
+        return DepthResult(
+            depth_hw=depth.cpu().numpy().astype(np.float32),
+            inv_depth_hw=inv.cpu().numpy().astype(np.float32),
+            masks_dhw=out.masks_bdhw[0].float().cpu().numpy(),
+            confidence_hw=out.confidence_b1hw[0, 0].float().cpu().numpy(),
+            K_33=r.K_33.copy(),
+            planes_m=self.planes_m.copy(),
+        )

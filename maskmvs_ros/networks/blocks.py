@@ -1,0 +1,43 @@
+"""Small building blocks shared by MaskNet and DispNet."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+__all__ = ["conv_bn", "scaled", "pad_to_multiple", "crop_to", "upsample_to"]
+
+
+def scaled(channels: int, width: float) -> int:
+    """Channel count ``channels * width``, at least 4."""
+    return max(4, int(round(channels * width)))
+
+
+def conv_bn(c_in: int, c_out: int, k: int, stride: int = 1, act: nn.Module | None = None) -> nn.Sequential:
+    """``k x k`` convolution (same padding), BatchNorm, then ``act`` (ReLU by default)."""
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, k, stride=stride, padding=k // 2, bias=False),
+        nn.BatchNorm2d(c_out),
+        act if act is not None else nn.ReLU(inplace=True),
+    )
+
+
+def pad_to_multiple(x_bchw: torch.Tensor, multiple: int) -> torch.Tensor:
+    """Replicate-pad the bottom and right so H and W are multiples of ``multiple``."""
+    h, w = x_bchw.shape[-2:]
+    ph = (-h) % multiple
+    pw = (-w) % multiple
+    if ph == 0 and pw == 0:
+        return x_bchw
+    return F.pad(x_bchw, (0, pw, 0, ph), mode="replicate")
+
+
+def crop_to(x_bchw: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Crop the padding added by :func:`pad_to_multiple` (top-left ``h x w``)."""
+    return x_bchw[..., :h, :w]
+
+
+def upsample_to(x_bchw: torch.Tensor, ref_bchw: torch.Tensor) -> torch.Tensor:
+    """Bilinear upsampling of ``x`` to the spatial size of ``ref``."""
+    return F.interpolate(x_bchw, size=ref_bchw.shape[-2:], mode="bilinear", align_corners=False)

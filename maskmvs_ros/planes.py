@@ -1,0 +1,159 @@
+"""Depth-plane sets: uniform in inverse depth, or histogram-based (paper Sec. 3.1, 4.1).
+
+All depths are metres along the reference camera's optical axis. Plane sets
+are stored as YAML (``planes: [...]`` plus provenance) and loaded with
+``yaml.safe_load``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from maskmvs_ros.errors import ConfigError
+
+__all__ = [
+    "inverse_depth_planes",
+    "DepthHistogram",
+    "histogram_planes",
+    "load_planes",
+    "save_planes",
+    "PAPER_HIST16_M",
+    "check_planes",
+]
+
+PAPER_HIST16_M: tuple[float, ...] = (
+    1.116, 1.354, 1.596, 1.836, 2.078, 2.375, 2.727, 3.152,
+    3.701, 4.523, 5.426, 6.289, 8.023, 11.766, 17.859, 25.703,
+)  # fmt: skip
+"""The paper's 16 histogram planes (metres), from its Fig. 4(a)."""
+
+
+def check_planes(depths_m: Iterable[float], name: str = "planes") -> np.ndarray:
+    """Return plane depths as a float64 array, or raise :class:`ConfigError`.
+
+    Planes must be finite, positive and strictly increasing, at least two.
+    """
+    d = np.asarray(list(depths_m), dtype=np.float64)
+    if d.ndim != 1 or d.size < 2:
+        raise ConfigError(f"{name}: need at least 2 plane depths, got {d.tolist()}")
+    if not np.all(np.isfinite(d)) or np.any(d <= 0):
+        raise ConfigError(f"{name}: plane depths must be finite and > 0 m, got {d.tolist()}")
+    if np.any(np.diff(d) <= 0):
+        raise ConfigError(f"{name}: plane depths must be strictly increasing, got {d.tolist()}")
+    return d
+
+
+def inverse_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np.ndarray:
+    """Planes uniform in inverse depth, nearest first (paper Sec. 4.1).
+
+    ``1/d_i = (1/d_min - 1/d_max) * i / (D - 1) + 1/d_max`` for i = 0..D-1; the
+    result is sorted so that index 0 is the nearest plane (``d_min``).
+    """
+    if num_planes < 2:
+        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
+    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
+        raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+    i = np.arange(num_planes, dtype=np.float64)
+    inv = (1.0 / d_min - 1.0 / d_max) * i / (num_planes - 1) + 1.0 / d_max
+    return np.sort(1.0 / inv)
+
+
+class DepthHistogram:
+    """Normalised depth histogram ``p`` and cumulative histogram ``P`` over [0, d_max].
+
+    Accumulate depth maps (metres; non-finite and non-positive values are
+    ignored) with :meth:`add`, then invert the cumulative histogram with
+    :meth:`quantile`. Bins are uniform on [0, d_max] (paper: 200 bins).
+    """
+
+    def __init__(self, d_max: float = 100.0, bins: int = 200) -> None:
+        if bins < 2:
+            raise ConfigError(f"bins: need at least 2, got {bins}")
+        if not np.isfinite(d_max) or d_max <= 0:
+            raise ConfigError(f"d_max: must be finite and > 0 m, got {d_max}")
+        self.edges = np.linspace(0.0, d_max, bins + 1)
+        self.counts = np.zeros(bins, dtype=np.int64)
+
+    def add(self, depth: np.ndarray) -> None:
+        """Add the valid depths of one depth map (metres) to the histogram."""
+        d = np.asarray(depth, dtype=np.float64).ravel()
+        d = d[np.isfinite(d) & (d > 0) & (d <= self.edges[-1])]
+        self.counts += np.histogram(d, bins=self.edges)[0]
+
+    @property
+    def total(self) -> int:
+        """Number of depth samples accumulated."""
+        return int(self.counts.sum())
+
+    def cdf(self) -> np.ndarray:
+        """``P`` at the bin edges (length bins + 1, from 0 to 1)."""
+        if self.total == 0:
+            raise ConfigError("depth histogram is empty: no valid depths were added")
+        return np.concatenate([[0.0], np.cumsum(self.counts) / self.total])
+
+    def quantile(self, theta: np.ndarray) -> np.ndarray:
+        """``P^-1(theta)`` by linear interpolation within bins (metres)."""
+        cdf = self.cdf()
+        # np.interp needs increasing xp: drop flat (empty-bin) steps.
+        keep = np.concatenate([[True], np.diff(cdf) > 0])
+        return np.interp(np.asarray(theta, dtype=np.float64), cdf[keep], self.edges[keep])
+
+
+def histogram_planes(
+    histogram: DepthHistogram,
+    num_planes: int = 16,
+    theta_min: float = 0.1,
+    theta_max: float = 1.0,
+) -> np.ndarray:
+    """Planes uniform in the depth distribution (paper Sec. 4.1).
+
+    ``theta_i = theta_min + (theta_max - theta_min) * i / D`` and
+    ``d_i = P^-1(theta_i)`` for i = 0..D-1 (metres, increasing).
+    """
+    if num_planes < 2:
+        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
+    if not 0.0 <= theta_min < theta_max <= 1.0:
+        raise ConfigError(f"theta range: need 0 <= theta_min < theta_max <= 1, got {theta_min}, {theta_max}")
+    theta = theta_min + (theta_max - theta_min) * np.arange(num_planes) / num_planes
+    d = histogram.quantile(theta)
+    # Keep planes strictly increasing even if the distribution has atoms.
+    for i in range(1, d.size):
+        d[i] = max(d[i], d[i - 1] * (1.0 + 1e-6))
+    return d
+
+
+def load_planes(path: str | os.PathLike[str]) -> np.ndarray:
+    """Load a plane-set YAML (key ``planes``, metres)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as err:
+        raise ConfigError(f"planes file {str(p)!r}: cannot read: {err.strerror}") from err
+    except yaml.YAMLError as err:
+        raise ConfigError(f"planes file {str(p)!r}: not valid YAML: {err}") from err
+    if not isinstance(data, dict) or "planes" not in data:
+        raise ConfigError(f"planes file {str(p)!r}: expected a mapping with key 'planes'")
+    return check_planes(data["planes"], name=f"planes file {str(p)!r}")
+
+
+def save_planes(path: str | os.PathLike[str], depths_m: np.ndarray, overwrite: bool = False, **provenance: object) -> None:
+    """Write a plane-set YAML atomically; refuse to clobber unless ``overwrite``."""
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise ConfigError(f"output {str(p)!r} exists; pass --overwrite to replace it")
+    d = check_planes(depths_m)
+    doc = {"planes": [round(float(x), 6) for x in d], "units": "m", **provenance}
+    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".partial", dir=p.parent if str(p.parent) else ".")
+    try:
+        with os.fdopen(fd, "w") as f:
+            yaml.safe_dump(doc, f, sort_keys=False)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

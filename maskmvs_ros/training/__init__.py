@@ -1,0 +1,1 @@
+"""Two-stage MaskMVS training (paper Sec. 4): MaskNet with BCE, then DispNet with multi-scale L1."""

@@ -1,0 +1,120 @@
+"""The training config file (YAML, ``yaml.safe_load``) as typed dataclasses."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from maskmvs_ros.config import ModelConfig, from_dict, load_yaml
+from maskmvs_ros.errors import ConfigError
+
+__all__ = ["DataSource", "TrainConfig", "load_train_config"]
+
+
+@dataclass
+class DataSource:
+    """One entry of the data mix.
+
+    Attributes:
+        kind: ``7scenes``, ``tum``, ``generic`` (a dataset folder) or
+            ``synthetic`` (pre-rendered generator sequences).
+        path: dataset folder (``../shared/...`` paths are relative to the repo).
+        frames: python slice ``A:B[:step]`` of frames to use.
+        weight: sampling weight of this source in the mix.
+        sequences / frames_per_sequence / profile / seed: for ``synthetic``.
+    """
+
+    kind: str = "7scenes"
+    path: str = ""
+    frames: str = ":"
+    weight: float = 1.0
+    sequences: int = 0
+    frames_per_sequence: int = 30
+    profile: str = "indoor"
+    seed: int = 0
+
+    def validate(self) -> DataSource:
+        if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
+            raise ConfigError(f"data.kind: expected 7scenes, tum, generic or synthetic, got {self.kind!r}")
+        if self.weight <= 0:
+            raise ConfigError(f"data.weight: must be > 0, got {self.weight}")
+        if self.kind != "synthetic" and not self.path:
+            raise ConfigError(f"data.path: required for kind {self.kind!r}")
+        if self.kind == "synthetic" and self.sequences < 1:
+            raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
+        return self
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs (see ``config/train_*.yaml``).
+
+    Attributes:
+        model: the model to train (width, resolution, planes).
+        planes: ``histogram`` (computed from the training depths at start,
+            theta range below), ``inverse`` (``plane_min/max_depth_m``),
+            ``paper`` or a planes YAML path.
+        data / val: training mix and validation sources.
+        batch_size, neighbours: tuples per step, neighbours per tuple (1-2).
+        masknet_steps / dispnet_steps / joint_steps: iterations of the two
+            paper stages and an optional joint fine-tune.
+        dispnet_during_masknet: also train DispNet on detached current masks
+            during stage 1 (costs ~12%; gives a usable model at any time).
+        lr_masknet / lr_dispnet / lr_joint: Adam learning rates (paper 2e-4, 1e-4).
+        checkpoint_every / eval_every / log_every: intervals in steps.
+        threads: torch CPU threads.
+    """
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    planes: str = "histogram"
+    theta_min: float = 0.1
+    theta_max: float = 1.0
+    plane_min_depth_m: float = 0.5
+    plane_max_depth_m: float = 10.0
+    data: list[DataSource] = field(default_factory=list)
+    val: list[DataSource] = field(default_factory=list)
+    batch_size: int = 4
+    neighbours: int = 2
+    masknet_steps: int = 4000
+    dispnet_steps: int = 1000
+    joint_steps: int = 0
+    dispnet_during_masknet: bool = True
+    lr_masknet: float = 2e-4
+    lr_dispnet: float = 1e-4
+    lr_joint: float = 2e-5
+    jitter: float = 1.0
+    checkpoint_every: int = 100
+    eval_every: int = 250
+    log_every: int = 10
+    val_tuples: int = 16
+    seed: int = 0
+    threads: int = 2
+
+    def validate(self) -> TrainConfig:
+        if self.neighbours not in (1, 2):
+            raise ConfigError(f"neighbours: expected 1 or 2, got {self.neighbours}")
+        for name in ("batch_size", "checkpoint_every", "eval_every", "log_every", "val_tuples"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
+        for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not self.data:
+            raise ConfigError("data: the training mix is empty")
+        return self
+
+    @property
+    def total_steps(self) -> int:
+        return self.masknet_steps + self.dispnet_steps + self.joint_steps
+
+
+def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """Load a training YAML, apply ``overrides`` (top-level keys), validate."""
+    raw = load_yaml(path)
+    raw.update(overrides or {})
+    model = from_dict(ModelConfig, raw.pop("model", {}), "model")
+    data = [from_dict(DataSource, d, "data") for d in raw.pop("data", [])]
+    val = [from_dict(DataSource, d, "val") for d in raw.pop("val", [])]
+    cfg = from_dict(TrainConfig, {**raw, "model": model, "data": data, "val": val})
+    return cfg

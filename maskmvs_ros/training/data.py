@@ -1,0 +1,154 @@
+"""Training tuples: a reference plus 1-2 neighbours with GT depth, from in-memory frame stores.
+
+Frames (real or pre-rendered synthetic) are resized once to the training
+resolution and held in memory as uint8 images, float32 depth (m, NaN
+invalid), camera-to-world poses (m) and K (px). Neighbours are chosen with
+the keyframe buffer's baseline penalty (:func:`maskmvs_ros.keyframes.select_neighbours`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from maskmvs_ros.errors import DataError
+from maskmvs_ros.estimator import normalise_image
+from maskmvs_ros.geometry.poses import relative_pose, scale_intrinsics
+from maskmvs_ros.keyframes import KeyframeConfig, select_neighbours
+from maskmvs_ros.types import PosedImage, SequenceFrame
+
+__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter"]
+
+
+@dataclass
+class Batch:
+    """One training batch.
+
+    Attributes:
+        ref_b3hw: normalised reference images.
+        src_bn3hw: normalised neighbour images.
+        K_b33: intrinsics (px) at training resolution.
+        src_T_ref_bn44: reference-to-neighbour poses (m).
+        depth_b1hw: GT depth (m), NaN invalid.
+    """
+
+    ref_b3hw: torch.Tensor
+    src_bn3hw: torch.Tensor
+    K_b33: torch.Tensor
+    src_T_ref_bn44: torch.Tensor
+    depth_b1hw: torch.Tensor
+
+
+class FrameStore:
+    """Frames of one sequence at the training resolution, for tuple sampling."""
+
+    def __init__(self, frames: Iterable[SequenceFrame], height: int, width: int, name: str = "") -> None:
+        images, depths, poses, Ks, stamps = [], [], [], [], []
+        for f in frames:
+            if f.depth_hw is None:
+                raise DataError(f"training sequence {name!r}: frame at {f.stamp_ns} ns has no depth")
+            h, w = f.image_hw3.shape[:2]
+            img = f.image_hw3
+            if (h, w) != (height, width):
+                img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
+            dep = f.depth_hw
+            if dep.shape != (height, width):
+                dep = cv2.resize(dep, (width, height), interpolation=cv2.INTER_NEAREST)
+            images.append(img)
+            depths.append(dep.astype(np.float32))
+            poses.append(np.asarray(f.world_T_cam, dtype=np.float64))
+            Ks.append(scale_intrinsics(f.K_33, (h, w), (height, width)))
+            stamps.append(int(f.stamp_ns))
+        if len(images) < 2:
+            raise DataError(f"training sequence {name!r}: need at least 2 frames, got {len(images)}")
+        self.name = name
+        self.images = np.stack(images)
+        self.depths = np.stack(depths)
+        self.poses = np.stack(poses)
+        self.Ks = np.stack(Ks)
+        self.stamps = np.asarray(stamps, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def view(self, i: int) -> PosedImage:
+        """Frame ``i`` as a PosedImage (training resolution)."""
+        return PosedImage(self.images[i], self.Ks[i], self.poses[i], int(self.stamps[i]))
+
+
+def photometric_jitter(image_hw3: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
+    """Random gain, gamma, per-channel colour gain and noise on a uint8 RGB image."""
+    x = image_hw3.astype(np.float32) / 255.0
+    gain = rng.uniform(1 - 0.25 * strength, 1 + 0.25 * strength)
+    gamma = rng.uniform(1 - 0.2 * strength, 1 + 0.2 * strength)
+    colour = rng.uniform(1 - 0.06 * strength, 1 + 0.06 * strength, size=3).astype(np.float32)
+    x = np.clip(x * gain * colour, 0, 1) ** gamma
+    x = x + rng.normal(0, 0.01 * strength, size=x.shape).astype(np.float32)
+    return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+class TupleSampler:
+    """Draws (reference, neighbours) tuples from frame stores with the keyframe penalty."""
+
+    def __init__(
+        self,
+        stores: list[FrameStore],
+        weights: list[float],
+        num_neighbours: int = 2,
+        keyframes: KeyframeConfig | None = None,
+        median_depth_m: float = 2.0,
+        jitter: float = 1.0,
+        seed: int = 0,
+    ) -> None:
+        if not stores:
+            raise DataError("training data: no frame stores")
+        self.stores = stores
+        p = np.asarray(weights, dtype=np.float64)
+        self.p = p / p.sum()
+        self.num_neighbours = num_neighbours
+        self.kf = keyframes or KeyframeConfig()
+        self.median_depth_m = median_depth_m
+        self.jitter = jitter
+        self.rng = np.random.default_rng(seed)
+
+    def _tuple(self) -> tuple[FrameStore, int, list[int]]:
+        for _ in range(200):
+            store = self.stores[self.rng.choice(len(self.stores), p=self.p)]
+            i = int(self.rng.integers(len(store)))
+            ref = store.view(i)
+            if not np.all(np.isfinite(ref.world_T_cam)):
+                continue
+            cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
+            chosen = select_neighbours(
+                ref.world_T_cam, ref.stamp_ns, cands, self.num_neighbours, self.median_depth_m,
+                ref.K_33, store.images.shape[1:3], self.kf, ignore_age=True,
+            )
+            if len(chosen.neighbours) >= 1:
+                idx = [int(np.flatnonzero(store.stamps == n.stamp_ns)[0]) for n in chosen.neighbours]
+                while len(idx) < self.num_neighbours:
+                    idx.append(idx[0])
+                return store, i, idx
+        raise DataError("training data: no reference frame has a qualifying neighbour (check baselines)")
+
+    def batch(self, batch_size: int) -> Batch:
+        """Draw ``batch_size`` tuples."""
+        refs, srcs, Ks, rel, deps = [], [], [], [], []
+        for _ in range(batch_size):
+            store, i, idx = self._tuple()
+            j = lambda im: photometric_jitter(im, self.rng, self.jitter) if self.jitter > 0 else im  # noqa: E731
+            refs.append(normalise_image(j(store.images[i])))
+            srcs.append(torch.stack([normalise_image(j(store.images[k])) for k in idx]))
+            Ks.append(store.Ks[i])
+            rel.append(np.stack([relative_pose(store.poses[i], store.poses[k]) for k in idx]))
+            deps.append(store.depths[i])
+        return Batch(
+            ref_b3hw=torch.stack(refs),
+            src_bn3hw=torch.stack(srcs),
+            K_b33=torch.as_tensor(np.stack(Ks), dtype=torch.float64),
+            src_T_ref_bn44=torch.as_tensor(np.stack(rel), dtype=torch.float64),
+            depth_b1hw=torch.as_tensor(np.stack(deps)).unsqueeze(1),
+        )

@@ -1,0 +1,59 @@
+"""Training targets and losses (paper Sec. 3.2, 3.3).
+
+Ground-truth masks: ``mask_i = 1`` where ``gt_depth <= d_i``, defined only
+on valid pixels. Inverse depth is in 1/m.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+__all__ = ["gt_masks", "mask_bce", "inv_depth_l1", "downsample_nearest"]
+
+MASK_SCALE_WEIGHTS = (1.0, 0.5, 0.25, 0.125)
+DISP_SCALE_WEIGHTS = (0.5, 0.1, 0.1, 0.1, 0.1, 0.1)
+
+
+def gt_masks(depth_b1hw: torch.Tensor, planes_d: torch.Tensor) -> torch.Tensor:
+    """(B, D, H, W) float masks ``depth <= d_i`` (invalid pixels give 0; mask them out)."""
+    d = torch.nan_to_num(depth_b1hw, nan=float("inf"))
+    return (d <= planes_d.view(1, -1, 1, 1).to(d)).to(depth_b1hw.dtype)
+
+
+def downsample_nearest(x_bchw: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Nearest-neighbour resize (keeps NaN/invalid markers intact)."""
+    if tuple(x_bchw.shape[-2:]) == tuple(size):
+        return x_bchw
+    return F.interpolate(x_bchw, size=size, mode="nearest")
+
+
+def mask_bce(masks: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, planes_d: torch.Tensor) -> torch.Tensor:
+    """Pixel-wise binary cross-entropy of neighbour-averaged masks vs GT masks.
+
+    The finest scale has weight 1 (the paper's loss); coarser scales, which
+    the paper's decoder also predicts, get 0.5, 0.25, 0.125 so they learn
+    something useful to pass on.
+    """
+    total = depth_b1hw.new_zeros(())
+    for w, m in zip(MASK_SCALE_WEIGHTS, masks):
+        size = tuple(m.shape[-2:])
+        d = downsample_nearest(depth_b1hw, size)
+        v = downsample_nearest(valid_b1hw.float(), size) > 0.5
+        target = gt_masks(d, planes_d)
+        bce = F.binary_cross_entropy(m.clamp(1e-6, 1 - 1e-6), target, reduction="none")
+        vv = v.expand_as(bce).to(bce.dtype)
+        total = total + w * (bce * vv).sum() / vv.sum().clamp_min(1.0)
+    return total
+
+
+def inv_depth_l1(preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor) -> torch.Tensor:
+    """Sum over scales of ``w_s * mean |inv_pred - inv_gt|`` over valid pixels (paper Eq. 4)."""
+    inv_gt = torch.where(valid_b1hw, 1.0 / torch.nan_to_num(depth_b1hw, nan=1.0).clamp_min(1e-3), torch.zeros_like(depth_b1hw))
+    total = depth_b1hw.new_zeros(())
+    for w, p in zip(DISP_SCALE_WEIGHTS, preds):
+        size = tuple(p.shape[-2:])
+        g = downsample_nearest(inv_gt, size)
+        v = (downsample_nearest(valid_b1hw.float(), size) > 0.5).to(p.dtype)
+        total = total + w * ((p - g).abs() * v).sum() / v.sum().clamp_min(1.0)
+    return total

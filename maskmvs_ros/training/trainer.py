@@ -1,0 +1,312 @@
+"""The training loop: stage 1 MaskNet (BCE), stage 2 DispNet (multi-scale L1), optional joint.
+
+Checkpoints (model, both Adam states, step, RNG states) go to
+``<run_dir>/checkpoint.pt`` every ``checkpoint_every`` steps, written
+atomically and loaded with ``torch.load(weights_only=True)``. Logs are JSONL
+(``<run_dir>/log.jsonl``). Under ``torchrun`` (``WORLD_SIZE > 1``) both
+networks are wrapped in DistributedDataParallel (gloo on CPU, nccl on CUDA)
+and each rank draws its own tuples.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel as DDP
+from tqdm import tqdm
+
+from maskmvs_ros.config import ModelConfig
+from maskmvs_ros.errors import ConfigError, DataError
+from maskmvs_ros.geometry.warp import warp_to_planes
+from maskmvs_ros.metrics import average_metrics, compute_metrics
+from maskmvs_ros.model import MaskMVSModel, load_weights
+from maskmvs_ros.planes import DepthHistogram, histogram_planes, inverse_depth_planes
+from maskmvs_ros.config import resolve_planes
+from maskmvs_ros.training.config import DataSource, TrainConfig
+from maskmvs_ros.training.data import Batch, FrameStore, TupleSampler
+from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
+
+__all__ = ["Trainer", "build_stores", "repo_path"]
+
+
+def repo_path(path: str) -> Path:
+    """Resolve a data path; relative paths are taken from the repository/CWD."""
+    return Path(path).expanduser()
+
+
+def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]:
+    sl = _slice(src.frames)
+    if src.kind == "7scenes":
+        from maskmvs_ros.datasets.sevenscenes import load_sevenscenes
+
+        return [FrameStore(load_sevenscenes(repo_path(src.path), frames=sl), height, width, f"7scenes:{src.path}")]
+    if src.kind == "tum":
+        from maskmvs_ros.datasets.tum import load_tum
+
+        return [FrameStore(load_tum(repo_path(src.path), frames=sl), height, width, f"tum:{src.path}")]
+    if src.kind == "generic":
+        from maskmvs_ros.datasets.generic import load_generic
+
+        return [FrameStore(load_generic(repo_path(src.path), frames=sl), height, width, f"generic:{src.path}")]
+    from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+
+    stores = []
+    for k in range(src.sequences):
+        cfg = SyntheticConfig(
+            width=width, height=height, focal_px=0.9 * width, frames=src.frames_per_sequence,
+            profile=src.profile, trajectory=("handheld", "forward", "sideways")[k % 3], seed=src.seed + k,
+        )
+        stores.append(FrameStore(list(generate_sequence(cfg)), height, width, f"synthetic:{src.seed + k}"))
+    return stores
+
+
+def _slice(text: str) -> slice:
+    parts = [int(p) if p.strip() else None for p in text.split(":")]
+    if not 1 <= len(parts) <= 3 or (len(parts) == 1 and parts[0] is None):
+        raise ConfigError(f"data.frames: expected A:B[:step], got {text!r}")
+    if len(parts) == 1:
+        return slice(parts[0], parts[0] + 1)
+    return slice(*parts)
+
+
+def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[list[FrameStore], list[float]]:
+    """Load every source into frame stores; return stores and per-store weights."""
+    stores, weights = [], []
+    for src in sources:
+        group = _source_frames(src, height, width)
+        stores += group
+        weights += [src.weight / len(group)] * len(group)
+    return stores, weights
+
+
+def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "python": list(random.getstate()[1]), "numpy": json.dumps(rng.bit_generator.state)}
+
+
+class Trainer:
+    """Runs a :class:`TrainConfig` in ``run_dir``, resumable."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path, init_weights: Path | None = None, quiet: bool = False) -> None:
+        self.cfg = config
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.quiet = quiet
+        self.distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+        if self.distributed and not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        self.rank = dist.get_rank() if self.distributed else 0
+        self.device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        m = config.model
+        stores, weights = build_stores(config.data, m.height, m.width)
+        if init_weights is not None:
+            self.model = load_weights(init_weights)
+        else:
+            planes = self._planes(stores)
+            mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes], "plane_set": config.planes})
+            self.model = MaskMVSModel(mc)
+        self.model.to(self.device)
+        self.planes_t = torch.as_tensor(self.model.config.planes_m, dtype=torch.float32, device=self.device)
+        median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
+        self.sampler = TupleSampler(stores, weights, config.neighbours, median_depth_m=median,
+                                    jitter=config.jitter, seed=config.seed + 1000 * self.rank)
+        self.val = None
+        if config.val:
+            vstores, vweights = build_stores(config.val, m.height, m.width)
+            vs = TupleSampler(vstores, vweights, config.neighbours, median_depth_m=median, jitter=0.0, seed=12345)
+            self.val = [vs.batch(1) for _ in range(config.val_tuples)]
+        self.masknet = DDP(self.model.masknet) if self.distributed else self.model.masknet
+        self.dispnet = DDP(self.model.dispnet) if self.distributed else self.model.dispnet
+        self.opt_mask = torch.optim.Adam(self.model.masknet.parameters(), lr=config.lr_masknet, betas=(0.9, 0.999))
+        self.opt_disp = torch.optim.Adam(self.model.dispnet.parameters(), lr=config.lr_dispnet, betas=(0.9, 0.999))
+        self.opt_joint: torch.optim.Optimizer | None = None
+        self.step = 0
+        self.ckpt = self.run_dir / "checkpoint.pt"
+        self.log_path = self.run_dir / "log.jsonl"
+
+    def _planes(self, stores: list[FrameStore]) -> np.ndarray:
+        c = self.cfg
+        D = c.model.num_planes
+        if c.planes == "histogram":
+            hist = DepthHistogram(d_max=max(float(np.nanmax(s.depths)) for s in stores) * 1.001, bins=200)
+            for s in stores:
+                hist.add(s.depths)
+            return histogram_planes(hist, D, c.theta_min, c.theta_max)
+        if c.planes == "inverse":
+            return inverse_depth_planes(c.plane_min_depth_m, c.plane_max_depth_m, D)
+        return resolve_planes(c.planes, c.plane_min_depth_m, c.plane_max_depth_m, D)
+
+    # -- checkpoints -------------------------------------------------------------------------
+    def save_checkpoint(self) -> None:
+        """Write the full training state atomically (rank 0 only)."""
+        if self.rank != 0:
+            return
+        state = {
+            "step": self.step,
+            "model": self.model.state_dict(),
+            "model_config": json.dumps(asdict(self.model.config)),
+            "opt_mask": self.opt_mask.state_dict(),
+            "opt_disp": self.opt_disp.state_dict(),
+            "opt_joint": self.opt_joint.state_dict() if self.opt_joint else {},
+            "rng": _rng_state(self.sampler.rng),
+        }
+        tmp = self.ckpt.with_suffix(".pt.partial")
+        torch.save(state, tmp)
+        os.replace(tmp, self.ckpt)
+
+    def resume(self) -> bool:
+        """Load ``checkpoint.pt`` if present; return whether it was loaded."""
+        if not self.ckpt.is_file():
+            return False
+        state = torch.load(self.ckpt, map_location=self.device, weights_only=True)
+        cfg = ModelConfig(**json.loads(state["model_config"]))
+        if asdict(cfg) != asdict(self.model.config):
+            self.model = MaskMVSModel(cfg).to(self.device)
+            self.planes_t = torch.as_tensor(cfg.planes_m, dtype=torch.float32, device=self.device)
+            self.masknet, self.dispnet = self.model.masknet, self.model.dispnet
+            self.opt_mask = torch.optim.Adam(self.model.masknet.parameters(), lr=self.cfg.lr_masknet)
+            self.opt_disp = torch.optim.Adam(self.model.dispnet.parameters(), lr=self.cfg.lr_dispnet)
+        self.model.load_state_dict(state["model"])
+        self.opt_mask.load_state_dict(state["opt_mask"])
+        self.opt_disp.load_state_dict(state["opt_disp"])
+        self.step = int(state["step"])
+        if state["opt_joint"]:
+            self._make_joint().load_state_dict(state["opt_joint"])
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"])
+        random.setstate((3, tuple(rng["python"]), None))
+        self.sampler.rng.bit_generator.state = json.loads(rng["numpy"])
+        return True
+
+    def _make_joint(self) -> torch.optim.Optimizer:
+        if self.opt_joint is None:
+            self.opt_joint = torch.optim.Adam(self.model.parameters(), lr=self.cfg.lr_joint, betas=(0.9, 0.999))
+        return self.opt_joint
+
+    # -- steps -------------------------------------------------------------------------------
+    def _volume(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        dev = self.device
+        with torch.no_grad():
+            warped, valid = warp_to_planes(b.src_bn3hw.to(dev), b.K_b33.to(dev), b.src_T_ref_bn44.to(dev), self.planes_t)
+        depth = b.depth_b1hw.to(dev)
+        mc = self.model.config
+        gt_valid = torch.isfinite(depth) & (depth >= mc.min_depth_m) & (depth <= mc.max_depth_m)
+        return b.ref_b3hw.to(dev), warped, depth, gt_valid
+
+    def stage(self) -> str:
+        """Stage of the current step: ``masknet``, ``dispnet`` or ``joint``."""
+        c = self.cfg
+        if self.step < c.masknet_steps:
+            return "masknet"
+        if self.step < c.masknet_steps + c.dispnet_steps:
+            return "dispnet"
+        return "joint"
+
+    def _masks(self, ref: torch.Tensor, warped: torch.Tensor) -> list[torch.Tensor]:
+        B, N, D, C, H, W = warped.shape
+        r = ref.unsqueeze(1).expand(B, N, C, H, W).reshape(B * N, C, H, W)
+        out = self.masknet(r, warped.reshape(B * N, D, C, H, W))
+        out = [out] if isinstance(out, torch.Tensor) else out
+        return [m.reshape(B, N, D, *m.shape[-2:]).mean(dim=1) for m in out]
+
+    def train_step(self) -> dict[str, float]:
+        """One optimisation step of the current stage; returns losses."""
+        stage = self.stage()
+        ref, warped, depth, valid = self._volume(self.sampler.batch(self.cfg.batch_size))
+        out: dict[str, float] = {}
+        if stage == "masknet":
+            self.model.masknet.train()
+            masks = self._masks(ref, warped)
+            loss = mask_bce(masks, depth, valid, self.planes_t)
+            self.opt_mask.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt_mask.step()
+            out["bce"] = float(loss.detach())
+            if self.cfg.dispnet_during_masknet:
+                out["l1_inv"] = self._disp_step(ref, masks[0].detach(), depth, valid)
+        elif stage == "dispnet":
+            self.model.masknet.eval()
+            with torch.no_grad():
+                masks = self._masks(ref, warped)
+            out["l1_inv"] = self._disp_step(ref, masks[0], depth, valid)
+        else:
+            self.model.train()
+            opt = self._make_joint()
+            masks = self._masks(ref, warped)
+            bce = mask_bce(masks, depth, valid, self.planes_t)
+            self.dispnet.train()
+            l1 = inv_depth_l1(self.dispnet(ref, masks[0]), depth, valid)
+            loss = l1 + 0.1 * bce
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            out.update(bce=float(bce), l1_inv=float(l1))
+        self.step += 1
+        return out
+
+    def _disp_step(self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor) -> float:
+        self.model.dispnet.train()
+        loss = inv_depth_l1(self.dispnet(ref, masks), depth, valid)
+        self.opt_disp.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt_disp.step()
+        return float(loss.detach())
+
+    def evaluate(self) -> dict[str, float]:
+        """Metrics of the current model on the fixed validation tuples."""
+        if not self.val:
+            return {}
+        self.model.eval()
+        rows = []
+        with torch.inference_mode():
+            for b in self.val:
+                ref, warped, depth, valid = self._volume(b)
+                _, inv = self.model(ref, warped)
+                pred = 1.0 / inv[0, 0].clamp_min(1.0 / self.model.config.max_depth_m)
+                rows.append(compute_metrics(pred.cpu().numpy(), depth[0, 0].cpu().numpy()))
+        return {f"val_{k}": v for k, v in average_metrics(rows).items()}
+
+    def _log(self, record: dict[str, Any]) -> None:
+        if self.rank == 0:
+            with self.log_path.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+
+    def run(self) -> None:
+        """Train until ``total_steps``, checkpointing and evaluating on the way."""
+        c = self.cfg
+        total = c.total_steps
+        bar = tqdm(total=total, initial=self.step, disable=self.quiet or self.rank != 0, unit="step", dynamic_ncols=True)
+        t0 = time.time()
+        acc: dict[str, list[float]] = {}
+        try:
+            while self.step < total:
+                stage = self.stage()
+                losses = self.train_step()
+                for k, v in losses.items():
+                    acc.setdefault(k, []).append(v)
+                bar.update(1)
+                bar.set_postfix(stage=stage, **{k: f"{v:.4f}" for k, v in losses.items()})
+                if self.step % c.log_every == 0:
+                    rec = {"step": self.step, "stage": stage, "time_s": round(time.time() - t0, 1)}
+                    rec.update({k: float(np.mean(v)) for k, v in acc.items()})
+                    acc.clear()
+                    self._log(rec)
+                if self.step % c.eval_every == 0 or self.step == total:
+                    self._log({"step": self.step, "stage": stage, **self.evaluate()})
+                if self.step % c.checkpoint_every == 0 or self.step == total:
+                    self.save_checkpoint()
+        except KeyboardInterrupt:
+            self.save_checkpoint()
+            raise
+        finally:
+            bar.close()

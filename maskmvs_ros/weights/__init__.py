@@ -1,0 +1,1 @@
+"""Shipped MaskMVS weights (safetensors; the model config is in the file metadata)."""
