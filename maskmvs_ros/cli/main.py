@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from maskmvs_ros.errors import MaskMVSError
 
-__all__ = ["main", "build_parser", "SUBCOMMANDS"]
+__all__ = ["main", "main_exit", "build_parser", "SUBCOMMANDS"]
 
 SUBCOMMANDS: tuple[str, ...] = (
     "demo",
@@ -63,4 +63,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    sys.exit(main())
+
+
+def main_exit() -> None:
+    """Console-script wrapper: ``sys.exit(main())``."""
     sys.exit(main())

@@ -9,7 +9,7 @@ the keyframe buffer's baseline penalty (:func:`maskmvs_ros.keyframes.select_neig
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -110,25 +110,42 @@ class TupleSampler:
         p = np.asarray(weights, dtype=np.float64)
         self.p = p / p.sum()
         self.num_neighbours = num_neighbours
-        self.kf = keyframes or KeyframeConfig()
+        # Training draws from whole recorded sequences: no age limit.
+        self.kf = replace(keyframes or KeyframeConfig(), max_age_s=1e9).validate()
         self.median_depth_m = median_depth_m
         self.jitter = jitter
         self.rng = np.random.default_rng(seed)
+        self._pools: dict[tuple[int, int], list[int]] = {}
+
+    def _pool(self, s: int, i: int) -> list[int]:
+        """Indices of the best 2N neighbours of frame ``i`` of store ``s`` (cached).
+
+        The keyframe penalty ranks the candidates; drawing N of the best 2N
+        adds variety.
+        """
+        key = (s, i)
+        if key not in self._pools:
+            store = self.stores[s]
+            ref = store.view(i)
+            cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
+            chosen = select_neighbours(
+                ref.world_T_cam, ref.stamp_ns, cands, 2 * self.num_neighbours, self.median_depth_m,
+                ref.K_33, store.images.shape[1:3], self.kf,
+            )
+            self._pools[key] = [int(np.flatnonzero(store.stamps == n.stamp_ns)[0]) for n in chosen.neighbours]
+        return self._pools[key]
 
     def _tuple(self) -> tuple[FrameStore, int, list[int]]:
         for _ in range(200):
-            store = self.stores[self.rng.choice(len(self.stores), p=self.p)]
+            s = int(self.rng.choice(len(self.stores), p=self.p))
+            store = self.stores[s]
             i = int(self.rng.integers(len(store)))
-            ref = store.view(i)
-            if not np.all(np.isfinite(ref.world_T_cam)):
+            if not np.all(np.isfinite(store.poses[i])):
                 continue
-            cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
-            chosen = select_neighbours(
-                ref.world_T_cam, ref.stamp_ns, cands, self.num_neighbours, self.median_depth_m,
-                ref.K_33, store.images.shape[1:3], self.kf, ignore_age=True,
-            )
-            if len(chosen.neighbours) >= 1:
-                idx = [int(np.flatnonzero(store.stamps == n.stamp_ns)[0]) for n in chosen.neighbours]
+            pool = self._pool(s, i)
+            if pool:
+                k = min(self.num_neighbours, len(pool))
+                idx = [pool[j] for j in self.rng.choice(len(pool), size=k, replace=False)]
                 while len(idx) < self.num_neighbours:
                     idx.append(idx[0])
                 return store, i, idx

@@ -1,0 +1,71 @@
+# Parameters of maskmvs_node (also read by `maskmvs replay --params` and `maskmvs demo`).
+# Standard ROS 2 layout; pass with: --ros-args --params-file config/maskmvs.yaml
+# Every parameter is documented in maskmvs_ros/params.py (type, range, live-changeable).
+maskmvs_node:
+  ros__parameters:
+    # depth method: maskmvs (networks) or planesweep (classical, no weights)
+    method: "planesweep"
+    # safetensors weights path; empty = the shipped default
+    weights: ""
+    # auto | cpu | cuda | cuda:N (auto picks CUDA when available)
+    device: "auto"
+    # network input height in px (0 = the weights' / 240 for planesweep)
+    network_height: 0
+    # network input width in px (0 = the weights' / 320 for planesweep)
+    network_width: 0
+    # planesweep planes: inverse, paper or a planes YAML path
+    planes: "inverse"
+    # planesweep nearest plane for 'inverse', m
+    plane_min_depth: 0.5
+    # planesweep farthest plane for 'inverse', m
+    plane_max_depth: 10.0
+    # planesweep number of planes for 'inverse'
+    num_planes: 16
+    # planesweep photometric cost
+    planesweep_cost: "zncc"
+    # planesweep cost window, px (odd)
+    planesweep_window: 7
+    # torch CPU threads (0 = torch default)
+    threads: 0
+    # neighbour keyframes per reference frame
+    num_neighbours: 2
+    # depth below this confidence is published as NaN (0..1) [live]
+    min_confidence: 0.0
+    # publish depth at network or camera resolution (nearest upsampling)
+    output_resolution: "network"
+    # also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'points'
+    publish_points: false
+    # type of the 'pose' topic
+    pose_type: "pose_stamped"
+    # pose child frame uses the ROS body convention (x forward, z up)
+    pose_is_body_frame: false
+    # static camera optical frame in the pose child frame: x y z qx qy qz qw (m)
+    camera_extrinsic: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    # QoS of image/camera_info/pose subscriptions
+    input_qos: "sensor_data"
+    # QoS of depth/confidence/points publishers
+    output_qos: "reliable"
+    # largest image-to-pose time offset used for association, s
+    max_pose_dt: 0.05
+    # faster camera translation is a tracking jump, m/s
+    max_speed: 5.0
+    # faster camera rotation is a tracking jump, deg/s
+    max_angular_speed: 360.0
+    # keyframes kept
+    max_keyframes: 30
+    # pose distance from the last keyframe that makes a new one [live]
+    keyframe_min_distance: 0.1
+    # preferred neighbour baseline, m [live]
+    optimal_baseline: 0.15
+    # shortest neighbour baseline, m [live]
+    min_baseline: 0.05
+    # longest neighbour baseline, m [live]
+    max_baseline: 0.5
+    # largest neighbour rotation, deg [live]
+    max_rotation_deg: 30.0
+    # oldest usable keyframe, s [live]
+    max_age: 20.0
+    # a longer pause between frames resets the keyframes, s
+    max_gap: 1.0
+    # period of /diagnostics, s
+    diagnostics_period: 1.0
