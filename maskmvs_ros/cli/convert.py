@@ -8,7 +8,8 @@ Formats: ``tum`` (standard or indexed TUM RGB-D layout), ``7scenes`` and
 
 ``--frames A:B[:step]`` selects frames with Python slice semantics over the
 dataset's frames in order (``0:10`` the first ten, ``::5`` every fifth,
-``-20:`` the last twenty). 7-Scenes has no timestamps: frame N is stamped
+``--frames=-20:`` the last twenty; write a negative start with ``=``).
+7-Scenes has no timestamps: frame N is stamped
 ``1 s + N / 30 Hz``.
 """
 
@@ -21,8 +22,18 @@ from typing import Any
 from tqdm import tqdm
 
 from maskmvs_ros.bag import write_sequence_bag
-from maskmvs_ros.datasets import FrameSequence, PoseFormat, load_generic, load_sevenscenes, load_tum
-from maskmvs_ros.datasets.common import parse_frame_slice, parse_intrinsics_arg, read_intrinsics_file
+from maskmvs_ros.datasets import (
+    FrameSequence,
+    PoseFormat,
+    load_generic,
+    load_sevenscenes,
+    load_tum,
+)
+from maskmvs_ros.datasets.common import (
+    parse_frame_slice,
+    parse_intrinsics_arg,
+    read_intrinsics_file,
+)
 from maskmvs_ros.errors import DataError
 
 __all__ = ["register", "run", "load_dataset", "FORMATS"]
@@ -59,10 +70,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     parser.add_argument("--namespace", default="/camera", help="topic prefix (default /camera)")
-    parser.add_argument("--frame-id", default="camera_optical_frame", help="camera optical frame id")
+    parser.add_argument("--compress", action="store_true", help="zstd-compress the mcap chunks")
+    parser.add_argument("--frame-id", default="camera_optical_frame", help="optical frame id")
     parser.add_argument("--world-frame", default="world", help="frame id of the pose topic")
     tum = parser.add_argument_group("tum")
-    tum.add_argument("--max-dt", type=float, default=0.02, help="rgb-depth association tolerance, s")
+    tum.add_argument("--max-dt", type=float, default=0.02, help="rgb-depth match tolerance, s")
     generic = parser.add_argument_group("generic")
     generic.add_argument("--images", default="rgb/*", help="colour image glob (default rgb/*)")
     generic.add_argument("--depths", default="depth/*", help="depth glob (default depth/*)")
@@ -118,6 +130,7 @@ def run(args: argparse.Namespace) -> int:
             world_frame=args.world_frame,
             namespace=args.namespace,
             progress=bar.update,
+            compress=args.compress,
         )
     if not args.quiet:
         print(f"wrote {count} frames from {args.src} to {args.out}")

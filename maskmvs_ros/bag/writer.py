@@ -1,0 +1,381 @@
+"""Atomic, deterministic rosbag2 (mcap storage) writer.
+
+:class:`BagWriter` wraps :class:`rosbags.rosbag2.Writer` (rosbag2 version 9,
+storage ``mcap``, types from the ROS 2 Jazzy typestore). The bag is built in
+a hidden sibling folder ``OUT.partial-XXXX/OUT`` and renamed to ``OUT`` only
+when :meth:`BagWriter.close` commits, so a crash never leaves a half bag at
+``OUT``. The mcap file inside is therefore always named ``OUT.mcap``. (Only
+a killed process, SIGKILL or power loss, can leave an ``OUT.partial-XXXX``
+folder behind; it is never mistaken for the bag.)
+
+Every topic records its offered QoS profiles (the ``offered_qos_profiles``
+field of metadata.yaml and of the mcap channel metadata, in the Jazzy
+``ros2 bag record`` form; presets in :mod:`maskmvs_ros.bag.qos`), so
+``ros2 bag play`` can recreate publishers.
+
+Determinism: rosbags writes no wall-clock time anywhere (not in
+metadata.yaml, not in the mcap header, which holds the library name
+``rosbags-<version>``), so the same messages written to a path with the same
+final name give byte-identical ``metadata.yaml`` and ``.mcap`` files.
+
+A sequence bag (:func:`write_sequence_bag`) holds, under a namespace
+(default ``/camera``): ``image_raw`` (sensor_msgs/msg/Image rgb8),
+``camera_info`` (sensor_msgs/msg/CameraInfo, plumb_bob, no distortion),
+``pose`` (geometry_msgs/msg/PoseStamped, header.frame_id = world frame, the
+camera optical frame's pose in the world, metres) and ``depth_gt`` (32FC1
+metres, NaN invalid; only when frames carry depth). Every header stamp and
+every log time equals the frame stamp.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from rosbags.interfaces import Qos
+from rosbags.rosbag2 import (
+    CompressionFormat,
+    CompressionMode,
+    StoragePlugin,
+    Writer,
+    WriterError,
+)
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
+
+from msg_adapters.camera_info import camera_info_from_K
+from msg_adapters.flavours import make_header, rosbags_types
+from msg_adapters.image import depth_to_image, image_from_numpy
+from msg_adapters.pose import pose_stamped_from_matrix
+
+from maskmvs_ros.bag.qos import BagQos, qos_profile
+from maskmvs_ros.errors import BagError, DataError, MaskMVSError
+from maskmvs_ros.types import SequenceFrame
+
+__all__ = [
+    "BagQos",
+    "BagWriter",
+    "INTERRUPTED_KEY",
+    "SequenceTopics",
+    "qos_profile",
+    "write_sequence_bag",
+]
+
+INTERRUPTED_KEY = "maskmvs.interrupted"
+"""custom_data key set to ``"true"`` in a bag committed after Ctrl-C."""
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+class BagWriter:
+    """Write a rosbag2 mcap bag atomically; use as a context manager.
+
+    Leaving the ``with`` block normally commits the bag. An exception discards
+    it (nothing is left at ``path``), except ``KeyboardInterrupt`` when
+    ``keep_on_interrupt`` is true: then what was written so far is committed,
+    marked ``custom_data[INTERRUPTED_KEY] = "true"``, and the interrupt
+    propagates.
+
+    Args:
+        path: the bag directory to create.
+        overwrite: replace an existing ``path`` (file or folder) on commit.
+        typestore: rosbags typestore for serialisation (default ROS 2 Jazzy).
+        keep_on_interrupt: commit on ``KeyboardInterrupt`` instead of discarding.
+        compress: zstd-compress the mcap chunks (mcap-internal, so ``ros2 bag
+            play`` and any mcap reader still read the file directly).
+
+    Example::
+
+        with BagWriter(out) as bag:
+            bag.add_topic("/camera/image_raw", "sensor_msgs/msg/Image")
+            bag.write("/camera/image_raw", stamp_ns, image_msg)
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        overwrite: bool = False,
+        typestore: Any = None,
+        keep_on_interrupt: bool = True,
+        compress: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.compress = compress
+        self.overwrite = overwrite
+        self.keep_on_interrupt = keep_on_interrupt
+        self.typestore = get_typestore(Stores.ROS2_JAZZY) if typestore is None else typestore
+        self.counts: dict[str, int] = {}
+        self._check_target()
+        self._connections: dict[str, Any] = {}
+        self._msgtypes: dict[str, str] = {}
+        self._partial: Path | None = None
+        self._writer: Writer | None = None
+
+    def _check_target(self) -> None:
+        if (self.path.exists() or self.path.is_symlink()) and not self.overwrite:
+            raise BagError(f"output {str(self.path)!r} exists; pass overwrite=True (--overwrite)")
+
+    def open(self) -> None:
+        """Create the partial folder and start the rosbags writer."""
+        if self._writer is not None:
+            raise BagError(f"bag writer for {str(self.path)!r} is already open")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = Path(
+                tempfile.mkdtemp(prefix=f"{self.path.name}.partial-", dir=self.path.parent)
+            )
+            writer = Writer(
+                self._partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
+            )
+            if self.compress:
+                writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+            writer.open()
+        except (OSError, WriterError) as err:
+            self._discard()
+            raise BagError(f"cannot create bag {str(self.path)!r}: {err}") from err
+        self._writer = writer
+
+    def add_topic(
+        self, topic: str, msgtype: str, qos: BagQos | Qos | Sequence[Qos] = BagQos.RELIABLE
+    ) -> None:
+        """Declare a topic of ``msgtype`` (e.g. ``sensor_msgs/msg/Image``) with its offered QoS."""
+        writer = self._require_open()
+        if topic in self._connections:
+            raise BagError(f"topic {topic!r} was already added to bag {str(self.path)!r}")
+        if msgtype not in self.typestore.types:
+            raise BagError(f"message type {msgtype!r} of topic {topic!r} is not in the typestore")
+        if isinstance(qos, BagQos):
+            profiles = [qos_profile(qos)]
+        elif isinstance(qos, Qos):
+            profiles = [qos]
+        else:
+            profiles = list(qos)
+        try:
+            connection = writer.add_connection(
+                topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles
+            )
+        except WriterError as err:
+            raise BagError(f"cannot add topic {topic!r} ({msgtype}): {err}") from err
+        self._connections[topic] = connection
+        self._msgtypes[topic] = msgtype
+        self.counts[topic] = 0
+
+    def write(self, topic: str, stamp_ns: int, msg: object) -> None:
+        """Serialise ``msg`` (a rosbags dataclass) to CDR and write it at log time ``stamp_ns``."""
+        writer = self._require_open()
+        if topic not in self._connections:
+            raise BagError(
+                f"topic {topic!r} was not added to bag {str(self.path)!r}; "
+                f"added: {sorted(self._connections)}"
+            )
+        is_int = isinstance(stamp_ns, (int, np.integer)) and not isinstance(stamp_ns, bool)
+        if not is_int or stamp_ns < 0:
+            raise BagError(f"log time of a {topic!r} message must be int ns >= 0, got {stamp_ns!r}")
+        stamp_ns = int(stamp_ns)
+        msgtype = self._msgtypes[topic]
+        try:
+            data = self.typestore.serialize_cdr(msg, msgtype)
+        except (SerdeError, AttributeError, TypeError, ValueError, KeyError, struct.error) as err:
+            raise BagError(f"cannot serialise a {msgtype} message for {topic!r}: {err}") from err
+        writer.write(self._connections[topic], stamp_ns, data)
+        self.counts[topic] += 1
+
+    def close(self, *, interrupted: bool = False) -> Path:
+        """Finish the bag and move it to ``path``; returns ``path``."""
+        writer = self._require_open()
+        try:
+            if interrupted:
+                writer.set_custom_data(INTERRUPTED_KEY, "true")
+            writer.close()
+            self._writer = None
+            self._commit()
+        except BaseException:
+            self.abort()
+            raise
+        return self.path
+
+    def _commit(self) -> None:
+        assert self._partial is not None
+        built = self._partial / self.path.name
+        try:
+            if self.path.exists() or self.path.is_symlink():
+                self._check_target()
+                old = self.path.with_name(f"{self.path.name}.old-{self._partial.name[-8:]}")
+                os.replace(self.path, old)
+                os.replace(built, self.path)
+                _remove(old)
+            else:
+                os.replace(built, self.path)
+        except OSError as err:
+            raise BagError(f"cannot move finished bag into {str(self.path)!r}: {err}") from err
+        self._discard()
+
+    def abort(self) -> None:
+        """Drop everything written; nothing is left at ``path`` or next to it."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.abort()
+        self._discard()
+
+    def _discard(self) -> None:
+        partial, self._partial = self._partial, None
+        if partial is not None:
+            shutil.rmtree(partial, ignore_errors=True)
+
+    def _require_open(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f"bag writer for {str(self.path)!r} is not open (use a with block)")
+        return self._writer
+
+    def __enter__(self) -> BagWriter:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._writer is None:
+            return
+        if exc_type is None:
+            self.close()
+        elif issubclass(exc_type, KeyboardInterrupt) and self.keep_on_interrupt:
+            self.close(interrupted=True)
+        else:
+            self.abort()
+
+
+@dataclass(frozen=True)
+class SequenceTopics:
+    """Topic names of a sequence bag under ``namespace`` (e.g. ``/camera``)."""
+
+    namespace: str = "/camera"
+
+    @property
+    def image(self) -> str:
+        """sensor_msgs/msg/Image, rgb8."""
+        return f"{self.namespace.rstrip('/')}/image_raw"
+
+    @property
+    def camera_info(self) -> str:
+        """sensor_msgs/msg/CameraInfo."""
+        return f"{self.namespace.rstrip('/')}/camera_info"
+
+    @property
+    def pose(self) -> str:
+        """geometry_msgs/msg/PoseStamped, camera-to-world (world frame header)."""
+        return f"{self.namespace.rstrip('/')}/pose"
+
+    @property
+    def depth(self) -> str:
+        """sensor_msgs/msg/Image, 32FC1 metres, NaN invalid."""
+        return f"{self.namespace.rstrip('/')}/depth_gt"
+
+
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+
+
+def _check_frame(index: int, frame: SequenceFrame) -> None:
+    """DataError naming the field unless the frame has the shapes write_sequence_bag needs."""
+    where = f"frame {index} (stamp_ns={frame.stamp_ns!r})"
+    image = np.asarray(frame.image_hw3)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise DataError(
+            f"{where}: image_hw3 must be uint8 (H, W, 3), got {image.dtype} {image.shape}"
+        )
+    if np.shape(frame.K_33) != (3, 3):
+        raise DataError(f"{where}: K_33 must be (3, 3), got shape {np.shape(frame.K_33)}")
+    if np.shape(frame.world_T_cam) != (4, 4):
+        raise DataError(
+            f"{where}: world_T_cam must be (4, 4), got shape {np.shape(frame.world_T_cam)}"
+        )
+    if frame.depth_hw is not None and np.shape(frame.depth_hw) != image.shape[:2]:
+        raise DataError(
+            f"{where}: depth_hw shape {np.shape(frame.depth_hw)} "
+            f"differs from image {image.shape[:2]}"
+        )
+    if not isinstance(frame.stamp_ns, (int, np.integer)) or frame.stamp_ns < 0:
+        raise DataError(f"{where}: stamp_ns must be an int >= 0 ns")
+
+
+def write_sequence_bag(
+    path: str | Path,
+    frames: Iterable[SequenceFrame],
+    overwrite: bool = False,
+    frame_id: str = "camera_optical_frame",
+    world_frame: str = "world",
+    namespace: str = "/camera",
+    progress: Callable[[int], object] | None = None,
+    compress: bool = False,
+) -> int:
+    """Write posed RGB-D frames to a rosbag2 mcap bag at ``path``; return the frame count.
+
+    Topics are those of :class:`SequenceTopics` (module docstring). A frame
+    whose ``world_T_cam`` has a non-finite entry (tracking lost) gets no pose
+    message; its image, camera_info and depth are still written. The output
+    is atomic and deterministic (see :class:`BagWriter`); on Ctrl-C the
+    frames written so far are kept (the last one possibly without all its
+    topics) and the interrupt propagates.
+
+    Args:
+        path: bag directory to create.
+        frames: the frames, in stamp order (consumed lazily).
+        overwrite: replace an existing ``path``.
+        frame_id: camera optical frame id of image, camera_info and depth headers.
+        world_frame: frame id of the pose header.
+        namespace: topic prefix.
+        progress: called with 1 after each frame (e.g. ``tqdm.update``).
+        compress: zstd-compress the mcap chunks.
+    """
+    topics = SequenceTopics(namespace)
+    count = 0
+    with BagWriter(path, overwrite=overwrite, compress=compress) as bag:
+        types = rosbags_types(bag.typestore)
+        bag.add_topic(topics.image, IMAGE_TYPE)
+        bag.add_topic(topics.camera_info, CAMERA_INFO_TYPE)
+        bag.add_topic(topics.pose, POSE_TYPE)
+        for index, frame in enumerate(frames):
+            _check_frame(index, frame)
+            stamp_ns = int(frame.stamp_ns)
+            header = make_header(stamp_ns, frame_id, types)
+            height, width = frame.image_hw3.shape[:2]
+            try:
+                image = image_from_numpy(frame.image_hw3, "rgb8", header, types)
+                info = camera_info_from_K(frame.K_33, width, height, header, types)
+                messages = [(topics.image, image), (topics.camera_info, info)]
+                if np.all(np.isfinite(frame.world_T_cam)):
+                    pose_header = make_header(stamp_ns, world_frame, types)
+                    pose = pose_stamped_from_matrix(frame.world_T_cam, pose_header, types)
+                    messages.append((topics.pose, pose))
+                if frame.depth_hw is not None:
+                    if topics.depth not in bag.counts:
+                        bag.add_topic(topics.depth, IMAGE_TYPE)
+                    messages.append((topics.depth, depth_to_image(frame.depth_hw, header, types)))
+            except BagError:
+                raise
+            except MaskMVSError as err:
+                raise DataError(f"frame {index} (stamp_ns={stamp_ns}): {err}") from err
+            for topic, msg in messages:
+                bag.write(topic, stamp_ns, msg)
+            count += 1
+            if progress is not None:
+                progress(1)
+    return count
