@@ -27,7 +27,6 @@ setup(
     python_requires=">=3.10",
     description="Live multi-view metric depth (MaskMVS) for ROS 2",
     license="BSD-3-Clause",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "maskmvs = maskmvs_ros.cli.main:main_exit",
