@@ -107,6 +107,8 @@ class Trainer:
         self.device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
         if config.threads:
             torch.set_num_threads(config.threads)
+        torch.manual_seed(config.seed)  # identical initial weights on every rank
+        random.seed(config.seed + self.rank)
         m = config.model
         stores, weights = build_stores(config.data, m.height, m.width)
         if init_weights is not None:
@@ -250,7 +252,7 @@ class Trainer:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            out.update(bce=float(bce), l1_inv=float(l1))
+            out.update(bce=float(bce.detach()), l1_inv=float(l1.detach()))
         self.step += 1
         return out
 

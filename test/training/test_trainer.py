@@ -1,0 +1,120 @@
+"""Training pipeline: two stages, resume, export, init from weights, DDP with torchrun (tiny configs)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from maskmvs_ros.cli.main import main
+from maskmvs_ros.config import EstimatorConfig
+from maskmvs_ros.estimator import DepthEstimator
+from maskmvs_ros.model import read_weights_metadata
+from maskmvs_ros.training.config import load_train_config
+from maskmvs_ros.training.trainer import Trainer
+
+TINY = {
+    "model": {"masknet_width": 0.05, "dispnet_width": 0.05, "height": 32, "width": 48},
+    "planes": "inverse",
+    "plane_min_depth_m": 0.5,
+    "plane_max_depth_m": 8.0,
+    "batch_size": 2,
+    "neighbours": 2,
+    "masknet_steps": 3,
+    "dispnet_steps": 2,
+    "joint_steps": 1,
+    "checkpoint_every": 2,
+    "eval_every": 3,
+    "log_every": 1,
+    "val_tuples": 2,
+    "threads": 1,
+    "data": [{"kind": "synthetic", "sequences": 2, "frames_per_sequence": 12, "seed": 5}],
+    "val": [{"kind": "synthetic", "sequences": 1, "frames_per_sequence": 12, "seed": 99}],
+}
+
+
+def _config(tmp_path: Path, **overrides: object) -> Path:
+    path = tmp_path / "train.yaml"
+    path.write_text(yaml.safe_dump({**TINY, **overrides}))
+    return path
+
+
+def test_two_stages_checkpoint_resume_and_export(tmp_path: Path) -> None:
+    cfg_path = _config(tmp_path)
+    run = tmp_path / "run"
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    stages = {r["stage"] for r in rows if "stage" in r}
+    assert stages == {"masknet", "dispnet", "joint"}
+    assert any("val_l1_rel" in r for r in rows)
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 6 and state["opt_mask"]["state"] and state["opt_disp"]["state"]
+
+    out = tmp_path / "w.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(out)]) == 0
+    cfg, prov = read_weights_metadata(out)
+    assert cfg.height == 32 and prov["step"] == 6
+    est = DepthEstimator.from_config(EstimatorConfig(method="maskmvs", weights=str(out), device="cpu"))
+    assert (est.height, est.width) == (32, 48)
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(out)]) == 2  # no clobbering
+    png = tmp_path / "curves.png"
+    assert main(["train", "plot", "--run-dir", str(run), "--out", str(png)]) == 0
+    assert png.stat().st_size > 1000
+
+
+def test_resume_restores_model_optimiser_step_and_rng(tmp_path: Path) -> None:
+    cfg = load_train_config(_config(tmp_path, masknet_steps=4, dispnet_steps=0, joint_steps=0, checkpoint_every=2))
+    straight = Trainer(cfg, tmp_path / "a", quiet=True)
+    straight.run()
+    # Same run, interrupted after the step-2 checkpoint and resumed in a fresh Trainer.
+    part = Trainer(cfg, tmp_path / "b", quiet=True)
+    part.train_step()
+    part.train_step()
+    part.save_checkpoint()
+    resumed = Trainer(cfg, tmp_path / "b", quiet=True)
+    assert resumed.resume() and resumed.step == 2
+    resumed.run()
+    for k, v in straight.model.state_dict().items():
+        torch.testing.assert_close(resumed.model.state_dict()[k], v, msg=k)
+
+
+def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
+    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
+    run = tmp_path / "run"
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    w = tmp_path / "w.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    cfg = load_train_config(_config(tmp_path, masknet_steps=2, dispnet_steps=0, joint_steps=0))
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
+    assert not t.opt_mask.state_dict()["state"]
+    assert t.model.config.planes_m == read_weights_metadata(w)[0].planes_m
+    t.run()
+    assert t.step == 2
+
+
+def test_bad_training_config_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = _config(tmp_path, neighbours=3)
+    assert main(["train", "run", "--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    assert "neighbours" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(240)
+def test_ddp_with_torchrun_two_gloo_processes(tmp_path: Path) -> None:
+    cfg_path = _config(tmp_path, masknet_steps=2, dispnet_steps=1, joint_steps=0, eval_every=100)
+    run = tmp_path / "run"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MASTER_ADDR": "127.0.0.1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
+           "--master_port=29731", "-m", "maskmvs_ros", "train", "run", "--config", str(cfg_path),
+           "--run-dir", str(run), "--quiet"]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=230)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert state["step"] == 3
+    assert np.isfinite([float(v.float().sum()) for v in state["model"].values()]).all()
