@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test soak bench clean-venv
+.PHONY: setup demo test soak bench eval clean-venv
 
 setup: $(STAMP)
 
@@ -34,3 +34,19 @@ bench: $(STAMP)
 
 clean-venv:
 	rm -rf $(VENV)
+
+# Accuracy on held-out real data (issue 7): convert, then replay with each method.
+# Writes maskmvs-eval/{7scenes,tum}_{maskmvs,planesweep}.json and prints each table.
+EVAL := maskmvs-eval
+SHARED := ../shared/data
+eval: $(STAMP)
+	mkdir -p $(EVAL)
+	test -d $(EVAL)/7scenes_test || $(BIN)/maskmvs convert 7scenes $(SHARED)/7scenes-redkitchen --frames 800:1000 --out $(EVAL)/7scenes_test --quiet
+	test -d $(EVAL)/tum_cabinet || $(BIN)/maskmvs convert tum $(SHARED)/tum-fr3-cabinet --out $(EVAL)/tum_cabinet --quiet
+	for set in 7scenes_test tum_cabinet; do \
+	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_maskmvs --overwrite --quiet --params config/maskmvs.yaml \
+	    --method maskmvs --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_maskmvs.json $(EVAL_ARGS) || exit 1; \
+	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_planesweep --overwrite --quiet --params config/maskmvs.yaml \
+	    --method planesweep --set planes=config/planes/maskmvs_w025.yaml --set network_height=128 --set network_width=160 \
+	    --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_planesweep.json $(EVAL_ARGS) || exit 1; \
+	done

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -64,7 +66,12 @@ class ModelConfig:
 
     def validate(self) -> ModelConfig:
         """Raise :class:`ConfigError` on a bad value; return self."""
-        check_planes(self.planes_m, "model.planes_m")
+        if isinstance(self.planes_m, (str, bytes)) or not hasattr(self.planes_m, "__iter__"):
+            raise ConfigError(f"model.planes_m: expected a list of depths in m, got {self.planes_m!r}")
+        # A plain list of floats, so the config stays JSON friendly and comparable.
+        self.planes_m = [float(x) for x in check_planes(self.planes_m, "model.planes_m")]
+        for name in ("masknet_width", "dispnet_width", "min_depth_m", "max_depth_m"):
+            _check_real(self, name, "model.")
         for name in ("masknet_width", "dispnet_width"):
             v = getattr(self, name)
             if not 0 < v <= 4:
@@ -120,6 +127,11 @@ class EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
         self.method = _enum(Method, self.method, "method")
         self.cost = _enum(PhotoCost, self.cost, "cost")
+        for name in ("weights", "device", "planes"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(f"{name}: expected a string, got {getattr(self, name)!r}")
+        for name in ("plane_min_depth_m", "plane_max_depth_m"):
+            _check_real(self, name)
         for name in ("height", "width"):
             v = getattr(self, name)
             if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):
@@ -136,6 +148,13 @@ class EstimatorConfig:
                 f"got {self.plane_min_depth_m}, {self.plane_max_depth_m}"
             )
         return self
+
+
+def _check_real(obj: object, name: str, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` unless ``obj.name`` is a finite real number (not a bool)."""
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+        raise ConfigError(f"{prefix}{name}: must be a finite number, got {v!r}")
 
 
 def _enum(cls: type[enum.Enum], value: Any, name: str) -> Any:

@@ -74,6 +74,10 @@ def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
     return (x - mean) / std
 
 
+_MAX_PP_OFFSET = 0.2
+"""Largest principal-point offset from the image centre, as a share of width / height."""
+
+
 def _check_view(view: PosedImage, name: str) -> None:
     img = np.asarray(view.image_hw3)
     if img.ndim != 3 or img.shape[2] != 3 or img.size == 0:
@@ -85,10 +89,12 @@ def _check_view(view: PosedImage, name: str) -> None:
         raise EstimatorError(str(err)) from err
     h, w = img.shape[:2]
     cx, cy = K[0, 2], K[1, 2]
-    if not (0 <= cx <= w and 0 <= cy <= h):
+    # Real principal points sit near the image centre; one far off it (e.g. the K
+    # of a 640x480 camera sent with a 320x240 image) means K and image disagree.
+    if abs(cx - (w - 1) / 2) > _MAX_PP_OFFSET * w or abs(cy - (h - 1) / 2) > _MAX_PP_OFFSET * h:
         raise EstimatorError(
-            f"{name}: K principal point ({cx:.1f}, {cy:.1f}) px lies outside the {w}x{h} image; "
-            "K does not belong to this image size"
+            f"{name}: K principal point ({cx:.1f}, {cy:.1f}) px is more than {_MAX_PP_OFFSET:.0%} of the size "
+            f"away from the centre of the {w}x{h} image; K does not belong to this image size"
         )
 
 

@@ -22,7 +22,7 @@ from safetensors.torch import load_file, save_file
 from safetensors import safe_open
 
 from maskmvs_ros.config import ModelConfig, from_dict
-from maskmvs_ros.errors import WeightsError
+from maskmvs_ros.errors import ConfigError, WeightsError
 from maskmvs_ros.networks import DispNet, MaskNet
 
 __all__ = ["MaskMVSModel", "save_weights", "load_weights", "read_weights_metadata", "default_weights_path", "FORMAT"]
@@ -118,9 +118,12 @@ def read_weights_metadata(path: str | os.PathLike[str]) -> tuple[ModelConfig, di
     if meta.get("maskmvs_format") != FORMAT:
         raise WeightsError(f"weights {str(p)!r}: maskmvs_format is {meta.get('maskmvs_format')!r}, expected {FORMAT!r}")
     try:
-        cfg = from_dict(ModelConfig, json.loads(meta["maskmvs_config"]), "maskmvs_config")
+        raw = json.loads(meta["maskmvs_config"])
+        if not isinstance(raw, dict):
+            raise ConfigError(f"maskmvs_config: expected a JSON object, got {type(raw).__name__}")
+        cfg = from_dict(ModelConfig, raw, "maskmvs_config")
         prov = json.loads(meta.get("maskmvs_provenance", "{}"))
-    except (KeyError, json.JSONDecodeError) as err:
+    except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as err:
         raise WeightsError(f"weights {str(p)!r}: bad maskmvs_config metadata: {err}") from err
     return cfg, prov
 

@@ -39,7 +39,10 @@ def check_planes(depths_m: Iterable[float], name: str = "planes") -> np.ndarray:
 
     Planes must be finite, positive and strictly increasing, at least two.
     """
-    d = np.asarray(list(depths_m), dtype=np.float64)
+    try:
+        d = np.asarray(list(depths_m), dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{name}: expected a list of plane depths in m, got {depths_m!r}") from err
     if d.ndim != 1 or d.size < 2:
         raise ConfigError(f"{name}: need at least 2 plane depths, got {d.tolist()}")
     if not np.all(np.isfinite(d)) or np.any(d <= 0):
@@ -98,11 +101,23 @@ class DepthHistogram:
         return np.concatenate([[0.0], np.cumsum(self.counts) / self.total])
 
     def quantile(self, theta: np.ndarray) -> np.ndarray:
-        """``P^-1(theta)`` by linear interpolation within bins (metres)."""
+        """``P^-1(theta)`` by linear interpolation within bins (metres).
+
+        ``P`` is piecewise linear (mass spread evenly inside each bin), so the
+        inverse interpolates inside the bin that holds ``theta``; empty bins
+        (flat runs of ``P``) get no quantile. ``theta = 0`` maps to the lower
+        edge of the first non-empty bin, ``theta = 1`` to the upper edge of the
+        last one.
+        """
         cdf = self.cdf()
-        # np.interp needs increasing xp: drop flat (empty-bin) steps.
-        keep = np.concatenate([[True], np.diff(cdf) > 0])
-        return np.interp(np.asarray(theta, dtype=np.float64), cdf[keep], self.edges[keep])
+        t = np.clip(np.asarray(theta, dtype=np.float64), 0.0, 1.0)
+        # Bin j-1 (edges j-1, j) is the first whose upper cdf exceeds theta.
+        j = np.searchsorted(cdf, t, side="right")
+        top = j > self.counts.size  # theta == 1: the last bin that reaches 1
+        j = np.where(top, np.searchsorted(cdf, 1.0, side="left"), j)
+        lo_c, hi_c = cdf[j - 1], cdf[j]
+        frac = np.where(top, 1.0, (t - lo_c) / np.where(hi_c > lo_c, hi_c - lo_c, 1.0))
+        return self.edges[j - 1] + frac * (self.edges[j] - self.edges[j - 1])
 
 
 def histogram_planes(

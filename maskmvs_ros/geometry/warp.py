@@ -100,8 +100,10 @@ def warp_to_planes(
     gy = torch.where(valid, gy, torch.full_like(gy, -2.0))
     grid = torch.stack([gx, gy], dim=-1).to(src_bn3hw.dtype)  # B N D P 2
     grid = grid.reshape(B * N, D * H, W, 2)
+    # "border" so that valid samples in the outer half pixel are not blended with
+    # zeros; everything outside the source is zeroed by ``valid`` below.
     warped = F.grid_sample(
-        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border", align_corners=False
     )  # BN C DH W
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
     valid = valid.reshape(B, N, D, H, W)

@@ -1,0 +1,102 @@
+"""Training targets and losses (paper Sec. 3.2, 3.3)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from maskmvs_ros.training.losses import (
+    DISP_SCALE_WEIGHTS,
+    MASK_SCALE_WEIGHTS,
+    downsample_nearest,
+    gt_masks,
+    inv_depth_l1,
+    mask_bce,
+)
+
+NAN = float("nan")
+PLANES = torch.tensor([1.0, 2.0, 4.0])
+
+
+def _depth() -> torch.Tensor:
+    """(1, 1, 2, 3) depth in m, one invalid pixel; 2.0 lies exactly on a plane."""
+    return torch.tensor([[[[0.5, 2.0, 3.0], [5.0, NAN, 1.5]]]])
+
+
+def _scales(x_b1hw: torch.Tensor, n: int) -> list[tuple[int, int]]:
+    h, w = x_b1hw.shape[-2:]
+    return [(-(-h // 2**s), -(-w // 2**s)) for s in range(n)]
+
+
+class TestGtMasks:
+    def test_matches_depth_le_plane(self) -> None:
+        depth = _depth()
+        m = gt_masks(depth, PLANES)
+        assert m.shape == (1, 3, 2, 3) and m.dtype == depth.dtype
+        for i, d_i in enumerate(PLANES):
+            expected = (torch.nan_to_num(depth[:, 0], nan=float("inf")) <= d_i).float()
+            torch.testing.assert_close(m[:, i], expected)
+
+    def test_hand_values(self) -> None:
+        m = gt_masks(_depth(), PLANES)[0]
+        # pixel (0, 1) has depth 2.0: behind plane 1 m, on plane 2 m (counts as in front), in front of 4 m.
+        assert m[:, 0, 1].tolist() == [0.0, 1.0, 1.0]
+        assert m[:, 1, 0].tolist() == [0.0, 0.0, 0.0]  # 5 m: behind every plane
+        assert m[:, 1, 1].tolist() == [0.0, 0.0, 0.0]  # invalid
+        assert torch.all(m[1:] >= m[:-1]), "masks never decrease with plane depth"
+
+
+class TestMaskBce:
+    def test_perfect_masks_give_about_zero(self) -> None:
+        depth = torch.rand(2, 1, 16, 24) * 5 + 0.5
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        masks = [gt_masks(downsample_nearest(depth, s), PLANES) for s in _scales(depth, 4)]
+        loss = mask_bce(masks, depth, valid, PLANES)
+        assert 0.0 <= loss.item() < 1e-5
+
+    def test_uniform_half_masks_give_log2_per_scale(self) -> None:
+        depth = torch.rand(1, 1, 16, 24) * 5 + 0.5
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        masks = [torch.full((1, 3, h, w), 0.5) for h, w in _scales(depth, 4)]
+        loss = mask_bce(masks, depth, valid, PLANES)
+        assert loss.item() == pytest.approx(math.log(2.0) * sum(MASK_SCALE_WEIGHTS), rel=1e-5)
+
+    def test_invalid_pixels_do_not_count(self) -> None:
+        depth = _depth()
+        valid = torch.isfinite(depth)
+        perfect = gt_masks(depth, PLANES)
+        wrong_where_invalid = perfect.clone()
+        wrong_where_invalid[..., 1, 1] = 1.0 - wrong_where_invalid[..., 1, 1]
+        a = mask_bce([perfect], depth, valid, PLANES)
+        b = mask_bce([wrong_where_invalid], depth, valid, PLANES)
+        assert a.item() < 1e-5 and b.item() == pytest.approx(a.item(), abs=1e-6)
+        wrong_where_valid = perfect.clone()
+        wrong_where_valid[..., 0, 0] = 1.0 - wrong_where_valid[..., 0, 0]
+        assert mask_bce([wrong_where_valid], depth, valid, PLANES).item() > 1.0
+
+
+class TestInvDepthL1:
+    def test_perfect_prediction_is_zero(self) -> None:
+        depth = torch.rand(2, 1, 20, 30) * 5 + 0.5
+        depth[0, 0, 3, 4] = NAN
+        valid = torch.isfinite(depth)
+        inv = torch.where(valid, 1.0 / torch.nan_to_num(depth, nan=1.0), torch.zeros_like(depth))
+        preds = [downsample_nearest(inv, s) for s in _scales(depth, 6)]
+        assert inv_depth_l1(preds, depth, valid).item() == 0.0
+
+    def test_constant_offset_weighted_over_scales(self) -> None:
+        """An error of c (1/m) at every valid pixel of every scale costs c * (0.5 + 5 * 0.1)."""
+        depth = torch.full((1, 1, 16, 16), 2.0)
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        c = 0.25
+        preds = [torch.full((1, 1, h, w), 0.5 + c) for h, w in _scales(depth, 6)]
+        assert inv_depth_l1(preds, depth, valid).item() == pytest.approx(c * sum(DISP_SCALE_WEIGHTS))
+        assert DISP_SCALE_WEIGHTS == (0.5, 0.1, 0.1, 0.1, 0.1, 0.1)
+
+    def test_invalid_pixels_are_ignored(self) -> None:
+        depth = _depth()
+        valid = torch.isfinite(depth)
+        pred = torch.where(valid, 1.0 / torch.nan_to_num(depth, nan=1.0), torch.full_like(depth, 99.0))
+        assert inv_depth_l1([pred], depth, valid).item() == pytest.approx(0.0, abs=1e-7)
