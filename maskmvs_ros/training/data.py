@@ -81,14 +81,24 @@ class FrameStore:
 
 
 def photometric_jitter(image_hw3: np.ndarray, rng: np.random.Generator, strength: float = 1.0) -> np.ndarray:
-    """Random gain, gamma, per-channel colour gain and noise on a uint8 RGB image."""
+    """Random gain, gamma, per-channel colour gain, noise and JPEG re-compression (uint8 RGB).
+
+    Geometry is untouched, so K and poses stay valid. JPEG at quality 20-90
+    (half the time) mimics heavily compressed real captures such as TUM's.
+    """
     x = image_hw3.astype(np.float32) / 255.0
     gain = rng.uniform(1 - 0.25 * strength, 1 + 0.25 * strength)
     gamma = rng.uniform(1 - 0.2 * strength, 1 + 0.2 * strength)
     colour = rng.uniform(1 - 0.06 * strength, 1 + 0.06 * strength, size=3).astype(np.float32)
     x = np.clip(x * gain * colour, 0, 1) ** gamma
     x = x + rng.normal(0, 0.01 * strength, size=x.shape).astype(np.float32)
-    return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
+    out = (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)
+    if strength > 0 and rng.random() < 0.5:
+        quality = int(rng.integers(20, 91))
+        ok, buf = cv2.imencode(".jpg", out[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if ok:
+            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1])
+    return out
 
 
 class TupleSampler:
