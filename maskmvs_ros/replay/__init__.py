@@ -1,0 +1,28 @@
+"""Offline replay of bags through the live node's frame pipeline (``maskmvs replay``, ``maskmvs demo``).
+
+* :mod:`~maskmvs_ros.replay.harness`: the loop (:class:`ReplayHarness`), bag in, bag out.
+* :mod:`~maskmvs_ros.replay.tf`: a ROS-free TF buffer for ``--pose-from-tf``.
+* :mod:`~maskmvs_ros.replay.report`: metrics per frame, averaged, by depth bin, oracle median.
+* :mod:`~maskmvs_ros.replay.preview`: PNG strips, contact sheet, error-vs-depth plot
+  (imported on demand: it loads matplotlib).
+"""
+
+from maskmvs_ros.replay.harness import BadMessage, FrameOutcome, ReplayHarness, ReplayOptions, ReplayResult, output_topics
+from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
+from maskmvs_ros.replay.tf import TfBuffer, TfLookup, TfRefusal
+
+__all__ = [
+    "BadMessage",
+    "FrameOutcome",
+    "MetricsCollector",
+    "ReplayHarness",
+    "ReplayOptions",
+    "ReplayResult",
+    "TfBuffer",
+    "TfLookup",
+    "TfRefusal",
+    "build_report",
+    "format_table",
+    "output_topics",
+    "write_json",
+]

@@ -1,0 +1,220 @@
+"""Per-frame message decoding shared by the live node and replay (no rclpy import).
+
+:class:`FrameDecoder` turns the messages of one camera into what
+:class:`maskmvs_ros.pipeline.DepthPipeline` takes:
+
+* ``set_camera_info(msg)``: the latest ``sensor_msgs/CameraInfo``; its
+  intrinsics and undistortion maps are built once per distinct calibration
+  and cached.
+* ``decode_image(msg) -> (rgb_hw3, K_33)``: uint8 RGB, rectified (lens
+  distortion removed) and ``K_33`` in pixels of that image, after checking that
+  the image has the CameraInfo's size (after binning and ROI).
+* ``decode_pose(msg) -> world_T_cam``: the (4, 4) camera-to-world matrix in
+  metres of a ``pose_stamped`` / ``pose_with_covariance`` / ``odometry`` (or
+  ``TransformStamped``) message, with the static camera extrinsic and the
+  body-to-optical rotation applied as the node parameters say. A message
+  whose position is non-finite marks tracking loss: it decodes to an all-NaN
+  matrix, which :meth:`DepthPipeline.add_pose` treats as such.
+
+Messages of either flavour (rclpy or rosbags dataclasses) work alike. Bad
+input raises an :class:`~msg_adapters.errors.AdapterError` subclass whose
+``reason`` is a :class:`~msg_adapters.errors.BadInputReason`; an image that
+arrives before any CameraInfo raises :class:`NoCameraInfoError` (a
+:class:`CameraInfoAdapterError`), which callers map to
+``DropReason.NO_CAMERA_INFO``.
+
+Example::
+
+    decoder = FrameDecoder.from_params(params)      # maskmvs_ros.params.NodeParams
+    decoder.set_camera_info(info_msg)
+    rgb_hw3, K_33 = decoder.decode_image(image_msg)
+    world_T_cam = decoder.decode_pose(pose_msg)
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Any, Sequence
+
+import numpy as np
+
+from msg_adapters.camera_info import (
+    Intrinsics,
+    Undistorter,
+    camera_info_to_intrinsics,
+    check_image_matches_info,
+)
+from msg_adapters.errors import BadInputReason, CameraInfoAdapterError, PoseAdapterError
+from msg_adapters.image import image_to_rgb
+from msg_adapters.pose import PoseType, matrix_from_xyz_quat, pose_to_matrix
+
+__all__ = ["FrameDecoder", "NoCameraInfoError", "POSE_MSGTYPES", "IDENTITY_EXTRINSIC"]
+
+IDENTITY_EXTRINSIC: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+"""``x y z qx qy qz qw`` of "the camera is the pose's child frame"."""
+
+POSE_MSGTYPES: dict[PoseType, str] = {
+    PoseType.POSE_STAMPED: "geometry_msgs/msg/PoseStamped",
+    PoseType.POSE_WITH_COVARIANCE: "geometry_msgs/msg/PoseWithCovarianceStamped",
+    PoseType.ODOMETRY: "nav_msgs/msg/Odometry",
+    PoseType.TRANSFORM: "geometry_msgs/msg/TransformStamped",
+}
+"""ROS message type of each pose layout (for topic type checks)."""
+
+_CACHE_SIZE = 4  # distinct calibrations whose undistortion maps are kept
+
+
+class NoCameraInfoError(CameraInfoAdapterError):
+    """An image arrived before any usable CameraInfo (``DropReason.NO_CAMERA_INFO``)."""
+
+    def __init__(self, message: str, reason: BadInputReason = BadInputReason.BAD_INTRINSICS) -> None:
+        super().__init__(message, reason)
+
+
+def _calibration_key(msg: Any) -> tuple:
+    """Everything of a CameraInfo that changes the intrinsics or the maps (not the header)."""
+    roi = msg.roi
+    return (
+        int(msg.width), int(msg.height), str(msg.distortion_model),
+        tuple(float(v) for v in msg.d), tuple(float(v) for v in msg.k), tuple(float(v) for v in msg.p),
+        int(msg.binning_x), int(msg.binning_y),
+        int(roi.x_offset), int(roi.y_offset), int(roi.width), int(roi.height),
+    )
+
+
+class FrameDecoder:
+    """Image + CameraInfo -> rectified RGB and K; pose message -> ``world_T_cam``.
+
+    Args:
+        pose_type: layout of the pose messages (``PoseType`` or its value).
+        camera_extrinsic: static camera optical frame in the pose's child
+            frame, ``(x, y, z, qx, qy, qz, qw)`` (m) or a (4, 4) matrix.
+        pose_is_body_frame: the frame above uses the ROS body convention
+            (x forward, z up); the fixed body-to-optical rotation is appended.
+        rectified: the images are already rectified (``image_rect``): K from
+            ``P[:, :3]``, no undistortion.
+        undistort_alpha: None keeps K for the undistorted image; else the
+            ``alpha`` / ``balance`` of the new camera matrix (see
+            :meth:`Intrinsics.undistorter`).
+    """
+
+    def __init__(
+        self,
+        pose_type: PoseType | str = PoseType.POSE_STAMPED,
+        camera_extrinsic: Sequence[float] | np.ndarray | None = None,
+        pose_is_body_frame: bool = False,
+        rectified: bool = False,
+        undistort_alpha: float | None = None,
+    ) -> None:
+        try:
+            self.pose_type = PoseType(pose_type)
+        except ValueError:
+            raise PoseAdapterError(
+                f"pose_type={pose_type!r} is not one of {[k.value for k in PoseType]}",
+                BadInputReason.UNKNOWN_MESSAGE,
+            ) from None
+        self.body_to_optical = bool(pose_is_body_frame)
+        self.rectified = bool(rectified)
+        self.undistort_alpha = undistort_alpha
+        self.child_T_cam = self._extrinsic(camera_extrinsic)
+        self._cache: OrderedDict[tuple, Undistorter] = OrderedDict()
+        self._current: Undistorter | None = None
+        self.camera_info_errors = 0
+        """Number of refused CameraInfo messages."""
+
+    @classmethod
+    def from_params(cls, params: Any, rectified: bool = False) -> FrameDecoder:
+        """A decoder for node parameters (anything with ``pose_type``,
+        ``camera_extrinsic`` and ``pose_is_body_frame`` attributes, e.g. NodeParams)."""
+        return cls(
+            pose_type=params.pose_type,
+            camera_extrinsic=params.camera_extrinsic,
+            pose_is_body_frame=params.pose_is_body_frame,
+            rectified=rectified,
+        )
+
+    @staticmethod
+    def _extrinsic(extrinsic: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
+        if extrinsic is None:
+            return None
+        values = np.asarray(extrinsic, dtype=np.float64)
+        if values.shape == (7,):
+            if np.array_equal(values, IDENTITY_EXTRINSIC):
+                return None
+            return matrix_from_xyz_quat(values[:3], values[3:], "camera_extrinsic xyz", "camera_extrinsic quaternion")
+        if values.shape == (4, 4) and np.all(np.isfinite(values)):
+            return None if np.array_equal(values, np.eye(4)) else values.copy()
+        raise PoseAdapterError(
+            f"camera_extrinsic={values.tolist()}; expected x y z qx qy qz qw or a finite (4, 4) matrix",
+            BadInputReason.BAD_ARRAY,
+        )
+
+    # -- camera info and images -------------------------------------------------
+
+    @property
+    def has_camera_info(self) -> bool:
+        """True once a usable CameraInfo was set."""
+        return self._current is not None
+
+    @property
+    def intrinsics(self) -> Intrinsics | None:
+        """The pinhole intrinsics (px) of the images :meth:`decode_image` returns."""
+        return self._current.intrinsics if self._current is not None else None
+
+    def set_camera_info(self, msg: Any) -> Intrinsics:
+        """Use ``msg`` for the following images; returns the rectified intrinsics.
+
+        Raises:
+            CameraInfoAdapterError: the CameraInfo is unusable (the previous
+                one, if any, stays in use).
+        """
+        key = _calibration_key(msg)
+        undistorter = self._cache.get(key)
+        if undistorter is None:
+            try:
+                raw = camera_info_to_intrinsics(msg, rectified=self.rectified)
+            except CameraInfoAdapterError:
+                self.camera_info_errors += 1
+                raise
+            undistorter = raw.undistorter(self.undistort_alpha)
+            self._cache[key] = undistorter
+            while len(self._cache) > _CACHE_SIZE:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        self._current = undistorter
+        return undistorter.intrinsics
+
+    def decode_image(self, msg: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Rectified uint8 RGB (H, W, 3), C-contiguous, and its ``K_33`` (px).
+
+        Raises:
+            NoCameraInfoError: no CameraInfo was set yet.
+            CameraInfoAdapterError(SIZE_MISMATCH): the image size differs from the CameraInfo's.
+            ImageAdapterError: unknown encoding, bad step, truncated data.
+        """
+        undistorter = self._current
+        if undistorter is None:
+            raise NoCameraInfoError(
+                f"Image (frame_id={getattr(msg.header, 'frame_id', '?')!r}) arrived before any usable CameraInfo"
+            )
+        check_image_matches_info(msg, undistorter.intrinsics)
+        rgb_hw3 = np.ascontiguousarray(image_to_rgb(msg))
+        rgb_hw3 = undistorter(rgb_hw3)
+        return rgb_hw3, undistorter.intrinsics.K_33.copy()
+
+    # -- poses ------------------------------------------------------------------
+
+    def decode_pose(self, msg: Any) -> np.ndarray:
+        """Camera-to-world (4, 4) float64, metres; all NaN when the message marks tracking loss.
+
+        Raises:
+            PoseAdapterError: not a message of ``pose_type`` (UNKNOWN_MESSAGE),
+                zero-norm or non-finite quaternion with a finite position (BAD_QUATERNION).
+        """
+        try:
+            return pose_to_matrix(msg, self.pose_type, self.child_T_cam, self.body_to_optical)
+        except PoseAdapterError as err:
+            if err.reason is BadInputReason.NONFINITE_POSE:
+                return np.full((4, 4), np.nan)
+            raise
