@@ -142,7 +142,7 @@ def make_texture(kind: TextureKind, rng: np.random.Generator, size: int = 256) -
     if np.abs(c1 - c2).max() < 0.3:  # keep the pattern visible
         c2 = np.where(c1 > 0.5, c1 - 0.45, c1 + 0.45).astype(np.float32)
     tile = c1 * (1.0 - pattern[:, :, None]) + c2 * pattern[:, :, None]
-    detail = 0.16 * fft_noise(rng, size, beta=0.8, f_min=4.0)
+    detail = 0.06 * fft_noise(rng, size, beta=0.8, f_min=4.0)
     tint = 0.03 * np.stack([fft_noise(rng, size, beta=1.2, f_max=size / 8.0) for _ in range(3)], axis=-1)
     return np.clip(tile + detail[:, :, None] + tint, 0.0, 1.0).astype(np.float32)
 
