@@ -20,6 +20,7 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from maskmvs_ros.geometry.poses import scale_intrinsics
 from msg_adapters.errors import BadInputReason, CameraInfoAdapterError
 from msg_adapters.flavours import MessageTypes, copy_header
 
@@ -109,13 +110,7 @@ class Intrinsics:
                 f"scaled size new_width={new_width} new_height={new_height} must be positive",
                 BadInputReason.ZERO_SIZE,
             )
-        sx, sy = new_width / self.width, new_height / self.height
-        K_33 = self.K_33.copy()
-        K_33[0, 0] *= sx
-        K_33[0, 1] *= sx
-        K_33[0, 2] = (K_33[0, 2] + 0.5) * sx - 0.5
-        K_33[1, 1] *= sy
-        K_33[1, 2] = (K_33[1, 2] + 0.5) * sy - 0.5
+        K_33 = scale_intrinsics(self.K_33, (self.height, self.width), (int(new_height), int(new_width)))
         return dataclasses.replace(self, K_33=K_33, width=int(new_width), height=int(new_height))
 
     def undistorter(self, alpha: float | None = None) -> Undistorter:

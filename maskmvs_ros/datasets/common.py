@@ -24,6 +24,7 @@ from msg_adapters.errors import AdapterError
 from msg_adapters.pose import matrix_from_xyz_quat
 
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.geometry.poses import scale_intrinsics
 from maskmvs_ros.types import SequenceFrame
 
 __all__ = [
@@ -185,25 +186,6 @@ def read_depth_m(path: Path, depth_scale: float, invalid: Sequence[float]) -> np
     depth_hw = (raw.astype(np.float64) / depth_scale).astype(np.float32)
     depth_hw[bad] = np.nan
     return depth_hw
-
-
-def scale_intrinsics(
-    K_33: np.ndarray, from_hw: tuple[int, int], to_hw: tuple[int, int]
-) -> np.ndarray:
-    """Rescale pinhole intrinsics (px) from image size ``from_hw`` to ``to_hw``.
-
-    Uses the pixel-centre convention of ``cv2.resize``: ``fx' = fx * sx`` and
-    ``cx' = (cx + 0.5) * sx - 0.5`` (same for y), with ``sx = w' / w``.
-    """
-    sy = to_hw[0] / from_hw[0]
-    sx = to_hw[1] / from_hw[1]
-    K = np.array(K_33, dtype=np.float64, copy=True)
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return K
 
 
 def K_from_fx_fy_cx_cy(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
