@@ -1,0 +1,520 @@
+"""The live MaskMVS depth node: posed camera stream in, metric depth out (ROS 2).
+
+Run it with ``maskmvs_node --ros-args --params-file config/maskmvs.yaml`` (or
+``ros2 run maskmvs_ros maskmvs_node ...``). Every parameter is in
+:data:`maskmvs_ros.params.PARAMS`; the live ones (``min_confidence``, the
+keyframe distances) can be changed with ``ros2 param set``.
+
+Topics (relative names, remap as usual):
+
+- in: ``image`` (sensor_msgs/Image), ``camera_info`` (sensor_msgs/CameraInfo),
+  ``pose`` (PoseStamped, PoseWithCovarianceStamped or Odometry, by ``pose_type``;
+  camera-to-world of the optical frame, see ``camera_extrinsic``/``pose_is_body_frame``).
+- out: ``depth`` (32FC1 metres, NaN invalid or below ``min_confidence``),
+  ``depth/camera_info`` (K/P of the published resolution, no distortion),
+  ``confidence`` (32FC1, 0..1), ``points`` (PointCloud2 XYZ, optical frame, with
+  ``publish_points``) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
+  Every output carries the input image's header (stamp and frame_id) exactly,
+  so depth_image_proc, nvblox and RTAB-Map can pair them by exact time.
+
+QoS (``input_qos`` / ``output_qos``: ``sensor_data | reliable | system_default``):
+inputs default to ``sensor_data`` (best effort, keep last 5): a best-effort
+subscriber matches both reliable and best-effort camera drivers, and never
+makes a driver queue frames for a slow consumer. Outputs default to
+``reliable`` (keep last 5): a reliable publisher feeds reliable subscribers
+(RTAB-Map's and nvblox's defaults) and best-effort ones alike, whereas a
+best-effort publisher cannot feed a reliable subscriber.
+
+Threads: callbacks run in a single-threaded executor and never wait for
+inference; they decode, rectify, associate the pose and update the keyframe
+buffer (:meth:`DepthPipeline.prepare`), then hand the frame to one worker
+thread through a one-slot mailbox. A newer frame replaces a waiting one,
+which counts as dropped (busy), so the camera can outrun the model without a
+backlog. Images that arrive before their pose wait up to
+:data:`POSE_WAIT_S` for it. Malformed messages are counted by kind, warned
+about (throttled) and skipped. SIGINT and SIGTERM shut down cleanly (exit 0);
+a bad parameter or an unusable device is one error line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import array
+import collections
+import ctypes
+import ctypes.util
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from maskmvs_ros.diagnostics import HealthLevel, NodeStats
+from maskmvs_ros.errors import ConfigError, MaskMVSError
+from maskmvs_ros.keyframes import ResetReason
+from maskmvs_ros.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
+from maskmvs_ros.pipeline import DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.pose_buffer import PoseRefusal
+from msg_adapters import (
+    AdapterError, BadInputReason, PoseType, camera_info_from_K, camera_info_to_intrinsics, check_image_matches_info,
+    depth_to_image, image_from_numpy, image_to_rgb, matrix_from_xyz_quat, pose_to_matrix, rclpy_types, stamp_ns,
+)
+from msg_adapters.pointcloud import depth_to_pointcloud
+
+__all__ = ["NODE_NAME", "POSE_WAIT_S", "MaskMVSNode", "LatestSlot", "qos_profile", "main"]
+
+NODE_NAME = "maskmvs_node"
+POSE_WAIT_S = 0.2
+"""How long an image may wait for a pose newer than its stamp, s (wall time)."""
+MAX_WAITING_FRAMES = 6
+WARN_PERIOD_S = 5.0
+
+_POSE_MSGS = {"pose_stamped": PoseStamped, "pose_with_covariance": PoseWithCovarianceStamped, "odometry": Odometry}
+_LEVELS = {HealthLevel.OK: DiagnosticStatus.OK, HealthLevel.WARN: DiagnosticStatus.WARN,
+           HealthLevel.ERROR: DiagnosticStatus.ERROR}
+_WAIT_REFUSALS = (PoseRefusal.TOO_NEW, PoseRefusal.EMPTY)
+
+
+def _load_libc() -> Any:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return libc if hasattr(libc, "malloc_trim") else None
+    except OSError:
+        return None
+
+
+_LIBC = _load_libc()
+
+
+_M_ARENA_MAX = -8  # glibc mallopt parameter
+
+
+def tune_malloc() -> None:
+    """Keep resident memory flat under a stream of ~1 MB images (glibc only; a no-op elsewhere).
+
+    By default glibc gives each thread that contends for malloc its own
+    arena; camera buffers (executor and DDS threads) and inference tensors
+    (worker thread) then fragment several arenas, and resident memory creeps
+    up by a few hundred MB before it levels off. One arena, trimmed once per
+    diagnostics period (:func:`trim_heap`), keeps it within tens of MB.
+    """
+    if _LIBC is not None:
+        _LIBC.mallopt(_M_ARENA_MAX, 1)
+
+
+def trim_heap() -> None:
+    """Give free heap pages back to the OS (glibc ``malloc_trim``; a no-op elsewhere)."""
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+
+
+def qos_profile(name: str) -> QoSProfile:
+    """The QoS of a ``*_qos`` parameter value (keep last 5 for sensor_data and reliable)."""
+    if name == "sensor_data":
+        return qos_profile_sensor_data
+    if name == "reliable":
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+    if name == "system_default":
+        return qos_profile_system_default
+    raise ConfigError(f"qos: expected sensor_data, reliable or system_default, got {name!r}")
+
+
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    d = spec.default
+    kind = (ParameterType.PARAMETER_BOOL if isinstance(d, bool) else ParameterType.PARAMETER_INTEGER
+            if isinstance(d, int) else ParameterType.PARAMETER_DOUBLE if isinstance(d, float)
+            else ParameterType.PARAMETER_DOUBLE_ARRAY if isinstance(d, list) else ParameterType.PARAMETER_STRING)
+    desc = ParameterDescriptor(name=spec.name, type=kind, description=spec.description, read_only=not spec.live)
+    if spec.choices:
+        desc.additional_constraints = f"one of: {', '.join(spec.choices)}"
+    if spec.min is not None and spec.max is not None:
+        if kind == ParameterType.PARAMETER_INTEGER:
+            desc.integer_range = [IntegerRange(from_value=int(spec.min), to_value=int(spec.max), step=1)]
+        elif kind == ParameterType.PARAMETER_DOUBLE:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.min), to_value=float(spec.max))]
+    return desc
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value as plain Python (rclpy gives array.array for numeric arrays)."""
+    return list(value) if isinstance(value, (array.array, np.ndarray)) else value
+
+
+class LatestSlot:
+    """A one-item mailbox between threads: :meth:`put` replaces, :meth:`take` blocks."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: Any = None
+        self._closed = False
+
+    def put(self, item: Any) -> Any:
+        """Store ``item``; return the item it replaced (None if the slot was empty)."""
+        with self._cond:
+            replaced, self._item = self._item, item
+            self._cond.notify()
+            return replaced
+
+    def take(self) -> Any:
+        """Wait for an item and remove it; None once closed."""
+        with self._cond:
+            while self._item is None and not self._closed:
+                self._cond.wait()
+            item, self._item = self._item, None
+            return None if self._closed else item
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+
+@dataclass(frozen=True)
+class _Source:
+    """What the worker needs of an input image: its header and when it arrived (monotonic s)."""
+
+    header: Any
+    received_s: float
+
+
+@dataclass(frozen=True)
+class _Frame:
+    """A decoded, rectified image (a view of the message buffer when undistortion is off) waiting for its pose."""
+
+    source: _Source
+    stamp_ns: int
+    image_hw3: np.ndarray
+    K_33: np.ndarray
+
+
+class MaskMVSNode(Node):
+    """Subscribes image + camera_info + pose, publishes depth, confidence, points, diagnostics."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self._types = rclpy_types()
+        self._params = self._declare_parameters()
+        p = self._params
+        self._pipeline = DepthPipeline(p)
+        est = self._pipeline.estimator
+        self.get_logger().info(
+            f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
+            f"output_qos={p.output_qos} pose_type={p.pose_type} publish_points={p.publish_points}")
+        extrinsic = np.asarray(p.camera_extrinsic, dtype=np.float64)
+        try:
+            child_T_cam = matrix_from_xyz_quat(extrinsic[:3], extrinsic[3:], "camera_extrinsic xyz",
+                                               "camera_extrinsic quaternion")
+        except AdapterError as err:
+            raise ConfigError(f"parameter camera_extrinsic: {err}") from err
+        self._child_T_cam = None if np.allclose(child_T_cam, np.eye(4)) else child_T_cam
+        self._pose_type = PoseType(p.pose_type)
+        self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
+        self._waiting: collections.deque[_Frame] = collections.deque()
+        self._info_key: bytes | None = None
+        self._undistort = None  # msg_adapters.Undistorter of the current camera_info
+        self._raw_intrinsics = None  # msg_adapters.Intrinsics of the current camera_info (before undistortion)
+        self._last_image_ns: int | None = None
+        self._last_pose_ns: int | None = None
+        self._clock_resets = 0
+        self._warned_s: dict[object, float] = {}
+        self._closing = False
+
+        qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
+        self._pub_depth = self.create_publisher(Image, "depth", qout)
+        self._pub_info = self.create_publisher(CameraInfo, "depth/camera_info", qout)
+        self._pub_conf = self.create_publisher(Image, "confidence", qout)
+        self._pub_points = self.create_publisher(PointCloud2, "points", qout) if p.publish_points else None
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # pose and camera_info first: when messages of all three are ready, the executor serves them in this order
+        self._sub_pose = self.create_subscription(_POSE_MSGS[p.pose_type], "pose", self._on_pose, qin)
+        self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin)
+        self._sub_image = self.create_subscription(Image, "image", self._on_image, qin)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.create_timer(p.diagnostics_period, self._on_diagnostics_timer)
+        self.create_timer(POSE_WAIT_S / 2, lambda: self._drain_waiting(time.monotonic()))
+        self._slot = LatestSlot()
+        self._worker = threading.Thread(target=self._work, name="maskmvs_inference", daemon=True)
+        self._worker.start()
+
+    # -- parameters -----------------------------------------------------------------------------
+    def _declare_parameters(self) -> NodeParams:
+        """Declare PARAMS with descriptors; refuse unknown or bad overrides with a ConfigError."""
+        overrides = self._parameter_overrides
+        unknown = sorted(n for n in overrides if n not in PARAMS_BY_NAME and not self.has_parameter(n)
+                         and not n.startswith("qos_overrides."))
+        if unknown:
+            raise ConfigError(f"parameter {unknown[0]}: unknown parameter of {NODE_NAME} "
+                              f"(value {_plain(overrides[unknown[0]].value)!r}; the known ones are in config/maskmvs.yaml)")
+        values = {}
+        for spec in PARAMS:
+            if spec.name in overrides:  # coerce (e.g. 0 -> 0.0) and range-check with our own messages
+                value = check_value(spec, _plain(overrides[spec.name].value))
+                overrides[spec.name] = Parameter(spec.name, value=value)
+            try:
+                param = self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            except Exception as err:  # rclpy's ParameterException family
+                raise ConfigError(f"parameter {spec.name}: {err}") from err
+            values[spec.name] = _plain(param.value)
+        return validate_params(values)
+
+    def _live_changes(self, params: list[Parameter]) -> dict[str, Any]:
+        """Our parameters among ``params`` as {name: value}; ConfigError for a non-live one."""
+        changes = {}
+        for param in params:
+            spec = PARAMS_BY_NAME.get(param.name)
+            if spec is None:
+                continue  # rclpy's own (use_sim_time)
+            if not spec.live:
+                raise ConfigError(f"parameter {param.name}: not live; restart the node to change it")
+            changes[param.name] = _plain(param.value)
+        return changes
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate live changes (``ros2 param set``): non-live and bad values are refused with a reason."""
+        try:
+            self._params.replace(**self._live_changes(params))
+        except ConfigError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        """Apply accepted live changes to the pipeline (thresholds are read per frame)."""
+        changes = self._live_changes(params)
+        if changes:
+            self._params = self._params.replace(**changes)
+            self._pipeline.update_params(self._params)
+            self.get_logger().info(f"parameters changed: {changes}")
+
+    # -- input callbacks ------------------------------------------------------------------------
+    def _warn(self, key: object, text: str) -> None:
+        """Warn at most once per WARN_PERIOD_S per ``key`` (bad-message kinds get their own)."""
+        now = time.monotonic()
+        if now - self._warned_s.get(key, -WARN_PERIOD_S) >= WARN_PERIOD_S:
+            self._warned_s[key] = now
+            self.get_logger().warn(text)
+
+    def _bad(self, topic: str, kind: BadInputReason, text: str) -> None:
+        self._stats.record_bad(kind, topic)
+        self._warn(kind, f"bad {topic} message ({kind.value}), skipped: {text}")
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        roi = msg.roi
+        key = b"".join([np.asarray(msg.k, np.float64).tobytes(), np.asarray(msg.d, np.float64).tobytes(),
+                        msg.distortion_model.encode(), np.array([msg.width, msg.height, msg.binning_x, msg.binning_y,
+                        roi.x_offset, roi.y_offset, roi.width, roi.height], np.int64).tobytes()])
+        if key == self._info_key:
+            return
+        try:
+            intrinsics = camera_info_to_intrinsics(msg)
+        except AdapterError as err:
+            self._bad("camera_info", err.reason, str(err))
+            return
+        self._undistort = intrinsics.undistorter()  # built once per distinct camera_info
+        self._raw_intrinsics = intrinsics
+        self._info_key = key
+        K = self._undistort.intrinsics.K_33
+        self.get_logger().info(f"camera_info: {intrinsics.width}x{intrinsics.height} px fx={K[0, 0]:.1f} "
+                               f"fy={K[1, 1]:.1f} cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} "
+                               f"distortion={intrinsics.model.value or 'none'}")
+
+    def _stamp_ok(self, topic: str, stamp: int, last: int | None, strict: bool) -> bool:
+        """False (counted) for a stamp going backwards; a jump back by more than max_gap resets."""
+        if last is None or stamp > last or (stamp == last and not strict):
+            return True
+        if (last - stamp) * 1e-9 > self._params.max_gap:
+            self._clock_resets += 1
+            self.get_logger().warn(f"{topic} stamp jumped back {(last - stamp) * 1e-9:.3f} s: clock reset "
+                                   "(bag loop or restart); pose and keyframe buffers cleared")
+            self._pipeline.poses.clear()
+            self._pipeline.keyframes.reset(ResetReason.GAP)
+            self._last_image_ns = self._last_pose_ns = None
+            for _ in range(len(self._waiting)):
+                self._stats.record_drop(DropReason.NO_POSE, PoseRefusal.TRACKING_LOST)
+            self._waiting.clear()
+            return True
+        self._bad(topic, BadInputReason.STAMP_BACKWARDS, f"stamp {stamp} ns is not after the previous {last} ns")
+        return False
+
+    def _on_pose(self, msg: Any) -> None:
+        stamp = stamp_ns(msg.header)
+        try:
+            world_T_cam = pose_to_matrix(msg, self._pose_type, self._child_T_cam, self._params.pose_is_body_frame)
+        except AdapterError as err:
+            lost = err.reason is BadInputReason.NONFINITE_POSE
+            self._bad("pose", err.reason, f"{err}{'; tracking lost, keyframes reset' if lost else ''}")
+            if lost:  # a barrier in the pose timeline; the keyframes are reset
+                self._pipeline.add_pose(stamp, np.full((4, 4), np.nan))
+            return
+        if not self._stamp_ok("pose", stamp, self._last_pose_ns, strict=False):
+            return
+        self._last_pose_ns = stamp
+        self._pipeline.add_pose(stamp, world_T_cam)
+        self._drain_waiting(time.monotonic())
+
+    def _on_image(self, msg: Image) -> None:
+        now = time.monotonic()
+        self._stats.record_input(now)
+        if self._undistort is None:
+            self._stats.record_drop(DropReason.NO_CAMERA_INFO)
+            self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
+            return
+        try:
+            rgb_hw3 = image_to_rgb(msg)
+            check_image_matches_info(msg, self._raw_intrinsics)
+        except AdapterError as err:
+            self._stats.record_drop(DropReason.BAD_MESSAGE, err.reason)
+            self._bad("image", err.reason, str(err))
+            return
+        stamp = stamp_ns(msg.header)
+        if not self._stamp_ok("image", stamp, self._last_image_ns, strict=True):
+            self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
+            return
+        self._last_image_ns = stamp
+        rgb_hw3 = self._undistort(np.ascontiguousarray(rgb_hw3))
+        self._waiting.append(_Frame(_Source(msg.header, now), stamp, rgb_hw3, self._undistort.intrinsics.K_33))
+        self._drain_waiting(now)
+
+    def _drain_waiting(self, now_s: float) -> None:
+        """Prepare waiting frames in order; one still waiting for a newer pose holds the rest."""
+        while self._waiting:
+            frame = self._waiting[0]
+            try:
+                # the token is small on purpose: the full-size image is freed here, in the executor thread
+                out = self._pipeline.prepare(frame.stamp_ns, frame.image_hw3, frame.K_33, token=frame.source)
+            except MaskMVSError as err:  # e.g. K that does not fit the image
+                self._waiting.popleft()
+                self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.BAD_INTRINSICS)
+                self._bad("image", BadInputReason.BAD_INTRINSICS, str(err))
+                continue
+            if (isinstance(out, Drop) and out.detail in _WAIT_REFUSALS and now_s - frame.source.received_s < POSE_WAIT_S
+                    and len(self._waiting) <= MAX_WAITING_FRAMES):
+                return
+            self._waiting.popleft()
+            if isinstance(out, Job):
+                if self._slot.put(out) is not None:
+                    self._stats.record_drop(DropReason.BUSY)
+                continue
+            self._stats.record_drop(out.reason, out.detail)
+            if out.reason is DropReason.NO_POSE:
+                self._warn(out.detail, f"no pose for image at {frame.stamp_ns} ns ({out.detail.value}) on "
+                                       f"{self._sub_pose.topic_name} (pose_type={self._params.pose_type})")
+
+    # -- inference worker -------------------------------------------------------------------------
+    def _work(self) -> None:
+        """Take the latest job, estimate depth, publish; never raises."""
+        while (job := self._slot.take()) is not None:
+            t0 = time.perf_counter()
+            try:
+                out = self._pipeline.run(job)
+            except Exception as err:  # noqa: BLE001 - a bad frame must not kill the worker
+                self._stats.record_error()
+                self._warn("inference", f"inference failed ({type(err).__name__}): {err}")
+                continue
+            inference_s = time.perf_counter() - t0
+            source: _Source = job.token
+            try:
+                self._publish(source.header, out)
+            except Exception as err:  # noqa: BLE001
+                if self._closing or not self.context.ok():  # shutting down (signal): nothing to report
+                    return
+                self._stats.record_error()
+                self._warn("publish", f"publishing failed ({type(err).__name__}): {err}")
+                continue
+            now = time.monotonic()
+            self._stats.record_output(now, inference_s, now - source.received_s)
+
+    def _publish(self, header: Any, out: Any) -> None:
+        T = self._types
+        h, w = out.depth_hw.shape
+        self._pub_depth.publish(depth_to_image(out.depth_hw, header, T))
+        self._pub_info.publish(camera_info_from_K(out.K_33, w, h, header, T))
+        self._pub_conf.publish(image_from_numpy(np.ascontiguousarray(out.confidence_hw, np.float32), "32FC1",
+                                                header, T))
+        if self._pub_points is not None:
+            self._pub_points.publish(depth_to_pointcloud(out.depth_hw, out.K_33, header, T))
+
+    # -- diagnostics ------------------------------------------------------------------------------
+    def _on_diagnostics_timer(self) -> None:
+        waiting = [name for name, missing in (("camera_info", self._undistort is None),
+                                              ("pose", self._last_pose_ns is None)) if missing]
+        if waiting:
+            self._warn("waiting", f"waiting for {' and '.join(waiting)} (topics {self._sub_info.topic_name}, "
+                                  f"{self._sub_pose.topic_name})")
+        est, kf = self._pipeline.estimator, self._pipeline.keyframes
+        extra = [("keyframes", len(kf)), ("keyframe_resets", kf.resets),
+                 ("tracking_losses", self._pipeline.poses.tracking_losses), ("clock_resets", self._clock_resets),
+                 ("waiting_for_pose", len(self._waiting)), ("method", est.name), ("device", est.device),
+                 ("network_resolution", f"{est.width}x{est.height}"),
+                 ("output_resolution", self._params.output_resolution)]
+        snap = self._stats.snapshot(time.monotonic(), extra, " and ".join(waiting))
+        status = DiagnosticStatus(level=_LEVELS[snap.level], name=f"{self.get_name()}: depth", message=snap.message,
+                                  hardware_id=str(est.device), values=[KeyValue(key=k, value=v)
+                                                                      for k, v in snap.key_values()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(msg)
+        trim_heap()
+
+    def close(self) -> None:
+        """Stop the worker (waits for the frame in flight)."""
+        self._closing = True
+        self._slot.close()
+        self._worker.join(timeout=10.0)
+
+
+def _sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # also chained to by rclpy's own handler once rclpy.init ran
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``maskmvs_node``: 0 on Ctrl-C / SIGTERM, 2 on a bad parameter or device."""
+    signal.signal(signal.SIGTERM, _sigterm)
+    tune_malloc()
+    node: MaskMVSNode | None = None
+    logger = rclpy.logging.get_logger(NODE_NAME)
+    try:
+        try:
+            rclpy.init(args=args)
+        except Exception as err:  # malformed --ros-args or params file
+            logger.error(f"ROS arguments: {err}".replace("\n", " "))
+            return 2
+        node = MaskMVSNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except MaskMVSError as err:
+        logger.error(str(err))
+        return 2
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not interrupt the clean-up
+            signal.signal(sig, signal.SIG_IGN)
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
