@@ -26,22 +26,24 @@ makes a driver queue frames for a slow consumer. Outputs default to
 best-effort publisher cannot feed a reliable subscriber.
 
 Threads: callbacks run in a single-threaded executor and never wait for
-inference; they decode, rectify, associate the pose and update the keyframe
-buffer (:meth:`DepthPipeline.prepare`), then hand the frame to one worker
-thread through a one-slot mailbox. A newer frame replaces a waiting one,
-which counts as dropped (busy), so the camera can outrun the model without a
-backlog. Images that arrive before their pose wait up to
-:data:`POSE_WAIT_S` for it. Malformed messages are counted by kind, warned
-about (throttled) and skipped. SIGINT and SIGTERM shut down cleanly (exit 0);
-a bad parameter or an unusable device is one error line and exit code 2.
+inference. They decode and rectify through :class:`msg_adapters.FrameDecoder`
+and prepare frames with :meth:`DepthPipeline.prepare` (pose association,
+keyframe buffer), the same code replay runs, then hand the frame to one
+worker thread through a :class:`maskmvs_ros.worker.LatestSlot`. A newer frame
+replaces a waiting one, which counts as dropped (busy), so the camera can
+outrun the model without a backlog. As in replay, an image waits
+(:class:`maskmvs_ros.worker.PoseWaitQueue`) until a pose at or after its stamp
+has arrived, so its pose is interpolated rather than the nearest older one,
+for at most :data:`POSE_WAIT_S` of wall time; then it takes what the pose
+buffer gives. Malformed messages (and stamps that go backwards)
+are counted by kind, warned about (throttled) and skipped. SIGINT and SIGTERM
+shut down cleanly (exit 0); a bad parameter or an unusable device is one
+error line and exit code 2.
 """
 
 from __future__ import annotations
 
 import array
-import collections
-import ctypes
-import ctypes.util
 import signal
 import sys
 import threading
@@ -66,61 +68,26 @@ from maskmvs_ros.diagnostics import HealthLevel, NodeStats
 from maskmvs_ros.errors import ConfigError, MaskMVSError
 from maskmvs_ros.keyframes import ResetReason
 from maskmvs_ros.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
-from maskmvs_ros.pipeline import DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.pipeline import DepthPipeline, DropReason, Job
 from maskmvs_ros.pose_buffer import PoseRefusal
+from maskmvs_ros.worker import LatestSlot, PoseWaitQueue, trim_heap, tune_malloc
 from msg_adapters import (
-    AdapterError, BadInputReason, PoseType, camera_info_from_K, camera_info_to_intrinsics, check_image_matches_info,
-    depth_to_image, image_from_numpy, image_to_rgb, matrix_from_xyz_quat, pose_to_matrix, rclpy_types, stamp_ns,
+    AdapterError, BadInputReason, FrameDecoder, NoCameraInfoError, PoseType, StampCheck, StampOrder, camera_info_from_K,
+    depth_to_image, depth_to_pointcloud, image_from_numpy, is_tracking_loss, rclpy_types, stamp_ns,
 )
-from msg_adapters.pointcloud import depth_to_pointcloud
 
-__all__ = ["NODE_NAME", "POSE_WAIT_S", "MaskMVSNode", "LatestSlot", "qos_profile", "main"]
+__all__ = ["NODE_NAME", "POSE_WAIT_S", "MaskMVSNode", "qos_profile", "main"]
 
 NODE_NAME = "maskmvs_node"
 POSE_WAIT_S = 0.2
-"""How long an image may wait for a pose newer than its stamp, s (wall time)."""
+"""How long an image may wait for a pose at or after its stamp, s (wall time)."""
 MAX_WAITING_FRAMES = 6
 WARN_PERIOD_S = 5.0
 
-_POSE_MSGS = {"pose_stamped": PoseStamped, "pose_with_covariance": PoseWithCovarianceStamped, "odometry": Odometry}
+_POSE_MSGS = {PoseType.POSE_STAMPED: PoseStamped, PoseType.POSE_WITH_COVARIANCE: PoseWithCovarianceStamped,
+              PoseType.ODOMETRY: Odometry}  # rclpy classes of msg_adapters.POSE_MSGTYPES
 _LEVELS = {HealthLevel.OK: DiagnosticStatus.OK, HealthLevel.WARN: DiagnosticStatus.WARN,
            HealthLevel.ERROR: DiagnosticStatus.ERROR}
-_WAIT_REFUSALS = (PoseRefusal.TOO_NEW, PoseRefusal.EMPTY)
-
-
-def _load_libc() -> Any:
-    if not sys.platform.startswith("linux"):
-        return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        return libc if hasattr(libc, "malloc_trim") else None
-    except OSError:
-        return None
-
-
-_LIBC = _load_libc()
-
-
-_M_ARENA_MAX = -8  # glibc mallopt parameter
-
-
-def tune_malloc() -> None:
-    """Keep resident memory flat under a stream of ~1 MB images (glibc only; a no-op elsewhere).
-
-    By default glibc gives each thread that contends for malloc its own
-    arena; camera buffers (executor and DDS threads) and inference tensors
-    (worker thread) then fragment several arenas, and resident memory creeps
-    up by a few hundred MB before it levels off. One arena, trimmed once per
-    diagnostics period (:func:`trim_heap`), keeps it within tens of MB.
-    """
-    if _LIBC is not None:
-        _LIBC.mallopt(_M_ARENA_MAX, 1)
-
-
-def trim_heap() -> None:
-    """Give free heap pages back to the OS (glibc ``malloc_trim``; a no-op elsewhere)."""
-    if _LIBC is not None:
-        _LIBC.malloc_trim(0)
 
 
 def qos_profile(name: str) -> QoSProfile:
@@ -156,35 +123,6 @@ def _plain(value: Any) -> Any:
     return list(value) if isinstance(value, (array.array, np.ndarray)) else value
 
 
-class LatestSlot:
-    """A one-item mailbox between threads: :meth:`put` replaces, :meth:`take` blocks."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._item: Any = None
-        self._closed = False
-
-    def put(self, item: Any) -> Any:
-        """Store ``item``; return the item it replaced (None if the slot was empty)."""
-        with self._cond:
-            replaced, self._item = self._item, item
-            self._cond.notify()
-            return replaced
-
-    def take(self) -> Any:
-        """Wait for an item and remove it; None once closed."""
-        with self._cond:
-            while self._item is None and not self._closed:
-                self._cond.wait()
-            item, self._item = self._item, None
-            return None if self._closed else item
-
-    def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()
-
-
 @dataclass(frozen=True)
 class _Source:
     """What the worker needs of an input image: its header and when it arrived (monotonic s)."""
@@ -211,26 +149,18 @@ class MaskMVSNode(Node):
         self._types = rclpy_types()
         self._params = self._declare_parameters()
         p = self._params
+        try:  # the decoding path replay uses: camera_info, rectification, pose layout and extrinsic
+            self._decoder = FrameDecoder.from_params(p)
+        except AdapterError as err:  # pose_type is checked against its choices already
+            raise ConfigError(f"parameter camera_extrinsic: {err}") from err
         self._pipeline = DepthPipeline(p)
         est = self._pipeline.estimator
         self.get_logger().info(
             f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
             f"output_qos={p.output_qos} pose_type={p.pose_type} publish_points={p.publish_points}")
-        extrinsic = np.asarray(p.camera_extrinsic, dtype=np.float64)
-        try:
-            child_T_cam = matrix_from_xyz_quat(extrinsic[:3], extrinsic[3:], "camera_extrinsic xyz",
-                                               "camera_extrinsic quaternion")
-        except AdapterError as err:
-            raise ConfigError(f"parameter camera_extrinsic: {err}") from err
-        self._child_T_cam = None if np.allclose(child_T_cam, np.eye(4)) else child_T_cam
-        self._pose_type = PoseType(p.pose_type)
         self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
-        self._waiting: collections.deque[_Frame] = collections.deque()
-        self._info_key: bytes | None = None
-        self._undistort = None  # msg_adapters.Undistorter of the current camera_info
-        self._raw_intrinsics = None  # msg_adapters.Intrinsics of the current camera_info (before undistortion)
-        self._last_image_ns: int | None = None
-        self._last_pose_ns: int | None = None
+        self._waiting = PoseWaitQueue(POSE_WAIT_S, MAX_WAITING_FRAMES)  # of _Frame
+        self._stamps = {"image": StampOrder(p.max_gap, strict=True), "pose": StampOrder(p.max_gap, strict=False)}
         self._clock_resets = 0
         self._warned_s: dict[object, float] = {}
         self._closing = False
@@ -242,7 +172,7 @@ class MaskMVSNode(Node):
         self._pub_points = self.create_publisher(PointCloud2, "points", qout) if p.publish_points else None
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # pose and camera_info first: when messages of all three are ready, the executor serves them in this order
-        self._sub_pose = self.create_subscription(_POSE_MSGS[p.pose_type], "pose", self._on_pose, qin)
+        self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin)
         self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin)
         self._sub_image = self.create_subscription(Image, "image", self._on_image, qin)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -315,98 +245,84 @@ class MaskMVSNode(Node):
         self._warn(kind, f"bad {topic} message ({kind.value}), skipped: {text}")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
-        roi = msg.roi
-        key = b"".join([np.asarray(msg.k, np.float64).tobytes(), np.asarray(msg.d, np.float64).tobytes(),
-                        msg.distortion_model.encode(), np.array([msg.width, msg.height, msg.binning_x, msg.binning_y,
-                        roi.x_offset, roi.y_offset, roi.width, roi.height], np.int64).tobytes()])
-        if key == self._info_key:
-            return
+        changes = self._decoder.camera_info_changes
         try:
-            intrinsics = camera_info_to_intrinsics(msg)
+            self._decoder.set_camera_info(msg)  # maps built once per distinct calibration
         except AdapterError as err:
             self._bad("camera_info", err.reason, str(err))
             return
-        self._undistort = intrinsics.undistorter()  # built once per distinct camera_info
-        self._raw_intrinsics = intrinsics
-        self._info_key = key
-        K = self._undistort.intrinsics.K_33
-        self.get_logger().info(f"camera_info: {intrinsics.width}x{intrinsics.height} px fx={K[0, 0]:.1f} "
-                               f"fy={K[1, 1]:.1f} cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} "
-                               f"distortion={intrinsics.model.value or 'none'}")
+        if self._decoder.camera_info_changes != changes:
+            raw, K = self._decoder.raw_intrinsics, self._decoder.intrinsics.K_33
+            self.get_logger().info(f"camera_info: {raw.width}x{raw.height} px fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
+                                   f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} distortion={raw.model.value or 'none'}")
 
-    def _stamp_ok(self, topic: str, stamp: int, last: int | None, strict: bool) -> bool:
+    def _stamp_ok(self, topic: str, stamp: int) -> bool:
         """False (counted) for a stamp going backwards; a jump back by more than max_gap resets."""
-        if last is None or stamp > last or (stamp == last and not strict):
-            return True
-        if (last - stamp) * 1e-9 > self._params.max_gap:
+        order = self._stamps[topic]
+        last = order.last_ns
+        check = order.check(stamp)
+        if check is StampCheck.BACKWARDS:
+            self._bad(topic, BadInputReason.STAMP_BACKWARDS, f"stamp {stamp} ns is not after the previous {last} ns")
+            return False
+        if check is StampCheck.CLOCK_RESET:
             self._clock_resets += 1
             self.get_logger().warn(f"{topic} stamp jumped back {(last - stamp) * 1e-9:.3f} s: clock reset "
                                    "(bag loop or restart); pose and keyframe buffers cleared")
             self._pipeline.poses.clear()
             self._pipeline.keyframes.reset(ResetReason.GAP)
-            self._last_image_ns = self._last_pose_ns = None
-            for _ in range(len(self._waiting)):
+            for other, other_order in self._stamps.items():
+                if other != topic:
+                    other_order.clear()
+            for _ in range(self._waiting.clear()):
                 self._stats.record_drop(DropReason.NO_POSE, PoseRefusal.TRACKING_LOST)
-            self._waiting.clear()
-            return True
-        self._bad(topic, BadInputReason.STAMP_BACKWARDS, f"stamp {stamp} ns is not after the previous {last} ns")
-        return False
+        return True
 
     def _on_pose(self, msg: Any) -> None:
         stamp = stamp_ns(msg.header)
         try:
-            world_T_cam = pose_to_matrix(msg, self._pose_type, self._child_T_cam, self._params.pose_is_body_frame)
+            world_T_cam = self._decoder.decode_pose(msg)
         except AdapterError as err:
-            lost = err.reason is BadInputReason.NONFINITE_POSE
-            self._bad("pose", err.reason, f"{err}{'; tracking lost, keyframes reset' if lost else ''}")
-            if lost:  # a barrier in the pose timeline; the keyframes are reset
-                self._pipeline.add_pose(stamp, np.full((4, 4), np.nan))
+            self._bad("pose", err.reason, str(err))
             return
-        if not self._stamp_ok("pose", stamp, self._last_pose_ns, strict=False):
+        if is_tracking_loss(world_T_cam):  # a barrier in the pose timeline; the keyframes are reset
+            self._bad("pose", BadInputReason.NONFINITE_POSE,
+                      f"position at {stamp} ns is not finite; tracking lost, keyframes reset")
+        elif not self._stamp_ok("pose", stamp):
             return
-        self._last_pose_ns = stamp
         self._pipeline.add_pose(stamp, world_T_cam)
+        self._waiting.note_pose(stamp)
         self._drain_waiting(time.monotonic())
 
     def _on_image(self, msg: Image) -> None:
         now = time.monotonic()
         self._stats.record_input(now)
-        if self._undistort is None:
+        try:
+            rgb_hw3, K_33 = self._decoder.decode_image(msg)
+        except NoCameraInfoError:
             self._stats.record_drop(DropReason.NO_CAMERA_INFO)
             self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
             return
-        try:
-            rgb_hw3 = image_to_rgb(msg)
-            check_image_matches_info(msg, self._raw_intrinsics)
         except AdapterError as err:
             self._stats.record_drop(DropReason.BAD_MESSAGE, err.reason)
             self._bad("image", err.reason, str(err))
             return
         stamp = stamp_ns(msg.header)
-        if not self._stamp_ok("image", stamp, self._last_image_ns, strict=True):
+        if not self._stamp_ok("image", stamp):
             self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
             return
-        self._last_image_ns = stamp
-        rgb_hw3 = self._undistort(np.ascontiguousarray(rgb_hw3))
-        self._waiting.append(_Frame(_Source(msg.header, now), stamp, rgb_hw3, self._undistort.intrinsics.K_33))
+        self._waiting.push(stamp, now, _Frame(_Source(msg.header, now), stamp, rgb_hw3, K_33))
         self._drain_waiting(now)
 
     def _drain_waiting(self, now_s: float) -> None:
-        """Prepare waiting frames in order; one still waiting for a newer pose holds the rest."""
-        while self._waiting:
-            frame = self._waiting[0]
+        """Prepare, in order, the frames whose pose arrived or whose wait is over (see PoseWaitQueue)."""
+        for frame in self._waiting.pop_ready(now_s):
             try:
                 # the token is small on purpose: the full-size image is freed here, in the executor thread
                 out = self._pipeline.prepare(frame.stamp_ns, frame.image_hw3, frame.K_33, token=frame.source)
             except MaskMVSError as err:  # e.g. K that does not fit the image
-                self._waiting.popleft()
                 self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.BAD_INTRINSICS)
                 self._bad("image", BadInputReason.BAD_INTRINSICS, str(err))
                 continue
-            if (isinstance(out, Drop) and out.detail in _WAIT_REFUSALS and now_s - frame.source.received_s < POSE_WAIT_S
-                    and len(self._waiting) <= MAX_WAITING_FRAMES):
-                return
-            self._waiting.popleft()
             if isinstance(out, Job):
                 if self._slot.put(out) is not None:
                     self._stats.record_drop(DropReason.BUSY)
@@ -452,8 +368,8 @@ class MaskMVSNode(Node):
 
     # -- diagnostics ------------------------------------------------------------------------------
     def _on_diagnostics_timer(self) -> None:
-        waiting = [name for name, missing in (("camera_info", self._undistort is None),
-                                              ("pose", self._last_pose_ns is None)) if missing]
+        waiting = [name for name, missing in (("camera_info", not self._decoder.has_camera_info),
+                                              ("pose", self._stamps["pose"].last_ns is None)) if missing]
         if waiting:
             self._warn("waiting", f"waiting for {' and '.join(waiting)} (topics {self._sub_info.topic_name}, "
                                   f"{self._sub_pose.topic_name})")

@@ -6,7 +6,9 @@ rosbags dataclasses that replay decodes alike. Builders take a
 the classes to build. Importing this package does not import rclpy.
 
 Bad input raises an :class:`AdapterError` subclass whose ``reason`` is a
-:class:`BadInputReason`.
+:class:`BadInputReason`. :class:`FrameDecoder` is the one per-frame decoding
+path (image + CameraInfo -> rectified RGB and K, pose -> ``world_T_cam``)
+that the live node and replay share.
 """
 
 from msg_adapters.camera_info import (
@@ -34,6 +36,15 @@ from msg_adapters.flavours import (
     rosbags_types,
     stamp_ns,
 )
+from msg_adapters.frames import (
+    IDENTITY_EXTRINSIC,
+    POSE_MSGTYPES,
+    FrameDecoder,
+    NoCameraInfoError,
+    StampCheck,
+    StampOrder,
+    is_tracking_loss,
+)
 from msg_adapters.image import (
     ENCODINGS,
     depth_to_image,
@@ -55,6 +66,7 @@ from msg_adapters.pose import (
     quaternion_to_matrix,
     transform_stamped_from_matrix,
 )
+from msg_adapters.pointcloud import XYZ_FIELDS, depth_to_pointcloud, depth_to_points, pointcloud_to_xyz
 
 __all__ = [
     "AdapterError",
@@ -64,28 +76,39 @@ __all__ = [
     "DistortionModel",
     "ENCODINGS",
     "Flavour",
+    "FrameDecoder",
+    "IDENTITY_EXTRINSIC",
     "ImageAdapterError",
     "Intrinsics",
     "MessageTypes",
+    "NoCameraInfoError",
+    "POSE_MSGTYPES",
     "PoseAdapterError",
     "PoseType",
     "QuaternionNormWarning",
+    "StampCheck",
+    "StampOrder",
     "Undistorter",
+    "XYZ_FIELDS",
     "camera_info_from_K",
     "camera_info_to_intrinsics",
     "check_image_matches_info",
     "copy_header",
     "depth_to_image",
+    "depth_to_pointcloud",
+    "depth_to_points",
     "detect_pose_type",
     "image_from_numpy",
     "image_to_depth",
     "image_to_numpy",
     "image_to_rgb",
     "image_view",
+    "is_tracking_loss",
     "make_header",
     "make_image",
     "matrix_from_xyz_quat",
     "matrix_to_quaternion",
+    "pointcloud_to_xyz",
     "pose_stamped_from_matrix",
     "pose_to_matrix",
     "quaternion_to_matrix",

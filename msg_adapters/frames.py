@@ -14,7 +14,12 @@
   ``TransformStamped``) message, with the static camera extrinsic and the
   body-to-optical rotation applied as the node parameters say. A message
   whose position is non-finite marks tracking loss: it decodes to an all-NaN
-  matrix, which :meth:`DepthPipeline.add_pose` treats as such.
+  matrix (:func:`is_tracking_loss`), which :meth:`DepthPipeline.add_pose`
+  treats as such.
+
+:class:`StampOrder` checks that the header stamps (int ns) of one stream go
+forwards; a jump back by more than ``max_gap_s`` is a clock reset (a bag
+loop, a restarted driver), not a bad message.
 
 Messages of either flavour (rclpy or rosbags dataclasses) work alike. Bad
 input raises an :class:`~msg_adapters.errors.AdapterError` subclass whose
@@ -29,10 +34,13 @@ Example::
     decoder.set_camera_info(info_msg)
     rgb_hw3, K_33 = decoder.decode_image(image_msg)
     world_T_cam = decoder.decode_pose(pose_msg)
+    images = StampOrder(max_gap_s=1.0, strict=True)
+    images.check(stamp_ns(image_msg.header))         # StampCheck.IN_ORDER, BACKWARDS or CLOCK_RESET
 """
 
 from __future__ import annotations
 
+import enum
 from collections import OrderedDict
 from typing import Any, Sequence
 
@@ -48,7 +56,15 @@ from msg_adapters.errors import BadInputReason, CameraInfoAdapterError, PoseAdap
 from msg_adapters.image import image_to_rgb
 from msg_adapters.pose import PoseType, matrix_from_xyz_quat, pose_to_matrix
 
-__all__ = ["FrameDecoder", "NoCameraInfoError", "POSE_MSGTYPES", "IDENTITY_EXTRINSIC"]
+__all__ = [
+    "FrameDecoder",
+    "NoCameraInfoError",
+    "POSE_MSGTYPES",
+    "IDENTITY_EXTRINSIC",
+    "StampCheck",
+    "StampOrder",
+    "is_tracking_loss",
+]
 
 IDENTITY_EXTRINSIC: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 """``x y z qx qy qz qw`` of "the camera is the pose's child frame"."""
@@ -117,10 +133,14 @@ class FrameDecoder:
         self.rectified = bool(rectified)
         self.undistort_alpha = undistort_alpha
         self.child_T_cam = self._extrinsic(camera_extrinsic)
-        self._cache: OrderedDict[tuple, Undistorter] = OrderedDict()
+        self._cache: OrderedDict[tuple, tuple[Intrinsics, Undistorter]] = OrderedDict()
         self._current: Undistorter | None = None
+        self._current_raw: Intrinsics | None = None
+        self._current_key: tuple | None = None
         self.camera_info_errors = 0
         """Number of refused CameraInfo messages."""
+        self.camera_info_changes = 0
+        """Number of times the calibration in use changed (the first CameraInfo included)."""
 
     @classmethod
     def from_params(cls, params: Any, rectified: bool = False) -> FrameDecoder:
@@ -161,6 +181,11 @@ class FrameDecoder:
         """The pinhole intrinsics (px) of the images :meth:`decode_image` returns."""
         return self._current.intrinsics if self._current is not None else None
 
+    @property
+    def raw_intrinsics(self) -> Intrinsics | None:
+        """The CameraInfo's own intrinsics (px, with its lens distortion), before rectification."""
+        return self._current_raw
+
     def set_camera_info(self, msg: Any) -> Intrinsics:
         """Use ``msg`` for the following images; returns the rectified intrinsics.
 
@@ -169,38 +194,45 @@ class FrameDecoder:
                 one, if any, stays in use).
         """
         key = _calibration_key(msg)
-        undistorter = self._cache.get(key)
-        if undistorter is None:
+        if key == self._current_key:  # the usual case: the same calibration with every image
+            return self._current.intrinsics
+        cached = self._cache.get(key)
+        if cached is None:
             try:
                 raw = camera_info_to_intrinsics(msg, rectified=self.rectified)
             except CameraInfoAdapterError:
                 self.camera_info_errors += 1
                 raise
-            undistorter = raw.undistorter(self.undistort_alpha)
-            self._cache[key] = undistorter
+            cached = (raw, raw.undistorter(self.undistort_alpha))
+            self._cache[key] = cached
             while len(self._cache) > _CACHE_SIZE:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
-        self._current = undistorter
-        return undistorter.intrinsics
+        self._current_raw, self._current = cached
+        self._current_key = key
+        self.camera_info_changes += 1
+        return self._current.intrinsics
 
     def decode_image(self, msg: Any) -> tuple[np.ndarray, np.ndarray]:
         """Rectified uint8 RGB (H, W, 3), C-contiguous, and its ``K_33`` (px).
 
+        Without lens distortion the array may be a view of the message buffer.
+
         Raises:
             NoCameraInfoError: no CameraInfo was set yet.
+            ImageAdapterError: unknown encoding, zero size, bad step, truncated
+                data (checked first: a malformed image is refused for what it is).
             CameraInfoAdapterError(SIZE_MISMATCH): the image size differs from the CameraInfo's.
-            ImageAdapterError: unknown encoding, bad step, truncated data.
         """
         undistorter = self._current
         if undistorter is None:
             raise NoCameraInfoError(
                 f"Image (frame_id={getattr(msg.header, 'frame_id', '?')!r}) arrived before any usable CameraInfo"
             )
+        rgb_hw3 = image_to_rgb(msg)
         check_image_matches_info(msg, undistorter.intrinsics)
-        rgb_hw3 = np.ascontiguousarray(image_to_rgb(msg))
-        rgb_hw3 = undistorter(rgb_hw3)
+        rgb_hw3 = undistorter(np.ascontiguousarray(rgb_hw3))
         return rgb_hw3, undistorter.intrinsics.K_33.copy()
 
     # -- poses ------------------------------------------------------------------
@@ -218,3 +250,53 @@ class FrameDecoder:
             if err.reason is BadInputReason.NONFINITE_POSE:
                 return np.full((4, 4), np.nan)
             raise
+
+
+def is_tracking_loss(world_T_cam: np.ndarray) -> bool:
+    """True for the all-NaN (any non-finite) pose that :meth:`FrameDecoder.decode_pose` gives on tracking loss."""
+    return not bool(np.all(np.isfinite(world_T_cam)))
+
+
+# -- stamp order ------------------------------------------------------------------
+
+
+class StampCheck(enum.Enum):
+    """What :meth:`StampOrder.check` made of a header stamp."""
+
+    IN_ORDER = "in_order"  # after the previous stamp (or the first one): accepted
+    BACKWARDS = "backwards"  # not after the previous stamp: refused (BadInputReason.STAMP_BACKWARDS)
+    CLOCK_RESET = "clock_reset"  # back by more than max_gap_s: a new timeline, accepted
+
+
+class StampOrder:
+    """Checks that the header stamps of one message stream go forwards (int ns).
+
+    Args:
+        max_gap_s: a stamp further back than this (s) is a clock reset (bag
+            loop, restarted driver) rather than a stale message.
+        strict: refuse a stamp equal to the previous one too (images);
+            poses may repeat a stamp (a corrected estimate).
+    """
+
+    def __init__(self, max_gap_s: float, strict: bool = True) -> None:
+        if not max_gap_s > 0:
+            raise ValueError(f"StampOrder max_gap_s={max_gap_s} must be > 0 s")
+        self.max_gap_ns = int(round(float(max_gap_s) * 1e9))
+        self.strict = bool(strict)
+        self.last_ns: int | None = None
+        """The newest accepted stamp (ns), None before the first or after :meth:`clear`."""
+
+    def check(self, stamp_ns: int) -> StampCheck:
+        """Classify ``stamp_ns`` against the previous accepted stamp; an accepted one becomes ``last_ns``."""
+        stamp_ns, last = int(stamp_ns), self.last_ns
+        if last is None or stamp_ns > last or (stamp_ns == last and not self.strict):
+            self.last_ns = stamp_ns
+            return StampCheck.IN_ORDER
+        if last - stamp_ns > self.max_gap_ns:
+            self.last_ns = stamp_ns
+            return StampCheck.CLOCK_RESET
+        return StampCheck.BACKWARDS
+
+    def clear(self) -> None:
+        """Forget the previous stamp (the next one is accepted whatever it is)."""
+        self.last_ns = None

@@ -14,7 +14,7 @@ from maskmvs_ros.params import validate_params
 from msg_adapters.camera_info import camera_info_from_K, camera_info_to_intrinsics
 from msg_adapters.errors import BadInputReason, CameraInfoAdapterError, ImageAdapterError, PoseAdapterError
 from msg_adapters.flavours import make_header
-from msg_adapters.frames import FrameDecoder, NoCameraInfoError
+from msg_adapters.frames import FrameDecoder, NoCameraInfoError, StampCheck, StampOrder, is_tracking_loss
 from msg_adapters.image import image_from_numpy
 from msg_adapters.pose import BODY_T_OPTICAL, PoseType, matrix_from_xyz_quat, pose_stamped_from_matrix
 
@@ -69,6 +69,17 @@ def test_size_mismatch_and_bad_image_are_adapter_errors(types) -> None:
     assert info.value.reason is BadInputReason.UNKNOWN_ENCODING
 
 
+def test_malformed_image_is_refused_for_what_it_is_before_the_size_check(types) -> None:
+    decoder = FrameDecoder()
+    decoder.set_camera_info(_info(types))
+    empty = _image(types)
+    empty.height = empty.width = empty.step = 0
+    empty.data = types.uint8_data(np.zeros(0, np.uint8))
+    with pytest.raises(ImageAdapterError) as info:  # not SIZE_MISMATCH: the image itself is bad
+        decoder.decode_image(empty)
+    assert info.value.reason is BadInputReason.ZERO_SIZE
+
+
 def test_distorted_image_is_undistorted_and_maps_are_cached(types) -> None:
     D = (-0.2, 0.05, 0.001, -0.001, 0.0)
     decoder = FrameDecoder()
@@ -80,11 +91,14 @@ def test_distorted_image_is_undistorted_and_maps_are_cached(types) -> None:
     inner = (slice(4, -4), slice(4, -4))
     assert np.abs(out[inner].astype(int) - expected[inner].astype(int)).max() <= 12
     assert not np.array_equal(out, _rgb())
+    assert decoder.raw_intrinsics.has_distortion and not decoder.intrinsics.has_distortion
     first = decoder._current
+    decoder.set_camera_info(_info(types, D=D))  # the same calibration again: no change
+    assert decoder.camera_info_changes == 1
     decoder.set_camera_info(_info(types))  # another calibration...
-    assert decoder._current is not first
+    assert decoder._current is not first and decoder.camera_info_changes == 2
     decoder.set_camera_info(_info(types, D=D))  # ...and back: the cached maps are reused
-    assert decoder._current is first
+    assert decoder._current is first and decoder.camera_info_changes == 3
 
 
 def test_bad_camera_info_keeps_the_previous_one(types) -> None:
@@ -93,7 +107,7 @@ def test_bad_camera_info_keeps_the_previous_one(types) -> None:
     with pytest.raises(CameraInfoAdapterError) as info:
         decoder.set_camera_info(_info(types, K_33=np.zeros((3, 3))))
     assert info.value.reason is BadInputReason.BAD_INTRINSICS
-    assert decoder.camera_info_errors == 1
+    assert decoder.camera_info_errors == 1 and decoder.camera_info_changes == 1
     _, K_33 = decoder.decode_image(_image(types))
     np.testing.assert_array_equal(K_33, K)
 
@@ -147,7 +161,8 @@ def test_nonfinite_position_marks_tracking_loss_bad_quaternion_raises(types) -> 
     header = make_header(7, "map", types)
     msg = pose_stamped_from_matrix(np.eye(4), header, types)
     msg.pose.position.x = float("nan")
-    assert np.isnan(FrameDecoder().decode_pose(msg)).all()
+    lost = FrameDecoder().decode_pose(msg)
+    assert np.isnan(lost).all() and is_tracking_loss(lost) and not is_tracking_loss(np.eye(4))
     msg = pose_stamped_from_matrix(np.eye(4), header, types)
     msg.pose.orientation.w = 0.0
     with pytest.raises(PoseAdapterError) as info:
@@ -160,6 +175,23 @@ def test_bad_pose_settings() -> None:
         FrameDecoder(pose_type="imu")
     with pytest.raises(PoseAdapterError, match="camera_extrinsic"):
         FrameDecoder(camera_extrinsic=[1.0, 2.0])
+
+
+def test_stamp_order_refuses_backwards_and_accepts_a_clock_reset() -> None:
+    ms = 1_000_000
+    images = StampOrder(max_gap_s=1.0, strict=True)
+    assert images.check(5_000 * ms) is StampCheck.IN_ORDER and images.last_ns == 5_000 * ms
+    assert images.check(5_000 * ms) is StampCheck.BACKWARDS  # strict: a repeated image stamp
+    assert images.check(4_700 * ms) is StampCheck.BACKWARDS and images.last_ns == 5_000 * ms
+    assert images.check(5_033 * ms) is StampCheck.IN_ORDER
+    assert images.check(3_000 * ms) is StampCheck.CLOCK_RESET and images.last_ns == 3_000 * ms  # back > 1 s
+    assert images.check(3_033 * ms) is StampCheck.IN_ORDER
+    images.clear()
+    assert images.last_ns is None and images.check(0) is StampCheck.IN_ORDER
+    poses = StampOrder(max_gap_s=1.0, strict=False)
+    assert poses.check(7) is StampCheck.IN_ORDER and poses.check(7) is StampCheck.IN_ORDER  # a corrected pose
+    with pytest.raises(ValueError, match="max_gap_s=0"):
+        StampOrder(max_gap_s=0)
 
 
 def test_module_does_not_import_rclpy() -> None:
