@@ -15,8 +15,8 @@ theta_min: 0.02
 theta_max: 1.0
 batch_size: 4
 neighbours: 2
-masknet_steps: 3000
-dispnet_steps: 1000
+masknet_steps: 1369
+dispnet_steps: 2000
 joint_steps: 0
 dispnet_during_masknet: true
 lr_masknet: 2.0e-4
