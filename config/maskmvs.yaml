@@ -4,7 +4,7 @@
 maskmvs_node:
   ros__parameters:
     # depth method: maskmvs (networks) or planesweep (classical, no weights)
-    method: "planesweep"
+    method: "maskmvs"
     # safetensors weights path; empty = the shipped default
     weights: ""
     # auto | cpu | cuda | cuda:N (auto picks CUDA when available)
@@ -57,8 +57,8 @@ maskmvs_node:
     keyframe_min_distance: 0.1
     # preferred neighbour baseline, m [live]
     optimal_baseline: 0.15
-    # shortest neighbour baseline, m [live]
-    min_baseline: 0.05
+    # shortest neighbour baseline, m (shorter baselines give unreliable depth) [live]
+    min_baseline: 0.08
     # longest neighbour baseline, m [live]
     max_baseline: 0.5
     # largest neighbour rotation, deg [live]

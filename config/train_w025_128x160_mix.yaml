@@ -17,7 +17,7 @@ batch_size: 4
 neighbours: 2
 masknet_steps: 1369
 dispnet_steps: 2000
-joint_steps: 0
+joint_steps: 0    # a 390-step joint fine-tune at lr 2e-5 did not help (val 0.107 -> 0.122)
 dispnet_during_masknet: true
 lr_masknet: 2.0e-4
 lr_dispnet: 1.0e-4

@@ -67,7 +67,7 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_keyframes", 30, "keyframes kept", 1, 1000),
     ParamSpec("keyframe_min_distance", 0.1, "pose distance from the last keyframe that makes a new one", 0.0, 10.0, live=True),
     ParamSpec("optimal_baseline", 0.15, "preferred neighbour baseline, m", 0.001, 10.0, live=True),
-    ParamSpec("min_baseline", 0.05, "shortest neighbour baseline, m", 0.0, 10.0, live=True),
+    ParamSpec("min_baseline", 0.08, "shortest neighbour baseline, m (shorter baselines give unreliable depth)", 0.0, 10.0, live=True),
     ParamSpec("max_baseline", 0.5, "longest neighbour baseline, m", 0.001, 100.0, live=True),
     ParamSpec("max_rotation_deg", 30.0, "largest neighbour rotation, deg", 0.0, 180.0, live=True),
     ParamSpec("max_age", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),

@@ -22,7 +22,7 @@ from maskmvs_ros.types import SequenceFrame
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 FAST = ["--method", "planesweep", "--set", "network_height=32", "--set", "network_width=40", "--set", "threads=1",
-        "--set", "num_planes=12", "--device", "cpu"]
+        "--set", "num_planes=12", "--set", "min_baseline=0.05", "--device", "cpu"]
 
 
 @pytest.fixture(scope="module")

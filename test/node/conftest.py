@@ -41,7 +41,9 @@ REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "maskmvs.yaml"
 NODE_EXE = Path(sys.executable).parent / "maskmvs_node"
 FRAME_ID = "camera_color_optical_frame"
-FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": 120, "network_width": 160}
+# Short synthetic scans: keep the 5 cm baseline floor so the first frames get neighbours.
+FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": 120, "network_width": 160,
+        "min_baseline": 0.05}
 """Small, CPU-friendly node settings shared by the tests."""
 T = rclpy_types()
 

@@ -18,7 +18,7 @@ from msg_adapters.image import image_to_depth
 H, W = 64, 80
 NET_H, NET_W = 32, 40  # exactly half: nearest-neighbour GT reduction is gt[::2, ::2]
 FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": NET_H, "network_width": NET_W,
-        "num_planes": 12}
+        "num_planes": 12, "min_baseline": 0.05}  # short synthetic scans: keep the 5 cm floor
 TS = get_typestore(Stores.ROS2_JAZZY)
 
 
