@@ -64,6 +64,7 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     site = next(inst.glob("lib/python3*/site-packages"))
     assert (site / "maskmvs_ros" / "estimator.py").is_file()
     assert (site / "msg_adapters" / "image.py").is_file()
+    assert (site / "maskmvs_ros" / "weights" / "maskmvs_w025.safetensors").is_file()
     # The installed copy (not the source tree) is what runs from the workspace.
     env_ws = {**os.environ, "PYTHONPATH": str(site)}
     probe = subprocess.run(
