@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-import yaml
 
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+from maskmvs_ros.yamlio import load_yaml
 
 __all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]
 
@@ -176,22 +176,6 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T
     obj = cls(**data)
     validate = getattr(obj, "validate", None)
     return validate() if validate else obj
-
-
-def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping with ``yaml.safe_load``."""
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as err:
-        raise ConfigError(f"config {str(p)!r}: cannot read: {err.strerror}") from err
-    except yaml.YAMLError as err:
-        raise ConfigError(f"config {str(p)!r}: not valid YAML: {err}") from err
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"config {str(p)!r}: expected a mapping at the top level, got {type(data).__name__}")
-    return data
 
 
 def resolve_planes(spec: str, d_min: float, d_max: float, num_planes: int) -> np.ndarray:

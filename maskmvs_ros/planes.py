@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.yamlio import load_yaml
 
 __all__ = [
     "inverse_depth_planes",
@@ -146,13 +147,8 @@ def histogram_planes(
 def load_planes(path: str | os.PathLike[str]) -> np.ndarray:
     """Load a plane-set YAML (key ``planes``, metres)."""
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as err:
-        raise ConfigError(f"planes file {str(p)!r}: cannot read: {err.strerror}") from err
-    except yaml.YAMLError as err:
-        raise ConfigError(f"planes file {str(p)!r}: not valid YAML: {err}") from err
-    if not isinstance(data, dict) or "planes" not in data:
+    data = load_yaml(p, "planes file")
+    if "planes" not in data:
         raise ConfigError(f"planes file {str(p)!r}: expected a mapping with key 'planes'")
     return check_planes(data["planes"], name=f"planes file {str(p)!r}")
 
