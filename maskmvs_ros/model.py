@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -21,11 +20,12 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 from safetensors import safe_open
 
+from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.config import ModelConfig, from_dict
 from maskmvs_ros.errors import ConfigError, WeightsError
 from maskmvs_ros.networks import DispNet, MaskNet
 
-__all__ = ["MaskMVSModel", "save_weights", "load_weights", "read_weights_metadata", "default_weights_path", "FORMAT"]
+__all__ = ["MaskMVSModel", "neighbour_averaged_masks", "save_weights", "load_weights", "read_weights_metadata", "default_weights_path", "FORMAT"]
 
 FORMAT = "maskmvs_ros/1"
 
@@ -49,12 +49,7 @@ class MaskMVSModel(nn.Module):
 
     def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor | list[torch.Tensor]:
         """Neighbour-averaged masks (B, D, H, W), or a list over scales in training."""
-        B, N, D, C, H, W = warped_bnd3hw.shape
-        ref = ref_b3hw.unsqueeze(1).expand(B, N, C, H, W).reshape(B * N, C, H, W)
-        out = self.masknet(ref, warped_bnd3hw.reshape(B * N, D, C, H, W))
-        if isinstance(out, torch.Tensor):
-            return out.reshape(B, N, D, H, W).mean(dim=1)
-        return [m.reshape(B, N, D, *m.shape[-2:]).mean(dim=1) for m in out]
+        return neighbour_averaged_masks(self.masknet, ref_b3hw, warped_bnd3hw)
 
     def forward(
         self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor
@@ -64,6 +59,22 @@ class MaskMVSModel(nn.Module):
         finest = masks if isinstance(masks, torch.Tensor) else masks[0]
         inv = self.dispnet(ref_b3hw, finest)
         return masks, inv
+
+
+def neighbour_averaged_masks(
+    masknet: nn.Module, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor
+) -> torch.Tensor | list[torch.Tensor]:
+    """Run ``masknet`` once per neighbour (batched) and average the masks (paper Sec. 3.2).
+
+    ``masknet`` may be a wrapped MaskNet (e.g. DistributedDataParallel).
+    Returns (B, D, H, W), or a list over scales when it returns one (training).
+    """
+    B, N, D, C, H, W = warped_bnd3hw.shape
+    ref = ref_b3hw.unsqueeze(1).expand(B, N, C, H, W).reshape(B * N, C, H, W)
+    out = masknet(ref, warped_bnd3hw.reshape(B * N, D, C, H, W))
+    if isinstance(out, torch.Tensor):
+        return out.reshape(B, N, D, H, W).mean(dim=1)
+    return [m.reshape(B, N, D, *m.shape[-2:]).mean(dim=1) for m in out]
 
 
 def default_weights_path() -> Path:
@@ -93,16 +104,8 @@ def save_weights(
         "maskmvs_config": json.dumps(dataclasses.asdict(model.config)),
         "maskmvs_provenance": json.dumps(dict(provenance or {}), default=str),
     }
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".partial", dir=p.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=meta)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; weights are meant to be shared
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(p) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
     return p
 
 

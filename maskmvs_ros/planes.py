@@ -8,13 +8,13 @@ are stored as YAML (``planes: [...]`` plus provenance) and loaded with
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.yamlio import load_yaml
 
@@ -160,11 +160,5 @@ def save_planes(path: str | os.PathLike[str], depths_m: np.ndarray, overwrite: b
         raise ConfigError(f"output {str(p)!r} exists; pass --overwrite to replace it")
     d = check_planes(depths_m)
     doc = {"planes": [round(float(x), 6) for x in d], "units": "m", **provenance}
-    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".partial", dir=p.parent if str(p.parent) else ".")
-    try:
-        with os.fdopen(fd, "w") as f:
-            yaml.safe_dump(doc, f, sort_keys=False)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(p) as tmp:
+        tmp.write_text(yaml.safe_dump(doc, sort_keys=False))

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
+from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.errors import ConfigError
 
 __all__ = ["register", "run"]
@@ -72,9 +71,6 @@ def run(args: argparse.Namespace) -> int:
         for k, v in msgs.items():
             print(f"{k}: {v:.3f} ms")
     if args.json:
-        out = Path(args.json)
-        fd, tmp = tempfile.mkstemp(prefix=out.name + ".", suffix=".partial", dir=out.parent if str(out.parent) else ".")
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f, indent=2)
-        os.replace(tmp, out)
+        with atomic_output(args.json) as tmp:
+            tmp.write_text(json.dumps(result, indent=2))
     return 0

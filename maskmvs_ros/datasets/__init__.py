@@ -1,25 +1,21 @@
 """Dataset readers: TUM RGB-D, 7-Scenes and generic posed RGB-D folders.
 
-Each reader has a ``load_*`` function returning a lazy, indexable
-:class:`FrameSequence` and an ``iter_*`` function returning an iterator of
-:class:`~maskmvs_ros.types.SequenceFrame` (uint8 RGB, float32 depth in metres
-with NaN invalid, K in px, camera-to-world pose in metres). Both accept
-``frames=slice(...)`` and ``size=(h, w)``. ``maskmvs convert`` turns them
+Each reader has a ``load_*`` function returning a lazy, indexable, iterable
+:class:`FrameSequence` of :class:`~maskmvs_ros.types.SequenceFrame` (uint8
+RGB, float32 depth in metres with NaN invalid, K in px, camera-to-world pose
+in metres). Each accepts ``frames=slice(...)`` and ``size=(h, w)``. ``maskmvs convert`` turns them
 into rosbag2 bags.
 """
 
 from maskmvs_ros.datasets.common import FrameRecord, FrameSequence, parse_frame_slice
-from maskmvs_ros.datasets.generic import PoseFormat, iter_generic, load_generic
-from maskmvs_ros.datasets.sevenscenes import iter_sevenscenes, load_sevenscenes
-from maskmvs_ros.datasets.tum import iter_tum, load_tum
+from maskmvs_ros.datasets.generic import PoseFormat, load_generic
+from maskmvs_ros.datasets.sevenscenes import load_sevenscenes
+from maskmvs_ros.datasets.tum import load_tum
 
 __all__ = [
     "FrameRecord",
     "FrameSequence",
     "PoseFormat",
-    "iter_generic",
-    "iter_sevenscenes",
-    "iter_tum",
     "load_generic",
     "load_sevenscenes",
     "load_tum",

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import enum
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +33,8 @@ from maskmvs_ros.datasets.common import (
     synthetic_stamp_ns,
 )
 from maskmvs_ros.errors import DataError
-from maskmvs_ros.types import SequenceFrame
 
-__all__ = ["PoseFormat", "load_generic", "iter_generic", "read_poses_file"]
+__all__ = ["PoseFormat", "load_generic", "read_poses_file"]
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 DEPTH_SUFFIXES = frozenset({".png", ".tif", ".tiff", ".exr", ".pfm", ".npy"})
@@ -201,36 +200,3 @@ def load_generic(
     chosen = records if frames is None else records[frames]
     return FrameSequence(chosen, K, depth_scale=depth_scale, depth_invalid=depth_invalid, size=size)
 
-
-def iter_generic(
-    path: str | Path,
-    *,
-    images: str = "rgb/*",
-    depths: str | None = "depth/*",
-    poses: str = "poses.txt",
-    pose_format: PoseFormat = PoseFormat.AUTO,
-    K_33: np.ndarray | None = None,
-    intrinsics_file: str | Path | None = None,
-    depth_scale: float = 1000.0,
-    depth_invalid: Iterable[float] = (0,),
-    rate_hz: float = 30.0,
-    frames: slice | None = None,
-    size: tuple[int, int] | None = None,
-) -> Iterator[SequenceFrame]:
-    """Lazily yield the frames of a generic folder (arguments as :func:`load_generic`)."""
-    return iter(
-        load_generic(
-            path,
-            images=images,
-            depths=depths,
-            poses=poses,
-            pose_format=pose_format,
-            K_33=K_33,
-            intrinsics_file=intrinsics_file,
-            depth_scale=depth_scale,
-            depth_invalid=depth_invalid,
-            rate_hz=rate_hz,
-            frames=frames,
-            size=size,
-        )
-    )

@@ -17,7 +17,6 @@ becomes all-NaN, i.e. "pose unknown".
 from __future__ import annotations
 
 import re
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,9 +31,8 @@ from maskmvs_ros.datasets.common import (
     synthetic_stamp_ns,
 )
 from maskmvs_ros.errors import DataError
-from maskmvs_ros.types import SequenceFrame
 
-__all__ = ["SEVENSCENES_DEFAULT_K", "load_sevenscenes", "iter_sevenscenes"]
+__all__ = ["SEVENSCENES_DEFAULT_K", "load_sevenscenes"]
 
 SEVENSCENES_DEFAULT_K = K_from_fx_fy_cx_cy(585.0, 585.0, 320.0, 240.0)
 """Kinect v1 intrinsics (px) used when ``camera-intrinsics.txt`` is absent."""
@@ -104,14 +102,3 @@ def load_sevenscenes(
         size=size,
     )
 
-
-def iter_sevenscenes(
-    path: str | Path,
-    *,
-    frames: slice | None = None,
-    size: tuple[int, int] | None = None,
-    K_33: np.ndarray | None = None,
-    rate_hz: float = 30.0,
-) -> Iterator[SequenceFrame]:
-    """Lazily yield the frames of a 7-Scenes sequence (see :func:`load_sevenscenes`)."""
-    return iter(load_sevenscenes(path, frames=frames, size=size, K_33=K_33, rate_hz=rate_hz))

@@ -29,7 +29,6 @@ import enum
 import logging
 import re
 from collections import Counter
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +42,6 @@ from maskmvs_ros.datasets.common import (
     seconds_text_to_ns,
 )
 from maskmvs_ros.errors import DataError
-from maskmvs_ros.types import SequenceFrame
 
 __all__ = [
     "TUM_K",
@@ -51,7 +49,6 @@ __all__ = [
     "TumLayout",
     "detect_layout",
     "load_tum",
-    "iter_tum",
     "read_tum_lines",
     "slerp_pose",
 ]
@@ -282,24 +279,3 @@ def load_tum(
     chosen = records if frames is None else records[frames]
     return FrameSequence(chosen, K, depth_scale=TUM_DEPTH_SCALE, depth_invalid=(0,), size=size)
 
-
-def iter_tum(
-    path: str | Path,
-    *,
-    frames: slice | None = None,
-    size: tuple[int, int] | None = None,
-    K_33: np.ndarray | None = None,
-    max_dt_s: float = 0.02,
-    max_pose_gap_s: float = 0.1,
-) -> Iterator[SequenceFrame]:
-    """Lazily yield the frames of a TUM RGB-D folder (see :func:`load_tum`)."""
-    return iter(
-        load_tum(
-            path,
-            frames=frames,
-            size=size,
-            K_33=K_33,
-            max_dt_s=max_dt_s,
-            max_pose_gap_s=max_pose_gap_s,
-        )
-    )

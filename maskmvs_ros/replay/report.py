@@ -30,6 +30,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.metrics import METRIC_KEYS, DepthMetrics, average_metrics, compute_metrics, valid_gt_mask
 from maskmvs_ros.replay.harness import FrameOutcome, ReplayResult
@@ -239,8 +240,9 @@ def build_report(result: ReplayResult, metrics: MetricsCollector | None = None,
 def write_json(report: dict[str, Any], path: str | Path) -> Path:
     """Write ``report`` as indented strict JSON; returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
+    text = json.dumps(report, indent=2, allow_nan=False) + "\n"
+    with atomic_output(path) as tmp:
+        tmp.write_text(text)
     return path
 
 

@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from maskmvs_ros.config import ModelConfig, from_dict, load_yaml
-from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.datasets.common import parse_frame_slice
+from maskmvs_ros.errors import ConfigError, DataError
 
 __all__ = ["DataSource", "TrainConfig", "load_train_config"]
 
@@ -41,6 +42,10 @@ class DataSource:
             raise ConfigError(f"data.weight: must be > 0, got {self.weight}")
         if self.kind != "synthetic" and not self.path:
             raise ConfigError(f"data.path: required for kind {self.kind!r}")
+        try:
+            parse_frame_slice(self.frames)
+        except DataError as err:
+            raise ConfigError(f"data.frames: {err}") from err
         if self.kind == "synthetic" and self.sequences < 1:
             raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self

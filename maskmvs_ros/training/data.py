@@ -17,7 +17,7 @@ import torch
 
 from maskmvs_ros.errors import DataError
 from maskmvs_ros.estimator import normalise_image
-from maskmvs_ros.geometry.poses import relative_pose, scale_intrinsics
+from maskmvs_ros.geometry.poses import relative_pose
 from maskmvs_ros.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
@@ -47,21 +47,20 @@ class FrameStore:
     """Frames of one sequence at the training resolution, for tuple sampling."""
 
     def __init__(self, frames: Iterable[SequenceFrame], height: int, width: int, name: str = "") -> None:
+        """Collect ``frames``, which must already be ``height x width`` px (loaders take ``size=``)."""
         images, depths, poses, Ks, stamps = [], [], [], [], []
         for f in frames:
             if f.depth_hw is None:
                 raise DataError(f"training sequence {name!r}: frame at {f.stamp_ns} ns has no depth")
-            h, w = f.image_hw3.shape[:2]
-            img = f.image_hw3
-            if (h, w) != (height, width):
-                img = cv2.resize(img, (width, height), interpolation=cv2.INTER_AREA)
-            dep = f.depth_hw
-            if dep.shape != (height, width):
-                dep = cv2.resize(dep, (width, height), interpolation=cv2.INTER_NEAREST)
-            images.append(img)
-            depths.append(dep.astype(np.float32))
+            if f.image_hw3.shape[:2] != (height, width) or f.depth_hw.shape != (height, width):
+                raise DataError(
+                    f"training sequence {name!r}: frame at {f.stamp_ns} ns is {f.image_hw3.shape[:2]} px "
+                    f"(depth {f.depth_hw.shape}), expected ({height}, {width})"
+                )
+            images.append(f.image_hw3)
+            depths.append(f.depth_hw.astype(np.float32))
             poses.append(np.asarray(f.world_T_cam, dtype=np.float64))
-            Ks.append(scale_intrinsics(f.K_33, (h, w), (height, width)))
+            Ks.append(np.asarray(f.K_33, dtype=np.float64))
             stamps.append(int(f.stamp_ns))
         if len(images) < 2:
             raise DataError(f"training sequence {name!r}: need at least 2 frames, got {len(images)}")

@@ -24,13 +24,12 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm import tqdm
 
-from maskmvs_ros.config import ModelConfig
-from maskmvs_ros.errors import ConfigError, DataError
+from maskmvs_ros.config import ModelConfig, resolve_planes
+from maskmvs_ros.datasets.common import parse_frame_slice
 from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.metrics import average_metrics, compute_metrics
-from maskmvs_ros.model import MaskMVSModel, load_weights
-from maskmvs_ros.planes import DepthHistogram, histogram_planes, inverse_depth_planes
-from maskmvs_ros.config import resolve_planes
+from maskmvs_ros.model import MaskMVSModel, load_weights, neighbour_averaged_masks
+from maskmvs_ros.planes import DepthHistogram, histogram_planes
 from maskmvs_ros.training.config import DataSource, TrainConfig
 from maskmvs_ros.training.data import Batch, FrameStore, TupleSampler
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
@@ -44,19 +43,13 @@ def repo_path(path: str) -> Path:
 
 
 def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]:
-    sl = _slice(src.frames)
-    if src.kind == "7scenes":
-        from maskmvs_ros.datasets.sevenscenes import load_sevenscenes
+    size = (height, width)
+    if src.kind != "synthetic":
+        from maskmvs_ros.datasets import load_generic, load_sevenscenes, load_tum
 
-        return [FrameStore(load_sevenscenes(repo_path(src.path), frames=sl), height, width, f"7scenes:{src.path}")]
-    if src.kind == "tum":
-        from maskmvs_ros.datasets.tum import load_tum
-
-        return [FrameStore(load_tum(repo_path(src.path), frames=sl), height, width, f"tum:{src.path}")]
-    if src.kind == "generic":
-        from maskmvs_ros.datasets.generic import load_generic
-
-        return [FrameStore(load_generic(repo_path(src.path), frames=sl), height, width, f"generic:{src.path}")]
+        load = {"7scenes": load_sevenscenes, "tum": load_tum, "generic": load_generic}[src.kind]
+        frames = load(repo_path(src.path), frames=parse_frame_slice(src.frames), size=size)
+        return [FrameStore(frames, height, width, f"{src.kind}:{src.path}")]
     from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
 
     stores = []
@@ -65,17 +58,8 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
             width=width, height=height, focal_px=0.9 * width, frames=src.frames_per_sequence,
             profile=src.profile, trajectory=("handheld", "forward", "sideways")[k % 3], seed=src.seed + k,
         )
-        stores.append(FrameStore(list(generate_sequence(cfg)), height, width, f"synthetic:{src.seed + k}"))
+        stores.append(FrameStore(generate_sequence(cfg), height, width, f"synthetic:{src.seed + k}"))
     return stores
-
-
-def _slice(text: str) -> slice:
-    parts = [int(p) if p.strip() else None for p in text.split(":")]
-    if not 1 <= len(parts) <= 3 or (len(parts) == 1 and parts[0] is None):
-        raise ConfigError(f"data.frames: expected A:B[:step], got {text!r}")
-    if len(parts) == 1:
-        return slice(parts[0], parts[0] + 1)
-    return slice(*parts)
 
 
 def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[list[FrameStore], list[float]]:
@@ -117,8 +101,7 @@ class Trainer:
             planes = self._planes(stores)
             mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes], "plane_set": config.planes})
             self.model = MaskMVSModel(mc)
-        self.model.to(self.device)
-        self.planes_t = torch.as_tensor(self.model.config.planes_m, dtype=torch.float32, device=self.device)
+        self._install(self.model)
         median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
         self.sampler = TupleSampler(stores, weights, config.neighbours, median_depth_m=median,
                                     jitter=config.jitter, seed=config.seed + 1000 * self.rank)
@@ -127,14 +110,20 @@ class Trainer:
             vstores, vweights = build_stores(config.val, m.height, m.width)
             vs = TupleSampler(vstores, vweights, config.neighbours, median_depth_m=median, jitter=0.0, seed=12345)
             self.val = [vs.batch(1) for _ in range(config.val_tuples)]
-        self.masknet = DDP(self.model.masknet) if self.distributed else self.model.masknet
-        self.dispnet = DDP(self.model.dispnet) if self.distributed else self.model.dispnet
-        self.opt_mask = torch.optim.Adam(self.model.masknet.parameters(), lr=config.lr_masknet, betas=(0.9, 0.999))
-        self.opt_disp = torch.optim.Adam(self.model.dispnet.parameters(), lr=config.lr_dispnet, betas=(0.9, 0.999))
-        self.opt_joint: torch.optim.Optimizer | None = None
         self.step = 0
         self.ckpt = self.run_dir / "checkpoint.pt"
         self.log_path = self.run_dir / "log.jsonl"
+
+    def _install(self, model: MaskMVSModel) -> None:
+        """Make ``model`` the trained model: device, planes, DDP wrappers, fresh Adam optimisers."""
+        c = self.cfg
+        self.model = model.to(self.device)
+        self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
+        self.masknet = DDP(model.masknet) if self.distributed else model.masknet
+        self.dispnet = DDP(model.dispnet) if self.distributed else model.dispnet
+        self.opt_mask = torch.optim.Adam(model.masknet.parameters(), lr=c.lr_masknet, betas=(0.9, 0.999))
+        self.opt_disp = torch.optim.Adam(model.dispnet.parameters(), lr=c.lr_dispnet, betas=(0.9, 0.999))
+        self.opt_joint: torch.optim.Optimizer | None = None
 
     def _planes(self, stores: list[FrameStore]) -> np.ndarray:
         c = self.cfg
@@ -144,8 +133,6 @@ class Trainer:
             for s in stores:
                 hist.add(s.depths)
             return histogram_planes(hist, D, c.theta_min, c.theta_max)
-        if c.planes == "inverse":
-            return inverse_depth_planes(c.plane_min_depth_m, c.plane_max_depth_m, D)
         return resolve_planes(c.planes, c.plane_min_depth_m, c.plane_max_depth_m, D)
 
     # -- checkpoints -------------------------------------------------------------------------
@@ -173,11 +160,7 @@ class Trainer:
         state = torch.load(self.ckpt, map_location=self.device, weights_only=True)
         cfg = ModelConfig(**json.loads(state["model_config"]))
         if asdict(cfg) != asdict(self.model.config):
-            self.model = MaskMVSModel(cfg).to(self.device)
-            self.planes_t = torch.as_tensor(cfg.planes_m, dtype=torch.float32, device=self.device)
-            self.masknet, self.dispnet = self.model.masknet, self.model.dispnet
-            self.opt_mask = torch.optim.Adam(self.model.masknet.parameters(), lr=self.cfg.lr_masknet)
-            self.opt_disp = torch.optim.Adam(self.model.dispnet.parameters(), lr=self.cfg.lr_dispnet)
+            self._install(MaskMVSModel(cfg))
         self.model.load_state_dict(state["model"])
         self.opt_mask.load_state_dict(state["opt_mask"])
         self.opt_disp.load_state_dict(state["opt_disp"])
@@ -215,11 +198,8 @@ class Trainer:
         return "joint"
 
     def _masks(self, ref: torch.Tensor, warped: torch.Tensor) -> list[torch.Tensor]:
-        B, N, D, C, H, W = warped.shape
-        r = ref.unsqueeze(1).expand(B, N, C, H, W).reshape(B * N, C, H, W)
-        out = self.masknet(r, warped.reshape(B * N, D, C, H, W))
-        out = [out] if isinstance(out, torch.Tensor) else out
-        return [m.reshape(B, N, D, *m.shape[-2:]).mean(dim=1) for m in out]
+        out = neighbour_averaged_masks(self.masknet, ref, warped)
+        return [out] if isinstance(out, torch.Tensor) else out
 
     def train_step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns losses."""

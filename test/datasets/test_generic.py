@@ -13,7 +13,7 @@ from msg_adapters.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.datasets import PoseFormat, iter_generic, load_generic
+from maskmvs_ros.datasets import PoseFormat, load_generic
 from maskmvs_ros.errors import DataError
 
 NAMES = ["f10", "f0", "f2", "f1"]  # natural order: f0 f1 f2 f10
@@ -58,7 +58,7 @@ def test_folder_with_4x4_poses_natural_order_and_K_file(tmp_path: Path) -> None:
     root = _folder(tmp_path / "g")
     _write_4x4_rows(root / "poses.txt")
     (root / "K.txt").write_text("50 0 3.5\n0 51 2.5\n0 0 1\n")
-    frames = list(iter_generic(root))
+    frames = list(load_generic(root))
     assert [int(f.image_hw3[0, 0, 0]) for f in frames] == [10 * n for n in ORDER]  # red = RGB[0]
     assert [f.stamp_ns for f in frames] == [1_000_000_000 + round(i * 1e9 / 30) for i in range(4)]
     for n, frame in zip(ORDER, frames):

@@ -13,7 +13,7 @@ from msg_adapters.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.datasets import iter_sevenscenes, load_sevenscenes
+from maskmvs_ros.datasets import load_sevenscenes
 from maskmvs_ros.errors import DataError
 
 
@@ -27,7 +27,7 @@ def _png(path: Path) -> np.ndarray:
 
 
 def test_real_frames_values(kitchen: Path) -> None:
-    frames = list(iter_sevenscenes(kitchen, frames=slice(10, 13)))
+    frames = list(load_sevenscenes(kitchen, frames=slice(10, 13)))
     assert len(frames) == 3
     for number, frame in zip((10, 11, 12), frames):
         stem = kitchen / f"frame-{number:06d}"

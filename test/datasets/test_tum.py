@@ -15,7 +15,7 @@ from msg_adapters.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.datasets import iter_tum, load_tum
+from maskmvs_ros.datasets import load_tum
 from maskmvs_ros.errors import DataError
 
 FR3_K = [[535.4, 0, 320.1], [0, 539.2, 247.6], [0, 0, 1]]
@@ -46,7 +46,7 @@ def _check_pose_against_line(world_T_cam: np.ndarray, line: list[str]) -> None:
 
 
 def test_real_indexed_frames(cabinet: Path) -> None:
-    frames = list(iter_tum(cabinet, frames=slice(0, 3)))
+    frames = list(load_tum(cabinet, frames=slice(0, 3)))
     assert len(frames) == 3
     for i, frame in enumerate(frames):
         line = _gt_line(cabinet, i)
@@ -107,7 +107,7 @@ def test_standard_layout_association_and_interpolation(tmp_path: Path, caplog) -
     root = tmp_path / "rgbd_dataset_freiburg3_toy"
     _standard_folder(root)
     with caplog.at_level(logging.WARNING):
-        frames = list(iter_tum(root))
+        frames = list(load_tum(root))
     assert [f.stamp_ns for f in frames] == [10_000_000_000, 10_100_000_000, 10_300_000_000]
     assert [int(f.image_hw3[0, 0, 0]) for f in frames] == [0, 1, 3]
     assert [float(f.depth_hw[0, 0]) for f in frames] == pytest.approx([0.2, 0.4, 0.8])
