@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test soak bench eval clean-venv
+.PHONY: setup demo test soak bench eval eval-data eval-weights clean-venv
 
 setup: $(STAMP)
 
@@ -39,14 +39,27 @@ clean-venv:
 # Writes maskmvs-eval/{7scenes,tum}_{maskmvs,planesweep}.json and prints each table.
 EVAL := maskmvs-eval
 SHARED := ../shared/data
-eval: $(STAMP)
+eval-data: $(STAMP)
 	mkdir -p $(EVAL)
 	test -d $(EVAL)/7scenes_test || $(BIN)/maskmvs convert 7scenes $(SHARED)/7scenes-redkitchen --frames 800:1000 --out $(EVAL)/7scenes_test --quiet
 	test -d $(EVAL)/tum_cabinet || $(BIN)/maskmvs convert tum $(SHARED)/tum-fr3-cabinet --out $(EVAL)/tum_cabinet --quiet
+
+eval: eval-data
 	for set in 7scenes_test tum_cabinet; do \
 	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_maskmvs --overwrite --quiet --params config/maskmvs.yaml \
 	    --method maskmvs --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_maskmvs.json $(EVAL_ARGS) || exit 1; \
 	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_planesweep --overwrite --quiet --params config/maskmvs.yaml \
 	    --method planesweep --set planes=config/planes/maskmvs_w025.yaml --set network_height=128 --set network_width=160 \
 	    --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_planesweep.json $(EVAL_ARGS) || exit 1; \
+	done
+
+# Any weights file on both held-out sets (the plane ablation rows of the README):
+#   make eval-weights WEIGHTS=path/to.safetensors TAG=inverse
+# writes maskmvs-eval/{7scenes_test,tum_cabinet}_$(TAG).json.
+eval-weights: eval-data
+	test -n "$(WEIGHTS)" && test -n "$(TAG)" || { echo "eval-weights: set WEIGHTS=<file> and TAG=<name>"; exit 2; }
+	for set in 7scenes_test tum_cabinet; do \
+	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_$(TAG) --overwrite --quiet --params config/maskmvs.yaml \
+	    --method maskmvs --set weights=$(WEIGHTS) --gt-depth-topic /camera/depth_gt \
+	    --metrics $(EVAL)/$${set}_$(TAG).json $(EVAL_ARGS) || exit 1; \
 	done

@@ -67,6 +67,9 @@ class TrainConfig:
         dispnet_during_masknet: also train DispNet on detached current masks
             during stage 1 (costs ~12%; gives a usable model at any time).
         lr_masknet / lr_dispnet / lr_joint: Adam learning rates (paper 2e-4, 1e-4).
+        jitter: photometric jitter strength (0 = off).
+        flip: probability of a left-right flip of a whole tuple (K and poses
+            follow, see :func:`maskmvs_ros.training.data._flip_tuple`).
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
     """
@@ -89,6 +92,7 @@ class TrainConfig:
     lr_dispnet: float = 1e-4
     lr_joint: float = 2e-5
     jitter: float = 1.0
+    flip: float = 0.0
     checkpoint_every: int = 100
     eval_every: int = 250
     log_every: int = 10
@@ -105,6 +109,10 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.flip <= 1.0:
+            raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
+        if self.jitter < 0:
+            raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:
             raise ConfigError("data: the training mix is empty")
         return self

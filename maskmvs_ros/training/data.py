@@ -21,7 +21,11 @@ from maskmvs_ros.geometry.poses import relative_pose
 from maskmvs_ros.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
-__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter"]
+__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter", "MIRROR_X_44"]
+
+# Mirrors camera x (optical frame). A left-right image flip of every view of a
+# tuple is the same scene seen through cameras posed at world_T_cam @ MIRROR_X_44.
+MIRROR_X_44 = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 
 @dataclass
@@ -111,6 +115,7 @@ class TupleSampler:
         keyframes: KeyframeConfig | None = None,
         median_depth_m: float = 2.0,
         jitter: float = 1.0,
+        flip: float = 0.0,
         seed: int = 0,
     ) -> None:
         if not stores:
@@ -123,6 +128,7 @@ class TupleSampler:
         self.kf = replace(keyframes or KeyframeConfig(), max_age_s=1e9).validate()
         self.median_depth_m = median_depth_m
         self.jitter = jitter
+        self.flip = flip
         self.rng = np.random.default_rng(seed)
         self._pools: dict[tuple[int, int], list[int]] = {}
 
@@ -161,16 +167,21 @@ class TupleSampler:
         raise DataError("training data: no reference frame has a qualifying neighbour (check baselines)")
 
     def batch(self, batch_size: int) -> Batch:
-        """Draw ``batch_size`` tuples."""
+        """Draw ``batch_size`` tuples (each left-right flipped with probability ``flip``)."""
         refs, srcs, Ks, rel, deps = [], [], [], [], []
         for _ in range(batch_size):
             store, i, idx = self._tuple()
-            j = lambda im: photometric_jitter(im, self.rng, self.jitter) if self.jitter > 0 else im  # noqa: E731
-            refs.append(normalise_image(j(store.images[i])))
-            srcs.append(torch.stack([normalise_image(j(store.images[k])) for k in idx]))
-            Ks.append(store.Ks[i])
-            rel.append(np.stack([relative_pose(store.poses[i], store.poses[k]) for k in idx]))
-            deps.append(store.depths[i])
+            images = [store.images[k] for k in [i, *idx]]
+            depth, K, poses = store.depths[i], store.Ks[i], [store.poses[k] for k in [i, *idx]]
+            if self.rng.random() < self.flip:  # drawn always, so the flip rate leaves the other draws alone
+                images, depth, K, poses = _flip_tuple(images, depth, K, poses)
+            if self.jitter > 0:
+                images = [photometric_jitter(im, self.rng, self.jitter) for im in images]
+            refs.append(normalise_image(images[0]))
+            srcs.append(torch.stack([normalise_image(im) for im in images[1:]]))
+            Ks.append(K)
+            rel.append(np.stack([relative_pose(poses[0], p) for p in poses[1:]]))
+            deps.append(depth)
         return Batch(
             ref_b3hw=torch.stack(refs),
             src_bn3hw=torch.stack(srcs),
@@ -178,3 +189,17 @@ class TupleSampler:
             src_T_ref_bn44=torch.as_tensor(np.stack(rel), dtype=torch.float64),
             depth_b1hw=torch.as_tensor(np.stack(deps)).unsqueeze(1),
         )
+
+
+def _flip_tuple(images: list[np.ndarray], depth_hw: np.ndarray, K_33: np.ndarray, poses: list[np.ndarray]):
+    """Left-right flip of a whole tuple with K and camera-to-world poses kept consistent.
+
+    Column u becomes ``W - 1 - u``, so ``cx`` becomes ``W - 1 - cx``; every pose
+    gains a mirrored camera x axis (the relative poses stay proper rotations).
+    All views share the training resolution, so one K serves the flip.
+    """
+    W = depth_hw.shape[1]
+    K = np.array(K_33, dtype=np.float64)
+    K[0, 2] = W - 1 - K[0, 2]
+    return ([np.ascontiguousarray(im[:, ::-1]) for im in images], np.ascontiguousarray(depth_hw[:, ::-1]), K,
+            [p @ MIRROR_X_44 for p in poses])

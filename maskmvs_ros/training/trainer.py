@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from maskmvs_ros.config import ModelConfig, resolve_planes
 from maskmvs_ros.datasets.common import parse_frame_slice
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.metrics import average_metrics, compute_metrics
 from maskmvs_ros.model import MaskMVSModel, load_weights, neighbour_averaged_masks
@@ -79,7 +80,13 @@ def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
 class Trainer:
     """Runs a :class:`TrainConfig` in ``run_dir``, resumable."""
 
-    def __init__(self, config: TrainConfig, run_dir: Path, init_weights: Path | None = None, quiet: bool = False) -> None:
+    def __init__(self, config: TrainConfig, run_dir: Path, init_weights: Path | None = None, quiet: bool = False,
+                 planes_from_config: bool = False) -> None:
+        """Build data and model; ``init_weights`` starts from a weights file (fresh optimisers).
+
+        With ``planes_from_config`` the network weights are kept but the planes
+        come from the config (to fine-tune onto another plane set).
+        """
         self.cfg = config
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -97,6 +104,15 @@ class Trainer:
         stores, weights = build_stores(config.data, m.height, m.width)
         if init_weights is not None:
             self.model = load_weights(init_weights)
+            if planes_from_config:
+                planes = [float(x) for x in self._planes(stores)]
+                if len(planes) != len(self.model.config.planes_m):
+                    raise ConfigError(f"model.num_planes: the config gives {len(planes)} planes, the weights "
+                                      f"{init_weights} have {len(self.model.config.planes_m)}")
+                mc = ModelConfig(**{**asdict(self.model.config), "planes_m": planes, "plane_set": config.planes})
+                state = self.model.state_dict()
+                self.model = MaskMVSModel(mc)
+                self.model.load_state_dict(state)
         else:
             planes = self._planes(stores)
             mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes], "plane_set": config.planes})
@@ -104,7 +120,7 @@ class Trainer:
         self._install(self.model)
         median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
         self.sampler = TupleSampler(stores, weights, config.neighbours, median_depth_m=median,
-                                    jitter=config.jitter, seed=config.seed + 1000 * self.rank)
+                                    jitter=config.jitter, flip=config.flip, seed=config.seed + 1000 * self.rank)
         self.val = None
         if config.val:
             vstores, vweights = build_stores(config.val, m.height, m.width)

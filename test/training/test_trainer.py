@@ -16,7 +16,8 @@ import yaml
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.config import EstimatorConfig
 from maskmvs_ros.estimator import DepthEstimator
-from maskmvs_ros.model import read_weights_metadata
+from maskmvs_ros.config import resolve_planes
+from maskmvs_ros.model import load_weights, read_weights_metadata
 from maskmvs_ros.training.config import load_train_config
 from maskmvs_ros.training.trainer import Trainer
 
@@ -97,6 +98,29 @@ def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
     assert t.model.config.planes_m == read_weights_metadata(w)[0].planes_m
     t.run()
     assert t.step == 2
+
+
+def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert main(["train", "run", "--config", str(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)),
+                 "--run-dir", str(run), "--quiet"]) == 0
+    w = tmp_path / "w.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    source = load_weights(w)
+    cfg = load_train_config(_config(tmp_path, plane_min_depth_m=1.0, plane_max_depth_m=4.0, masknet_steps=1,
+                                    dispnet_steps=0, joint_steps=0))
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True, planes_from_config=True)
+    np.testing.assert_allclose(t.model.config.planes_m, resolve_planes("inverse", 1.0, 4.0, 16))
+    assert t.model.config.plane_set == "inverse" and t.model.config.planes_m != source.config.planes_m
+    for k, v in source.state_dict().items():
+        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    assert torch.equal(t.planes_t, torch.as_tensor(t.model.config.planes_m, dtype=torch.float32))
+
+
+def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["train", "run", "--config", str(_config(tmp_path)), "--run-dir", str(tmp_path / "r"), "--planes-from-config"]
+    assert main(args) == 2
+    assert "--planes-from-config" in capsys.readouterr().err
 
 
 def test_bad_training_config_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

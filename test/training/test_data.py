@@ -1,0 +1,59 @@
+"""Training tuples: the left-right flip keeps K and poses consistent with the pixels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maskmvs_ros.geometry.poses import relative_pose
+from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.training.data import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple
+
+
+@pytest.fixture(scope="module")
+def store() -> FrameStore:
+    """Synthetic frames cropped by 12 columns on the left, so cx is off-centre (a flip must move it)."""
+    cfg = SyntheticConfig(width=96, height=72, focal_px=80.0, frames=12, trajectory="sideways", seed=3)
+    s = FrameStore(generate_sequence(cfg), 72, 96, "flip")
+    s.images, s.depths, s.Ks = s.images[:, :, 12:].copy(), s.depths[:, :, 12:].copy(), s.Ks.copy()
+    s.Ks[:, 0, 2] -= 12
+    return s
+
+
+def _reprojection_error(ref_hw3, src_hw3, depth_hw, K_33, src_T_ref_44) -> float:
+    """Mean colour difference (0-255) between ref pixels and their GT-depth reprojection in src."""
+    h, w = depth_hw.shape
+    v, u = np.mgrid[0:h, 0:w]
+    rays = np.linalg.inv(K_33) @ np.stack([u.ravel(), v.ravel(), np.ones(h * w)])
+    X = src_T_ref_44[:3, :3] @ (rays * depth_hw.ravel()) + src_T_ref_44[:3, 3:4]
+    p = K_33 @ X
+    us, vs = np.rint(p[0] / p[2]).astype(int), np.rint(p[1] / p[2]).astype(int)
+    ok = np.isfinite(depth_hw.ravel()) & (X[2] > 0) & (us >= 0) & (us < w) & (vs >= 0) & (vs < h)
+    assert ok.mean() > 0.5
+    ref = ref_hw3.reshape(-1, 3)[ok].astype(float)
+    return float(np.abs(ref - src_hw3[vs[ok], us[ok]].astype(float)).mean())
+
+
+def test_flipped_tuple_reprojects_as_well_as_the_original(store: FrameStore) -> None:
+    i, j = 5, 8
+    images, depth, K, poses = [store.images[i], store.images[j]], store.depths[i], store.Ks[i], [store.poses[i], store.poses[j]]
+    plain = _reprojection_error(images[0], images[1], depth, K, relative_pose(poses[0], poses[1]))
+    f_images, f_depth, f_K, f_poses = _flip_tuple(images, depth, K, poses)
+    flipped = _reprojection_error(f_images[0], f_images[1], f_depth, f_K, relative_pose(f_poses[0], f_poses[1]))
+    # Flipping the pixels but keeping the poses is wrong, and reprojection says so.
+    wrong = _reprojection_error(f_images[0], f_images[1], f_depth, f_K, relative_pose(poses[0], poses[1]))
+    assert flipped < plain * 1.3 + 2.0
+    assert wrong > 2.0 * flipped
+    np.testing.assert_array_equal(f_images[0], images[0][:, ::-1])
+    assert f_K[0, 2] == pytest.approx(83 - K[0, 2]) and abs(f_K[0, 2] - K[0, 2]) > 10
+    assert np.linalg.det(relative_pose(f_poses[0], f_poses[1])[:3, :3]) == pytest.approx(1.0)
+    np.testing.assert_allclose(f_poses[0], poses[0] @ MIRROR_X_44)
+
+
+def test_sampler_flip_probability(store: FrameStore) -> None:
+    never = TupleSampler([store], [1.0], 2, jitter=0.0, flip=0.0, seed=1).batch(6)
+    always = TupleSampler([store], [1.0], 2, jitter=0.0, flip=1.0, seed=1).batch(6)
+    # Same draws, so every flipped depth map is the mirror of the unflipped one.
+    np.testing.assert_array_equal(always.depth_b1hw.numpy(), never.depth_b1hw.numpy()[..., ::-1])
+    np.testing.assert_allclose(always.K_b33[:, 0, 2].numpy(), 83 - never.K_b33[:, 0, 2].numpy())
+    np.testing.assert_allclose(always.ref_b3hw.numpy(), never.ref_b3hw.numpy()[..., ::-1], atol=1e-5)
