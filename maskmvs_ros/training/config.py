@@ -24,6 +24,8 @@ class DataSource:
         frames: python slice ``A:B[:step]`` of frames to use.
         weight: sampling weight of this source in the mix.
         sequences / frames_per_sequence / profile / seed: for ``synthetic``.
+        low_texture_fraction / motion_blur: for ``synthetic``, as in
+            :class:`maskmvs_ros.synthetic.sequence.SyntheticConfig`.
     """
 
     kind: str = "7scenes"
@@ -34,6 +36,8 @@ class DataSource:
     frames_per_sequence: int = 30
     profile: str = "indoor"
     seed: int = 0
+    low_texture_fraction: float = 0.2
+    motion_blur: float = 0.0
 
     def validate(self) -> DataSource:
         if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
@@ -46,6 +50,10 @@ class DataSource:
             parse_frame_slice(self.frames)
         except DataError as err:
             raise ConfigError(f"data.frames: {err}") from err
+        if not 0.0 <= self.low_texture_fraction <= 1.0:
+            raise ConfigError(f"data.low_texture_fraction: a probability in [0, 1], got {self.low_texture_fraction}")
+        if not 0.0 <= self.motion_blur <= 1.0:
+            raise ConfigError(f"data.motion_blur: a share of the frame interval in [0, 1], got {self.motion_blur}")
         if self.kind == "synthetic" and self.sequences < 1:
             raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self

@@ -18,8 +18,8 @@ from maskmvs_ros.config import EstimatorConfig
 from maskmvs_ros.estimator import DepthEstimator
 from maskmvs_ros.config import resolve_planes
 from maskmvs_ros.model import load_weights, read_weights_metadata
-from maskmvs_ros.training.config import load_train_config
-from maskmvs_ros.training.trainer import Trainer
+from maskmvs_ros.training.config import DataSource, load_train_config
+from maskmvs_ros.training.trainer import Trainer, build_stores
 
 TINY = {
     "model": {"masknet_width": 0.05, "dispnet_width": 0.05, "height": 32, "width": 48},
@@ -123,10 +123,31 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
     assert "--planes-from-config" in capsys.readouterr().err
 
 
-def test_bad_training_config_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    bad = _config(tmp_path, neighbours=3)
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ({"neighbours": 3}, "neighbours"),
+        ({"flip": 1.5}, "flip"),
+        ({"jitter": -1.0}, "jitter"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "low_texture_fraction": 2.0}]}, "low_texture_fraction"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),
+    ],
+)
+def test_bad_training_config_is_a_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], override: dict, field: str
+) -> None:
+    bad = _config(tmp_path, **override)
     assert main(["train", "run", "--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
-    assert "neighbours" in capsys.readouterr().err
+    assert field in capsys.readouterr().err
+
+
+def test_synthetic_source_low_texture_fraction_reaches_the_renderer() -> None:
+    def texture(fraction: float) -> float:
+        src = DataSource(kind="synthetic", sequences=1, frames_per_sequence=3, seed=7, low_texture_fraction=fraction)
+        images = build_stores([src], 48, 64)[0][0].images.astype(float)
+        return float(np.abs(np.diff(images, axis=2)).mean())
+
+    assert texture(1.0) < 0.8 * texture(0.0)
 
 
 @pytest.mark.timeout(240)
