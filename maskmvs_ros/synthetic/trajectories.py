@@ -49,6 +49,7 @@ class TrajectoryKind(str, Enum):
     FORWARD = "forward"  # walking forward along a closed loop
     SIDEWAYS = "sideways"  # lateral back-and-forth scan facing across the room
     ROTATION = "rotation"  # panning about the optical centre, translation <= ~2 mm
+    ORBIT = "orbit"  # circling a point near the floor, looking down at it (object scans)
 
 
 def camera_poses(pos_n3: np.ndarray, yaw_n: np.ndarray, pitch_n: np.ndarray, roll_n: np.ndarray) -> np.ndarray:
@@ -110,6 +111,14 @@ class Trajectory:
             y = p["span"] * np.sin(p["omega"] * t + p["phi0"])
             pos = np.stack([p["x0"] + p["jx"](t), y, p["jz"](t)], axis=1) + eye
             yaw = p["yaw0"] + p["yaw"](t)
+        elif self.kind is TrajectoryKind.ORBIT:
+            phi = p["phi0"] + p["dir"] * p["omega"] * t
+            r = p["radius"]
+            pos = np.stack([p["center"][0] + r * np.cos(phi), p["center"][1] + r * np.sin(phi),
+                            p["z0"] + p["jz"](t)], axis=1) + eye
+            yaw = phi + np.pi + p["yaw"](t)
+            pitch = np.arctan2(pos[:, 2] - p["target_z"], r) + p["pitch"](t)
+            return camera_poses(pos, yaw, pitch, p["roll"](t))
         else:  # HANDHELD and ROTATION: around a fixed centre
             pos = p["center"] + np.stack([w(t) for w in p["trans"]], axis=1)
             yaw = p["yaw0"] + p["pan"] * np.sin(2.0 * np.pi * t / p["pan_period"] + p["phi0"]) + p["yaw"](t)
@@ -132,7 +141,10 @@ def make_trajectory(
     """Draw a trajectory of ``kind`` from ``seed`` for the walkable region of ``profile``.
 
     Speeds (indoor / outdoor): forward 0.5 / 1.3 m/s, sideways up to
-    0.3 / 0.8 m/s, handheld a few cm/s, rotation panning up to about 20 deg/s.
+    0.3 / 0.8 m/s, orbit 0.25 / 0.6 m/s, handheld a few cm/s, rotation
+    panning up to about 20 deg/s. An orbit circles (radius 0.6-1.0 m indoors,
+    2-3.5 m outdoors) around a point 0.3-1.0 m (outdoors 0.3-1.2 m) above the
+    floor, looking at it, so the camera looks down by about 20-55 deg.
     """
     try:
         kind = TrajectoryKind(kind)
@@ -173,6 +185,13 @@ def make_trajectory(
                  yaw=_Wave.draw(rng, 0.05, 0.1, 1.0), pitch0=rng.uniform(0.0, 0.2))
         p["pitch"] = _Wave.draw(rng, 0.12, 0.03, 0.5)
         p["roll"] = _Wave.draw(rng, 0.05, 0.05, 0.5)
+    elif kind is TrajectoryKind.ORBIT:
+        radius = rng.uniform(2.0, 3.5) if outdoor else rng.uniform(0.6, 1.0)
+        room = np.array([max(wx - radius, 0.0), max(wy - radius, 0.0)])
+        p.update(radius=radius, center=rng.uniform(-1.0, 1.0, 2) * room, z0=rng.uniform(-1.0, 1.0) * (wz - 0.03),
+                 jz=_Wave.draw(rng, 0.03, 0.05, 0.3), omega=(0.6 if outdoor else 0.25) / radius,
+                 phi0=rng.uniform(0, 2 * np.pi), dir=float(rng.choice([-1.0, 1.0])),
+                 target_z=rng.uniform(0.3, 1.2 if outdoor else 1.0), yaw=_Wave.draw(rng, 0.05, 0.05, 0.3))
     else:  # ROTATION
         center = rng.uniform(-1.0, 1.0, 3) * (np.array([wx, wy, wz]) - 0.01)
         center[2] += PROFILES[profile].eye_height

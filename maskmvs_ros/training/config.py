@@ -9,6 +9,7 @@ from typing import Any
 from maskmvs_ros.config import ModelConfig, from_dict, load_yaml
 from maskmvs_ros.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError, DataError
+from maskmvs_ros.synthetic.trajectories import TrajectoryKind
 
 __all__ = ["DataSource", "TrainConfig", "load_train_config"]
 
@@ -26,6 +27,9 @@ class DataSource:
         sequences / frames_per_sequence / profile / seed: for ``synthetic``.
         low_texture_fraction / motion_blur: for ``synthetic``, as in
             :class:`maskmvs_ros.synthetic.sequence.SyntheticConfig`.
+        trajectories: for ``synthetic``, camera motions given to the
+            sequences in turn (``handheld``, ``forward``, ``sideways``,
+            ``rotation``, ``orbit``).
     """
 
     kind: str = "7scenes"
@@ -38,6 +42,7 @@ class DataSource:
     seed: int = 0
     low_texture_fraction: float = 0.2
     motion_blur: float = 0.0
+    trajectories: list[str] = field(default_factory=lambda: ["handheld", "forward", "sideways"])
 
     def validate(self) -> DataSource:
         if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
@@ -54,6 +59,10 @@ class DataSource:
             raise ConfigError(f"data.low_texture_fraction: a probability in [0, 1], got {self.low_texture_fraction}")
         if not 0.0 <= self.motion_blur <= 1.0:
             raise ConfigError(f"data.motion_blur: a share of the frame interval in [0, 1], got {self.motion_blur}")
+        known = [k.value for k in TrajectoryKind]
+        if not isinstance(self.trajectories, list) or not self.trajectories or any(
+                t not in known for t in self.trajectories):
+            raise ConfigError(f"data.trajectories: a non-empty list of {known}, got {self.trajectories!r}")
         if self.kind == "synthetic" and self.sequences < 1:
             raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self

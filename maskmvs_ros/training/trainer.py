@@ -57,7 +57,7 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
     for k in range(src.sequences):
         cfg = SyntheticConfig(
             width=width, height=height, focal_px=0.9 * width, frames=src.frames_per_sequence,
-            profile=src.profile, trajectory=("handheld", "forward", "sideways")[k % 3], seed=src.seed + k,
+            profile=src.profile, trajectory=src.trajectories[k % len(src.trajectories)], seed=src.seed + k,
             low_texture_fraction=src.low_texture_fraction, motion_blur=src.motion_blur,
         )
         stores.append(FrameStore(generate_sequence(cfg), height, width, f"synthetic:{src.seed + k}"))

@@ -27,10 +27,12 @@ BASELINE_M = {
     ("indoor", "forward"): (0.04, 0.06),
     ("indoor", "sideways"): (0.015, 0.03),
     ("indoor", "rotation"): (0.0, 0.0005),
+    ("indoor", "orbit"): (0.02, 0.03),
     ("outdoor", "handheld"): (0.005, 0.03),
     ("outdoor", "forward"): (0.11, 0.14),
     ("outdoor", "sideways"): (0.04, 0.08),
     ("outdoor", "rotation"): (0.0, 0.0005),
+    ("outdoor", "orbit"): (0.05, 0.07),
 }
 
 
@@ -85,6 +87,21 @@ def test_forward_moves_along_the_optical_axis_and_sideways_across_it() -> None:
     step = np.diff(side[:, :3, 3], axis=0)
     across = np.abs(np.einsum("ni,ni->n", step, side[:-1, :3, 0])) / np.linalg.norm(step, axis=1)
     assert np.median(across) > 0.9
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_orbit_looks_down_at_a_fixed_point(seed: int) -> None:
+    traj = make_trajectory("orbit", seed)
+    poses = traj.poses(100)
+    p = traj.params
+    target = np.array([*p["center"], p["target_z"]])
+    rays = target - poses[:, :3, 3]
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    assert np.all(np.einsum("ni,ni->n", rays, poses[:, :3, 2]) > np.cos(np.radians(8)))  # optical axis on target
+    down_deg = np.degrees(np.arcsin(-poses[:, 2, 2]))
+    assert np.all((down_deg > 15) & (down_deg < 60))
+    swept = np.degrees(abs(p["omega"]) * 99 / traj.fps)
+    assert swept > 90  # circles the point rather than standing still
 
 
 def test_same_seed_same_poses_different_seed_different_poses() -> None:

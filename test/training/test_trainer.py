@@ -131,6 +131,8 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"jitter": -1.0}, "jitter"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "low_texture_fraction": 2.0}]}, "low_texture_fraction"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": ["spiral"]}]}, "trajectories"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": []}]}, "trajectories"),
     ],
 )
 def test_bad_training_config_is_a_clear_error(
@@ -148,6 +150,15 @@ def test_synthetic_source_low_texture_fraction_reaches_the_renderer() -> None:
         return float(np.abs(np.diff(images, axis=2)).mean())
 
     assert texture(1.0) < 0.8 * texture(0.0)
+
+
+def test_synthetic_source_cycles_its_trajectories() -> None:
+    src = DataSource(kind="synthetic", sequences=2, frames_per_sequence=3, seed=7, trajectories=["orbit", "rotation"])
+    stores = build_stores([src], 32, 40)[0]
+    looks_down = [float(-s.poses[0, 2, 2]) for s in stores]  # world z of the optical axis, negated
+    travel = [float(np.linalg.norm(s.poses[-1, :3, 3] - s.poses[0, :3, 3])) for s in stores]
+    assert looks_down[0] > np.sin(np.radians(15)) and travel[0] > 0.03  # orbit
+    assert travel[1] < 0.005  # rotation: the centre barely moves
 
 
 @pytest.mark.timeout(240)
