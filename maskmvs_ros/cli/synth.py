@@ -36,7 +36,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--frames", type=int, default=d.frames, help=f"number of frames (default {d.frames})")
     parser.add_argument("--profile", default=d.profile.value, help="indoor (0.3-10 m) or outdoor (1-80 m)")
     parser.add_argument("--trajectory", default=d.trajectory.value,
-                        help="handheld, forward, sideways or rotation (default handheld)")
+                        help="handheld, forward, sideways, rotation or orbit (default handheld)")
     parser.add_argument("--tracking-loss", action="store_true", help="drop the pose of some frame segments")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed (default 0)")
     parser.add_argument("--width", type=int, default=d.width, help=f"image width, px (default {d.width})")

@@ -45,7 +45,7 @@ class SyntheticConfig:
         focal_px: focal length fx = fy in pixels (default ``0.9 * width``, about 58 deg horizontal FOV).
         frames: number of frames.
         profile: ``indoor`` (about 0.3-10 m) or ``outdoor`` (about 1-80 m, open sky).
-        trajectory: ``handheld``, ``forward``, ``sideways`` or ``rotation``.
+        trajectory: ``handheld``, ``forward``, ``sideways``, ``rotation`` or ``orbit``.
         seed: reproduces the sequence bit for bit.
         fps: frame rate in Hz; ``start_ns`` the first stamp in ns.
         noise_sigma: std of additive Gaussian sensor noise, fraction of full scale.
