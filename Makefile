@@ -44,13 +44,22 @@ eval-data: $(STAMP)
 	test -d $(EVAL)/7scenes_test || $(BIN)/maskmvs convert 7scenes $(SHARED)/7scenes-redkitchen --frames 800:1000 --out $(EVAL)/7scenes_test --quiet
 	test -d $(EVAL)/tum_cabinet || $(BIN)/maskmvs convert tum $(SHARED)/tum-fr3-cabinet --out $(EVAL)/tum_cabinet --quiet
 
+# EVAL_ARGS adds replay options to every run and EVAL_SUFFIX to every output name, e.g.
+#   make eval EVAL_ARGS="--set num_neighbours=4" EVAL_SUFFIX=_n4
+# planesweep runs twice: on the weights' own planes (the same planes as MaskMVS) and on the
+# 7-Scenes histogram planes (its best plane set here).
+HIST_PLANES := config/planes/hist16_7scenes.yaml
 eval: eval-data
 	for set in 7scenes_test tum_cabinet; do \
-	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_maskmvs --overwrite --quiet --params config/maskmvs.yaml \
-	    --method maskmvs --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_maskmvs.json $(EVAL_ARGS) || exit 1; \
-	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_planesweep --overwrite --quiet --params config/maskmvs.yaml \
-	    --method planesweep --set planes=config/planes/maskmvs_w025.yaml --set network_height=128 --set network_width=160 \
-	    --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_planesweep.json $(EVAL_ARGS) || exit 1; \
+	  $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_maskmvs$(EVAL_SUFFIX) --overwrite --quiet --params config/maskmvs.yaml \
+	    --method maskmvs --gt-depth-topic /camera/depth_gt --metrics $(EVAL)/$${set}_maskmvs$(EVAL_SUFFIX).json $(EVAL_ARGS) || exit 1; \
+	  for planes in config/planes/maskmvs_w025.yaml $(HIST_PLANES); do \
+	    tag=$$( [ $$planes = $(HIST_PLANES) ] && echo _hist ); \
+	    $(BIN)/maskmvs replay $(EVAL)/$$set --out $(EVAL)/$${set}_planesweep$${tag}$(EVAL_SUFFIX) --overwrite --quiet \
+	      --params config/maskmvs.yaml --method planesweep --set planes=$$planes --set network_height=128 \
+	      --set network_width=160 --gt-depth-topic /camera/depth_gt \
+	      --metrics $(EVAL)/$${set}_planesweep$${tag}$(EVAL_SUFFIX).json $(EVAL_ARGS) || exit 1; \
+	  done; \
 	done
 
 # Any weights file on both held-out sets (the plane ablation rows of the README):

@@ -2,9 +2,10 @@
 
 A change that breaks the weights, the estimator or the neighbour selection
 fails here: on held-out 7-Scenes frames L1-rel must stay well inside the
-0.25 bar and beat the per-frame oracle median. On TUM fr3 cabinet (a scene
-unlike the training data) the weights do not beat the oracle yet (measured
-0.317 vs 0.218 with this selection); the test guards the measured level.
+0.25 bar and beat the per-frame oracle median (measured 0.121 vs 0.393 with
+this selection). On TUM fr3 cabinet (a scene unlike the training data) the
+weights are level with the oracle (measured 0.222 vs 0.233 here, 0.231 vs
+0.219 on all frames in ``make eval``); the test guards the measured level.
 """
 
 from __future__ import annotations
@@ -54,11 +55,11 @@ def estimator() -> DepthEstimator:
 def test_shipped_weights_on_held_out_7scenes(shared_data, estimator) -> None:
     frames = load_sevenscenes(shared_data / "7scenes-redkitchen", frames=slice(800, 1000, 3))
     ours, oracle = _evaluate(frames, range(20, len(frames), 9), estimator)
-    assert ours < 0.20, (ours, oracle)
+    assert ours < 0.17, (ours, oracle)
     assert ours < oracle, (ours, oracle)
 
 
 def test_shipped_weights_on_tum_cabinet(shared_data, estimator) -> None:
     frames = load_tum(shared_data / "tum-fr3-cabinet")
     ours, oracle = _evaluate(frames, range(4, len(frames), 8), estimator)
-    assert ours < 0.40, (ours, oracle)
+    assert ours < 0.30, (ours, oracle)

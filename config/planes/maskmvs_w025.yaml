@@ -1,22 +1,21 @@
 planes:
-- 0.854463
-- 0.980959
-- 1.092581
-- 1.193267
-- 1.303477
-- 1.431215
-- 1.577366
-- 1.708535
-- 1.865395
-- 2.028821
-- 2.190981
-- 2.299563
-- 2.414369
-- 2.496054
-- 2.623692
-- 2.74428
+- 0.5
+- 0.533808
+- 0.572519
+- 0.617284
+- 0.669643
+- 0.731707
+- 0.806452
+- 0.898204
+- 1.013514
+- 1.162791
+- 1.363636
+- 1.648352
+- 2.083333
+- 2.830189
+- 4.411765
+- 10.0
 units: m
-method: histogram
-source: 7-Scenes redkitchen frames 0-759 depth (train split), theta 0.02-1.0, 200
-  bins
+method: inverse
+source: 16 planes uniform in inverse depth over 0.5-10 m (config/train_w025_ft_inverse.yaml)
 note: planes of the shipped weights maskmvs_ros/weights/maskmvs_w025.safetensors
