@@ -26,7 +26,7 @@ flip: 0.5
 checkpoint_every: 50
 eval_every: 250
 log_every: 10
-val_tuples: 16
+val_tuples: 64        # run 4 logged 16 (too few to select on); validation does not change training
 threads: 2
 data:
   - kind: 7scenes
