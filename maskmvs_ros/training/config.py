@@ -9,7 +9,7 @@ from typing import Any
 from maskmvs_ros.config import ModelConfig, from_dict, load_yaml
 from maskmvs_ros.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError, DataError
-from maskmvs_ros.synthetic.trajectories import TrajectoryKind
+from maskmvs_ros.synthetic.sequence import SyntheticConfig
 
 __all__ = ["DataSource", "TrainConfig", "load_train_config"]
 
@@ -55,14 +55,16 @@ class DataSource:
             parse_frame_slice(self.frames)
         except DataError as err:
             raise ConfigError(f"data.frames: {err}") from err
-        if not 0.0 <= self.low_texture_fraction <= 1.0:
-            raise ConfigError(f"data.low_texture_fraction: a probability in [0, 1], got {self.low_texture_fraction}")
-        if not 0.0 <= self.motion_blur <= 1.0:
-            raise ConfigError(f"data.motion_blur: a share of the frame interval in [0, 1], got {self.motion_blur}")
-        known = [k.value for k in TrajectoryKind]
-        if not isinstance(self.trajectories, list) or not self.trajectories or any(
-                t not in known for t in self.trajectories):
-            raise ConfigError(f"data.trajectories: a non-empty list of {known}, got {self.trajectories!r}")
+        if not isinstance(self.trajectories, list) or not self.trajectories:
+            raise ConfigError(f"data.trajectories: a non-empty list of trajectory kinds, got {self.trajectories!r}")
+        if self.kind == "synthetic":  # the generator's own checks, before anything renders
+            for trajectory in self.trajectories:
+                try:
+                    SyntheticConfig(frames=self.frames_per_sequence, profile=self.profile, trajectory=trajectory,
+                                    low_texture_fraction=self.low_texture_fraction,
+                                    motion_blur=self.motion_blur).validate()
+                except DataError as err:
+                    raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
         if self.kind == "synthetic" and self.sequences < 1:
             raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self
