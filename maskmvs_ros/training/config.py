@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,6 +71,9 @@ class DataSource:
         return self
 
 
+LR_SCHEDULES = ("constant", "cosine")
+
+
 @dataclass
 class TrainConfig:
     """Everything a training run needs (see ``config/train_*.yaml``).
@@ -86,9 +90,15 @@ class TrainConfig:
         dispnet_during_masknet: also train DispNet on detached current masks
             during stage 1 (costs ~12%; gives a usable model at any time).
         lr_masknet / lr_dispnet / lr_joint: Adam learning rates (paper 2e-4, 1e-4).
+        lr_schedule: ``constant`` (the paper) or ``cosine``: each stage's own
+            rate decays from its value to ``lr_min_ratio`` times it over that
+            stage's steps (DispNet's side training during stage 1 stays constant).
         jitter: photometric jitter strength (0 = off).
         flip: probability of a left-right flip of a whole tuple (K and poses
             follow, see :func:`maskmvs_ros.training.data._flip_tuple`).
+        scale_range: ``[lo, hi]`` scene scale factors; each tuple's depths and
+            camera positions are scaled by one drawn log-uniformly from it
+            (``[1, 1]`` = off, see :func:`maskmvs_ros.training.data._scale_tuple`).
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
     """
@@ -110,8 +120,11 @@ class TrainConfig:
     lr_masknet: float = 2e-4
     lr_dispnet: float = 1e-4
     lr_joint: float = 2e-5
+    lr_schedule: str = "constant"
+    lr_min_ratio: float = 0.05
     jitter: float = 1.0
     flip: float = 0.0
+    scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
     checkpoint_every: int = 100
     eval_every: int = 250
     log_every: int = 10
@@ -128,8 +141,14 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0.0 <= self.lr_min_ratio <= 1.0:
+            raise ConfigError(f"lr_min_ratio: a fraction in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
+        if len(self.scale_range) != 2 or not 0.0 < self.scale_range[0] <= self.scale_range[1]:
+            raise ConfigError(f"scale_range: expected [lo, hi] with 0 < lo <= hi, got {self.scale_range}")
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:
@@ -139,6 +158,20 @@ class TrainConfig:
     @property
     def total_steps(self) -> int:
         return self.masknet_steps + self.dispnet_steps + self.joint_steps
+
+    def lr_at(self, step: int) -> float:
+        """Learning rate of the stage that ``step`` (0-based) belongs to."""
+        stages = ((self.masknet_steps, self.lr_masknet), (self.dispnet_steps, self.lr_dispnet),
+                  (self.joint_steps, self.lr_joint))
+        start = 0
+        for length, lr in stages:
+            if step < start + length:
+                break
+            start += length
+        if self.lr_schedule == "constant" or length <= 1:
+            return lr
+        progress = (step - start) / (length - 1)
+        return lr * (self.lr_min_ratio + (1.0 - self.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
 def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:

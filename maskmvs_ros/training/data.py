@@ -8,6 +8,8 @@ the keyframe buffer's baseline penalty (:func:`maskmvs_ros.keyframes.select_neig
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
@@ -116,6 +118,7 @@ class TupleSampler:
         median_depth_m: float = 2.0,
         jitter: float = 1.0,
         flip: float = 0.0,
+        scale_range: tuple[float, float] = (1.0, 1.0),
         seed: int = 0,
     ) -> None:
         if not stores:
@@ -129,6 +132,7 @@ class TupleSampler:
         self.median_depth_m = median_depth_m
         self.jitter = jitter
         self.flip = flip
+        self.log_scale_range = (math.log(scale_range[0]), math.log(scale_range[1]))
         self.rng = np.random.default_rng(seed)
         self._pools: dict[tuple[int, int], list[int]] = {}
 
@@ -167,7 +171,12 @@ class TupleSampler:
         raise DataError("training data: no reference frame has a qualifying neighbour (check baselines)")
 
     def batch(self, batch_size: int) -> Batch:
-        """Draw ``batch_size`` tuples (each left-right flipped with probability ``flip``)."""
+        """Draw ``batch_size`` tuples.
+
+        Each is left-right flipped with probability ``flip`` and, when
+        ``scale_range`` is not (1, 1), scaled by a factor drawn log-uniformly
+        from it (see :func:`_scale_tuple`).
+        """
         refs, srcs, Ks, rel, deps = [], [], [], [], []
         for _ in range(batch_size):
             store, i, idx = self._tuple()
@@ -175,6 +184,8 @@ class TupleSampler:
             depth, K, poses = store.depths[i], store.Ks[i], [store.poses[k] for k in [i, *idx]]
             if self.rng.random() < self.flip:  # drawn always, so the flip rate leaves the other draws alone
                 images, depth, K, poses = _flip_tuple(images, depth, K, poses)
+            if self.log_scale_range != (0.0, 0.0):  # drawn only when on, so older configs draw as before
+                depth, poses = _scale_tuple(depth, poses, math.exp(self.rng.uniform(*self.log_scale_range)))
             if self.jitter > 0:
                 images = [photometric_jitter(im, self.rng, self.jitter) for im in images]
             refs.append(normalise_image(images[0]))
@@ -203,3 +214,18 @@ def _flip_tuple(images: list[np.ndarray], depth_hw: np.ndarray, K_33: np.ndarray
     K[0, 2] = W - 1 - K[0, 2]
     return ([np.ascontiguousarray(im[:, ::-1]) for im in images], np.ascontiguousarray(depth_hw[:, ::-1]), K,
             [p @ MIRROR_X_44 for p in poses])
+
+
+def _scale_tuple(depth_hw: np.ndarray, poses: list[np.ndarray], scale: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Scale a tuple's whole scene by ``scale``: depths (m) and camera positions.
+
+    Every pixel projects where it did, so the images stay valid, but metric
+    depth now follows only from parallax and poses, not from how a scene
+    looks: it counters the pull towards the training data's typical depth.
+    """
+    scaled = []
+    for world_T_cam in poses:
+        p = np.array(world_T_cam, dtype=np.float64)
+        p[:3, 3] *= scale
+        scaled.append(p)
+    return depth_hw * np.float32(scale), scaled

@@ -121,7 +121,8 @@ class Trainer:
         self._install(self.model)
         median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
         self.sampler = TupleSampler(stores, weights, config.neighbours, median_depth_m=median,
-                                    jitter=config.jitter, flip=config.flip, seed=config.seed + 1000 * self.rank)
+                                    jitter=config.jitter, flip=config.flip,
+                                    scale_range=tuple(config.scale_range), seed=config.seed + 1000 * self.rank)
         self.val = None
         if config.val:
             vstores, vweights = build_stores(config.val, m.height, m.width)
@@ -222,6 +223,9 @@ class Trainer:
         """One optimisation step of the current stage; returns losses."""
         stage = self.stage()
         ref, warped, depth, valid = self._volume(self.sampler.batch(self.cfg.batch_size))
+        opt = {"masknet": self.opt_mask, "dispnet": self.opt_disp}.get(stage) or self._make_joint()
+        for group in opt.param_groups:
+            group["lr"] = self.cfg.lr_at(self.step)
         out: dict[str, float] = {}
         if stage == "masknet":
             self.model.masknet.train()
@@ -240,7 +244,6 @@ class Trainer:
             out["l1_inv"] = self._disp_step(ref, masks[0], depth, valid)
         else:
             self.model.train()
-            opt = self._make_joint()
             masks = self._masks(ref, warped)
             bce = mask_bce(masks, depth, valid, self.planes_t)
             self.dispnet.train()
@@ -296,7 +299,8 @@ class Trainer:
                 bar.update(1)
                 bar.set_postfix(stage=stage, **{k: f"{v:.4f}" for k, v in losses.items()})
                 if self.step % c.log_every == 0:
-                    rec = {"step": self.step, "stage": stage, "time_s": round(time.time() - t0, 1)}
+                    rec = {"step": self.step, "stage": stage, "time_s": round(time.time() - t0, 1),
+                           "lr": c.lr_at(self.step - 1)}
                     rec.update({k: float(np.mean(v)) for k, v in acc.items()})
                     acc.clear()
                     self._log(rec)

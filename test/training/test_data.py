@@ -1,4 +1,4 @@
-"""Training tuples: the left-right flip keeps K and poses consistent with the pixels."""
+"""Training tuples: the left-right flip and the scene scaling keep K and poses consistent with the pixels."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from maskmvs_ros.geometry.poses import relative_pose
 from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.training.data import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple
+from maskmvs_ros.training.data import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple, _scale_tuple
 
 
 @pytest.fixture(scope="module")
@@ -57,3 +57,32 @@ def test_sampler_flip_probability(store: FrameStore) -> None:
     np.testing.assert_array_equal(always.depth_b1hw.numpy(), never.depth_b1hw.numpy()[..., ::-1])
     np.testing.assert_allclose(always.K_b33[:, 0, 2].numpy(), 83 - never.K_b33[:, 0, 2].numpy())
     np.testing.assert_allclose(always.ref_b3hw.numpy(), never.ref_b3hw.numpy()[..., ::-1], atol=1e-5)
+
+
+def test_scaled_tuple_reprojects_as_well_as_the_original(store: FrameStore) -> None:
+    i, j = 2, 11  # far apart, so a wrong scale shows
+    images, depth, K, poses = [store.images[i], store.images[j]], store.depths[i], store.Ks[i], [store.poses[i], store.poses[j]]
+    plain = _reprojection_error(images[0], images[1], depth, K, relative_pose(poses[0], poses[1]))
+    s_depth, s_poses = _scale_tuple(depth, poses, 0.5)
+    scaled = _reprojection_error(images[0], images[1], s_depth, K, relative_pose(s_poses[0], s_poses[1]))
+    # Scaling the depths but keeping the camera positions is wrong, and reprojection says so.
+    wrong = _reprojection_error(images[0], images[1], s_depth, K, relative_pose(poses[0], poses[1]))
+    assert scaled == pytest.approx(plain, rel=1e-6)  # every pixel lands where it did
+    assert wrong > 2.0 * scaled
+    np.testing.assert_allclose(s_depth, depth * 0.5, rtol=1e-6)
+    np.testing.assert_allclose(s_poses[1][:3, :3], poses[1][:3, :3])
+    assert s_depth.dtype == np.float32
+
+
+def test_sampler_scale_range(store: FrameStore) -> None:
+    ratios = []
+    for seed in range(8):  # the scale is drawn after the tuple, so a first tuple matches its unscaled twin
+        plain = TupleSampler([store], [1.0], 2, jitter=0.0, seed=seed).batch(1)
+        scaled = TupleSampler([store], [1.0], 2, jitter=0.0, scale_range=(0.5, 2.0), seed=seed).batch(1)
+        ratio = float(np.nanmedian((scaled.depth_b1hw / plain.depth_b1hw).numpy()))
+        # The neighbour positions scale with the depths; the images are untouched.
+        np.testing.assert_allclose(scaled.src_T_ref_bn44[..., :3, 3].numpy(),
+                                   plain.src_T_ref_bn44[..., :3, 3].numpy() * ratio, rtol=1e-5, atol=1e-9)
+        np.testing.assert_array_equal(scaled.ref_b3hw.numpy(), plain.ref_b3hw.numpy())
+        ratios.append(ratio)
+    assert min(ratios) >= 0.5 - 1e-6 and max(ratios) <= 2.0 + 1e-6 and np.ptp(ratios) > 0.3, ratios
