@@ -54,13 +54,19 @@ def test_put_replaces_and_returns_the_waiting_item() -> None:
     assert slot.take(timeout_s=0.01) is None  # empty: times out
 
 
-def test_take_blocks_until_an_item_arrives() -> None:
-    slot = LatestSlot()
+def _blocked_consumer(slot: LatestSlot) -> tuple[threading.Thread, list[object]]:
+    """A started thread blocked in ``slot.take()``, and the list its result lands in."""
     got: list[object] = []
     consumer = threading.Thread(target=lambda: got.append(slot.take()))
     consumer.start()
     time.sleep(0.05)
     assert consumer.is_alive() and not got, "take() returned before any put()"
+    return consumer, got
+
+
+def test_take_blocks_until_an_item_arrives() -> None:
+    slot = LatestSlot()
+    consumer, got = _blocked_consumer(slot)
     slot.put(42)
     consumer.join(timeout=5.0)
     assert got == [42]
@@ -68,10 +74,7 @@ def test_take_blocks_until_an_item_arrives() -> None:
 
 def test_close_wakes_a_waiting_take_and_discards_the_item() -> None:
     slot = LatestSlot()
-    got: list[object] = []
-    consumer = threading.Thread(target=lambda: got.append(slot.take()))
-    consumer.start()
-    time.sleep(0.05)
+    consumer, got = _blocked_consumer(slot)
     slot.close()
     consumer.join(timeout=5.0)
     assert not consumer.is_alive() and got == [None]
