@@ -15,6 +15,11 @@ from maskmvs_ros.synthetic.sequence import SyntheticConfig
 __all__ = ["DataSource", "TrainConfig", "load_train_config"]
 
 
+def _check_scale_range(value: list[float], name: str) -> None:
+    if len(value) != 2 or not 0.0 < value[0] <= value[1]:
+        raise ConfigError(f"{name}: expected [lo, hi] with 0 < lo <= hi, got {value}")
+
+
 @dataclass
 class DataSource:
     """One entry of the data mix.
@@ -31,6 +36,8 @@ class DataSource:
         trajectories: for ``synthetic``, camera motions given to the
             sequences in turn (``handheld``, ``forward``, ``sideways``,
             ``rotation``, ``orbit``).
+        scale_range: this source's scene-scale range ``[lo, hi]``, in place
+            of the run's ``scale_range`` (``[1, 1]`` keeps its scale).
     """
 
     kind: str = "7scenes"
@@ -44,8 +51,11 @@ class DataSource:
     low_texture_fraction: float = 0.2
     motion_blur: float = 0.0
     trajectories: list[str] = field(default_factory=lambda: ["handheld", "forward", "sideways"])
+    scale_range: list[float] | None = None
 
     def validate(self) -> DataSource:
+        if self.scale_range is not None:
+            _check_scale_range(self.scale_range, "data.scale_range")
         if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
             raise ConfigError(f"data.kind: expected 7scenes, tum, generic or synthetic, got {self.kind!r}")
         if self.weight <= 0:
@@ -147,8 +157,7 @@ class TrainConfig:
             raise ConfigError(f"lr_min_ratio: a fraction in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
-        if len(self.scale_range) != 2 or not 0.0 < self.scale_range[0] <= self.scale_range[1]:
-            raise ConfigError(f"scale_range: expected [lo, hi] with 0 < lo <= hi, got {self.scale_range}")
+        _check_scale_range(self.scale_range, "scale_range")
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:

@@ -76,6 +76,8 @@ class FrameStore:
         self.poses = np.stack(poses)
         self.Ks = np.stack(Ks)
         self.stamps = np.asarray(stamps, dtype=np.int64)
+        # This sequence's own scene-scale range (see TupleSampler.batch); None = the sampler's.
+        self.scale_range: tuple[float, float] | None = None
 
     def __len__(self) -> int:
         return len(self.images)
@@ -132,7 +134,7 @@ class TupleSampler:
         self.median_depth_m = median_depth_m
         self.jitter = jitter
         self.flip = flip
-        self.log_scale_range = (math.log(scale_range[0]), math.log(scale_range[1]))
+        self.scale_range = (float(scale_range[0]), float(scale_range[1]))
         self.rng = np.random.default_rng(seed)
         self._pools: dict[tuple[int, int], list[int]] = {}
 
@@ -174,8 +176,8 @@ class TupleSampler:
         """Draw ``batch_size`` tuples.
 
         Each is left-right flipped with probability ``flip`` and, when
-        ``scale_range`` is not (1, 1), scaled by a factor drawn log-uniformly
-        from it (see :func:`_scale_tuple`).
+        its store's ``scale_range`` (else the sampler's) is not (1, 1),
+        scaled by a factor drawn log-uniformly from it (see :func:`_scale_tuple`).
         """
         refs, srcs, Ks, rel, deps = [], [], [], [], []
         for _ in range(batch_size):
@@ -184,8 +186,9 @@ class TupleSampler:
             depth, K, poses = store.depths[i], store.Ks[i], [store.poses[k] for k in [i, *idx]]
             if self.rng.random() < self.flip:  # drawn always, so the flip rate leaves the other draws alone
                 images, depth, K, poses = _flip_tuple(images, depth, K, poses)
-            if self.log_scale_range != (0.0, 0.0):  # drawn only when on, so older configs draw as before
-                depth, poses = _scale_tuple(depth, poses, math.exp(self.rng.uniform(*self.log_scale_range)))
+            lo, hi = store.scale_range or self.scale_range
+            if (lo, hi) != (1.0, 1.0):  # drawn only when on, so older configs draw as before
+                depth, poses = _scale_tuple(depth, poses, math.exp(self.rng.uniform(math.log(lo), math.log(hi))))
             if self.jitter > 0:
                 images = [photometric_jitter(im, self.rng, self.jitter) for im in images]
             refs.append(normalise_image(images[0]))

@@ -69,6 +69,8 @@ def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[li
     stores, weights = [], []
     for src in sources:
         group = _source_frames(src, height, width)
+        for store in group:
+            store.scale_range = tuple(src.scale_range) if src.scale_range else None
         stores += group
         weights += [src.weight / len(group)] * len(group)
     return stores, weights

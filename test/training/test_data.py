@@ -86,3 +86,13 @@ def test_sampler_scale_range(store: FrameStore) -> None:
         np.testing.assert_array_equal(scaled.ref_b3hw.numpy(), plain.ref_b3hw.numpy())
         ratios.append(ratio)
     assert min(ratios) >= 0.5 - 1e-6 and max(ratios) <= 2.0 + 1e-6 and np.ptp(ratios) > 0.3, ratios
+
+
+def test_a_store_scale_range_overrides_the_sampler_range(store: FrameStore) -> None:
+    store.scale_range = (1.0, 1.0)
+    try:
+        kept = TupleSampler([store], [1.0], 2, jitter=0.0, scale_range=(0.5, 2.0), seed=4).batch(4)
+    finally:
+        store.scale_range = None
+    plain = TupleSampler([store], [1.0], 2, jitter=0.0, seed=4).batch(4)
+    np.testing.assert_array_equal(kept.depth_b1hw.numpy(), plain.depth_b1hw.numpy())

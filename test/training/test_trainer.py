@@ -134,6 +134,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"scale_range": [1.5, 0.7]}, "scale_range"),
         ({"scale_range": [0.0, 1.0]}, "scale_range"),
         ({"scale_range": [1.0]}, "scale_range"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "scale_range": [2.0, 1.0]}]}, "data.scale_range"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "low_texture_fraction": 2.0}]}, "low_texture_fraction"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": ["spiral"]}]}, "trajectories"),
@@ -179,3 +180,10 @@ def test_ddp_with_torchrun_two_gloo_processes(tmp_path: Path) -> None:
     state = torch.load(run / "checkpoint.pt", weights_only=True)
     assert state["step"] == 3
     assert np.isfinite([float(v.float().sum()) for v in state["model"].values()]).all()
+
+
+def test_a_source_scale_range_reaches_its_stores() -> None:
+    sources = [DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=5, scale_range=[1.0, 1.0]),
+               DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=6)]
+    stores, _ = build_stores([s.validate() for s in sources], 32, 48)
+    assert [st.scale_range for st in stores] == [(1.0, 1.0), None]
