@@ -12,6 +12,8 @@ max_depth]``) and the prediction is finite and positive:
 - ``rmse = sqrt(mean((d - g)^2))`` (m)
 - ``delta_1_25``: share of pixels with ``max(d/g, g/d) < 1.25``
 - ``coverage``: share of valid-GT pixels where the prediction is finite
+- ``scale_ratio = median(d / g)``: the frame's scale bias (1 = none, above 1
+  = too deep); about 1 for the oracle median by construction
 
 Averages over frames are means of the per-frame values ("per-frame mean").
 """
@@ -27,7 +29,9 @@ from maskmvs_ros.errors import EstimatorError
 
 __all__ = ["DepthMetrics", "compute_metrics", "average_metrics", "METRIC_KEYS", "valid_gt_mask"]
 
-METRIC_KEYS: tuple[str, ...] = ("l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse", "delta_1_25", "coverage")
+METRIC_KEYS: tuple[str, ...] = (
+    "l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse", "delta_1_25", "coverage", "scale_ratio",
+)
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,7 @@ class DepthMetrics:
     rmse: float
     delta_1_25: float
     coverage: float
+    scale_ratio: float
     num_pixels: int = field(default=0)
 
     def as_dict(self) -> dict[str, float]:
@@ -92,6 +97,7 @@ def compute_metrics(
         rmse=float(np.sqrt(np.mean((d - g) ** 2))),
         delta_1_25=float(np.mean(ratio < 1.25)),
         coverage=n / n_gt,
+        scale_ratio=float(np.median(d / g)),
         num_pixels=n,
     )
 

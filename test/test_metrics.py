@@ -32,11 +32,14 @@ class TestComputeMetrics:
         # ratios 2 and 2: neither under 1.25
         assert m.delta_1_25 == 0.0
         assert m.coverage == 1.0
+        # d/g = 2 and 0.5: the median of two is their mean
+        assert m.scale_ratio == pytest.approx(1.25)
 
     def test_sc_inv_ignores_global_scale(self) -> None:
         gt = np.array([1.0, 2.0, 3.0, 5.0])
         m = compute_metrics(1.7 * gt, gt)
         assert m.sc_inv == pytest.approx(0.0, abs=1e-7)
+        assert m.scale_ratio == pytest.approx(1.7)
         assert m.l1_rel == pytest.approx(0.7)
         assert m.l1_inv == pytest.approx(np.mean(np.abs(1 / (1.7 * gt) - 1 / gt)))
 
@@ -103,13 +106,13 @@ class TestAverageMetrics:
 
     def test_accepts_dicts(self) -> None:
         rows = [
-            DepthMetrics(1.0, 2.0, 3.0, 1.0, 4.0, 0.5, 1.0, 10).as_dict(),
+            DepthMetrics(1.0, 2.0, 3.0, 1.0, 4.0, 0.5, 1.0, 1.2, 10).as_dict(),
             {k: 0.0 for k in METRIC_KEYS},
         ]
         avg = average_metrics(rows)
         assert avg == {
             "l1_rel": 0.5, "l1_inv": 1.0, "sc_inv": 1.5, "abs_rel": 0.5,
-            "rmse": 2.0, "delta_1_25": 0.25, "coverage": 0.5,
+            "rmse": 2.0, "delta_1_25": 0.25, "coverage": 0.5, "scale_ratio": 0.6,
         }
 
     def test_empty_gives_nan(self) -> None:

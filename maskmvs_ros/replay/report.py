@@ -272,7 +272,7 @@ def format_table(report: dict[str, Any]) -> str:
     if "oracle_median" not in report:
         return "\n".join(lines)
     header = f"{'':22s}{'frames':>7s}" + "".join(f"{k:>8s}" for k in ("l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse",
-                                                                     "d<1.25", "cover"))
+                                                                     "d<1.25", "cover", "scale"))
     lines += [header, "-" * len(header)]
     lines.append(f"{report['method'][:22]:22s}{report['frames_evaluated']:7d}{_cells(report)}")
     oracle = report["oracle_median"]
@@ -283,5 +283,6 @@ def format_table(report: dict[str, Any]) -> str:
         label = f"  {row['min_m']:g}-{row['max_m']:g} m"
         lines.append(f"{label:22s}{row['frames']:7d}{_cells(row)}")
         lines.append(f"{'    oracle':22s}{orow['frames']:7d}{_cells(orow)}")
-    lines.append("l1_inv in 1/m, rmse in m; cover = share of valid-GT pixels with published depth")
+    lines.append("l1_inv in 1/m, rmse in m; cover = share of valid-GT pixels with published depth; "
+                 "scale = median depth / GT (1 = no scale bias)")
     return "\n".join(lines)

@@ -29,6 +29,7 @@ def _hand_metrics(d: np.ndarray, g: np.ndarray, published: np.ndarray, lo: float
         "rmse": np.sqrt(np.mean((dd - gg) ** 2)),
         "delta_1_25": np.mean(np.maximum(dd / gg, gg / dd) < 1.25),
         "coverage": np.sum(valid & np.isfinite(published)) / np.sum(valid),
+        "scale_ratio": np.median(dd / gg),
     }
 
 
