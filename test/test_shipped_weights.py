@@ -2,10 +2,10 @@
 
 A change that breaks the weights, the estimator or the neighbour selection
 fails here: on held-out 7-Scenes frames L1-rel must stay well inside the
-0.25 bar and beat the per-frame oracle median (measured 0.121 vs 0.393 with
-this selection). On TUM fr3 cabinet (a scene unlike the training data) the
-weights are level with the oracle (measured 0.222 vs 0.233 here, 0.231 vs
-0.219 on all frames in ``make eval``); the test guards the measured level.
+0.25 bar and beat the per-frame oracle median (measured 0.135 vs 0.393 with
+this selection). On TUM fr3 cabinet (a scene unlike the training data) it
+must beat the oracle too (measured 0.188 vs 0.233 here, 0.187 vs 0.219 on all
+frames in ``make eval``) and stay under 0.22.
 """
 
 from __future__ import annotations
@@ -62,4 +62,5 @@ def test_shipped_weights_on_held_out_7scenes(shared_data, estimator) -> None:
 def test_shipped_weights_on_tum_cabinet(shared_data, estimator) -> None:
     frames = load_tum(shared_data / "tum-fr3-cabinet")
     ours, oracle = _evaluate(frames, range(4, len(frames), 8), estimator)
-    assert ours < 0.30, (ours, oracle)
+    assert ours < 0.22, (ours, oracle)
+    assert ours < oracle, (ours, oracle)
