@@ -9,7 +9,6 @@ the keyframe buffer's baseline penalty (:func:`maskmvs_ros.keyframes.select_neig
 from __future__ import annotations
 
 import math
-
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
