@@ -168,15 +168,22 @@ class TrainConfig:
     def total_steps(self) -> int:
         return self.masknet_steps + self.dispnet_steps + self.joint_steps
 
+    def stage_at(self, step: int) -> tuple[str, int, int, float]:
+        """(name, first step, length, learning rate) of the stage of 0-based ``step``.
+
+        Stages are ``masknet``, ``dispnet`` and ``joint``; every step past the
+        DispNet stage counts as ``joint``.
+        """
+        m, d = self.masknet_steps, self.dispnet_steps
+        if step < m:
+            return "masknet", 0, m, self.lr_masknet
+        if step < m + d:
+            return "dispnet", m, d, self.lr_dispnet
+        return "joint", m + d, self.joint_steps, self.lr_joint
+
     def lr_at(self, step: int) -> float:
-        """Learning rate of the stage that ``step`` (0-based) belongs to."""
-        stages = ((self.masknet_steps, self.lr_masknet), (self.dispnet_steps, self.lr_dispnet),
-                  (self.joint_steps, self.lr_joint))
-        start = 0
-        for length, lr in stages:
-            if step < start + length:
-                break
-            start += length
+        """Learning rate of ``step`` (0-based) under ``lr_schedule``."""
+        _, start, length, lr = self.stage_at(step)
         if self.lr_schedule == "constant" or length <= 1:
             return lr
         progress = (step - start) / (length - 1)

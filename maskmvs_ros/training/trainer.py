@@ -210,12 +210,7 @@ class Trainer:
 
     def stage(self) -> str:
         """Stage of the current step: ``masknet``, ``dispnet`` or ``joint``."""
-        c = self.cfg
-        if self.step < c.masknet_steps:
-            return "masknet"
-        if self.step < c.masknet_steps + c.dispnet_steps:
-            return "dispnet"
-        return "joint"
+        return self.cfg.stage_at(self.step)[0]
 
     def _masks(self, ref: torch.Tensor, warped: torch.Tensor) -> list[torch.Tensor]:
         out = neighbour_averaged_masks(self.masknet, ref, warped)
