@@ -22,6 +22,11 @@ def kitchen(shared_data: Path) -> Path:
     return shared_data / "7scenes-redkitchen"
 
 
+# The folder is registered to the colour camera (data README, 2026-12-16): colour K, no distortion.
+COLOUR_FX = 521.9525946512703740
+COLOUR_K = [[COLOUR_FX, 0, 320], [0, COLOUR_FX, 240], [0, 0, 1]]
+
+
 def _png(path: Path) -> np.ndarray:
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
 
@@ -32,7 +37,7 @@ def test_real_frames_values(kitchen: Path) -> None:
     for number, frame in zip((10, 11, 12), frames):
         stem = kitchen / f"frame-{number:06d}"
         assert frame.stamp_ns == 1_000_000_000 + round(number * 1e9 / 30)
-        np.testing.assert_array_equal(frame.K_33, [[585, 0, 320], [0, 585, 240], [0, 0, 1]])
+        np.testing.assert_allclose(frame.K_33, COLOUR_K, rtol=1e-12)
         # the file's rotations are off orthonormal by ~3e-4; the reader projects them
         np.testing.assert_allclose(frame.world_T_cam, np.loadtxt(f"{stem}.pose.txt"), atol=1e-3)
         R = frame.world_T_cam[:3, :3]
@@ -52,7 +57,8 @@ def test_downscaling_scales_K_and_takes_nearest_depth(kitchen: Path) -> None:
     frame = sequence[0]
     assert frame.image_hw3.shape == (240, 320, 3) and frame.depth_hw.shape == (240, 320)
     # cv2.resize pixel-centre geometry: cx' = (cx + 0.5) * s - 0.5
-    np.testing.assert_allclose(frame.K_33, [[292.5, 0, 159.75], [0, 292.5, 119.75], [0, 0, 1]])
+    half = COLOUR_FX / 2
+    np.testing.assert_allclose(frame.K_33, [[half, 0, 159.75], [0, half, 119.75], [0, 0, 1]], rtol=1e-12)
     raw = _png(kitchen / "frame-000000.depth.png")[1::2, 1::2].astype(np.float64)
     raw[raw == 0] = np.nan
     np.testing.assert_allclose(frame.depth_hw, raw / 1000.0, rtol=1e-6)  # NaN positions must agree
@@ -74,7 +80,7 @@ def test_convert_real_frames_to_bag(kitchen: Path, tmp_path: Path) -> None:
     assert sorted({m.log_time_ns for m in msgs}) == stamps
     info = next(m.msg for m in msgs if m.topic == "/camera/camera_info")
     K_33 = camera_info_to_intrinsics(info).K_33
-    np.testing.assert_array_equal(K_33, [[585, 0, 320], [0, 585, 240], [0, 0, 1]])
+    np.testing.assert_allclose(K_33, COLOUR_K, rtol=1e-12)
     pose_102 = next(m.msg for m in msgs if m.topic == "/camera/pose" and m.log_time_ns == stamps[1])
     expected = load_sevenscenes(kitchen, frames=slice(102, 103))[0].world_T_cam
     np.testing.assert_allclose(pose_to_matrix(pose_102), expected, atol=1e-12)
