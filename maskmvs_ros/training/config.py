@@ -82,6 +82,7 @@ class DataSource:
 
 
 LR_SCHEDULES = ("constant", "cosine")
+TRAIN_PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass
@@ -111,6 +112,9 @@ class TrainConfig:
             (``[1, 1]`` = off, see :func:`maskmvs_ros.training.data._scale_tuple`).
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
+        precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
+            channels_last networks (fp32 master weights, optimiser state and
+            losses); about 2-3x faster on CPUs with AMX / AVX512-BF16.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -141,6 +145,7 @@ class TrainConfig:
     val_tuples: int = 16
     seed: int = 0
     threads: int = 2
+    precision: str = "fp32"
 
     def validate(self) -> TrainConfig:
         if self.neighbours not in (1, 2):
@@ -151,6 +156,8 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if self.precision not in TRAIN_PRECISIONS:
+            raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

@@ -10,6 +10,7 @@ and each rank draws its own tuples.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -138,6 +139,8 @@ class Trainer:
         """Make ``model`` the trained model: device, planes, DDP wrappers, fresh Adam optimisers."""
         c = self.cfg
         self.model = model.to(self.device)
+        if c.precision == "bf16":
+            self.model = self.model.to(memory_format=torch.channels_last)
         self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         self.masknet = DDP(model.masknet) if self.distributed else model.masknet
         self.dispnet = DDP(model.dispnet) if self.distributed else model.dispnet
@@ -208,13 +211,25 @@ class Trainer:
         gt_valid = torch.isfinite(depth) & (depth >= mc.min_depth_m) & (depth <= mc.max_depth_m)
         return b.ref_b3hw.to(dev), warped, depth, gt_valid
 
+    def _autocast(self) -> contextlib.AbstractContextManager[None]:
+        """bf16 autocast for the forward passes when ``precision: bf16`` (losses stay fp32)."""
+        if self.cfg.precision != "bf16":
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
+
     def stage(self) -> str:
         """Stage of the current step: ``masknet``, ``dispnet`` or ``joint``."""
         return self.cfg.stage_at(self.step)[0]
 
     def _masks(self, ref: torch.Tensor, warped: torch.Tensor) -> list[torch.Tensor]:
-        out = neighbour_averaged_masks(self.masknet, ref, warped)
-        return [out] if isinstance(out, torch.Tensor) else out
+        with self._autocast():
+            out = neighbour_averaged_masks(self.masknet, ref, warped)
+        return [m.float() for m in ([out] if isinstance(out, torch.Tensor) else out)]
+
+    def _inv_depth(self, ref: torch.Tensor, masks: torch.Tensor) -> list[torch.Tensor]:
+        with self._autocast():
+            out = self.dispnet(ref, masks)
+        return [p.float() for p in out]
 
     def train_step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns losses."""
@@ -244,7 +259,7 @@ class Trainer:
             masks = self._masks(ref, warped)
             bce = mask_bce(masks, depth, valid, self.planes_t)
             self.dispnet.train()
-            l1 = inv_depth_l1(self.dispnet(ref, masks[0]), depth, valid)
+            l1 = inv_depth_l1(self._inv_depth(ref, masks[0]), depth, valid)
             loss = l1 + 0.1 * bce
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -255,7 +270,7 @@ class Trainer:
 
     def _disp_step(self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor) -> float:
         self.model.dispnet.train()
-        loss = inv_depth_l1(self.dispnet(ref, masks), depth, valid)
+        loss = inv_depth_l1(self._inv_depth(ref, masks), depth, valid)
         self.opt_disp.zero_grad(set_to_none=True)
         loss.backward()
         self.opt_disp.step()

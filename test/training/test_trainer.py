@@ -130,6 +130,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"flip": 1.5}, "flip"),
         ({"jitter": -1.0}, "jitter"),
         ({"lr_schedule": "step"}, "lr_schedule"),
+        ({"precision": "fp8"}, "precision"),
         ({"lr_min_ratio": 1.5}, "lr_min_ratio"),
         ({"scale_range": [1.5, 0.7]}, "scale_range"),
         ({"scale_range": [0.0, 1.0]}, "scale_range"),
@@ -187,3 +188,20 @@ def test_a_source_scale_range_reaches_its_stores() -> None:
                DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=6)]
     stores, _ = build_stores([s.validate() for s in sources], 32, 48)
     assert [st.scale_range for st in stores] == [(1.0, 1.0), None]
+
+
+def test_bf16_steps_follow_fp32_on_identical_batches(tmp_path: Path) -> None:
+    """bf16 autocast + channels_last gives the fp32 losses (fp32 weights, Adam and losses) within 3%."""
+    losses = {}
+    for precision in ("fp32", "bf16"):
+        cfg = load_train_config(_config(tmp_path, precision=precision, val=[]))
+        trainer = Trainer(cfg, tmp_path / precision, quiet=True)
+        steps = [trainer.train_step() for _ in range(cfg.masknet_steps + 1)]  # MaskNet stage, then DispNet
+        losses[precision] = [[s["bce"] for s in steps[:-1]], [s["l1_inv"] for s in steps]]
+        weights = list(trainer.model.parameters())
+        assert all(w.dtype == torch.float32 for w in weights)
+    conv = trainer.model.masknet.encoder[0][0][0].weight  # the bf16 trainer's
+    assert conv.is_contiguous(memory_format=torch.channels_last)
+    assert losses["bf16"] != losses["fp32"]  # autocast did run in bf16
+    for fp32, bf16 in zip(losses["fp32"], losses["bf16"]):
+        np.testing.assert_allclose(bf16, fp32, rtol=0.03)
