@@ -51,6 +51,14 @@ def register(subparsers: Any) -> None:
                         help="shutter as a fraction of the frame interval (default 0 = off)")
     parser.add_argument("--low-texture", type=float, default=d.low_texture_fraction,
                         help=f"fraction of low-texture surfaces (default {d.low_texture_fraction:g})")
+    parser.add_argument("--texture-photos", nargs="+", default=[], metavar="DIR",
+                        help="folders (or files) of photographs used as surface textures")
+    parser.add_argument("--photo-fraction", type=float, default=None,
+                        help="probability that a textured surface wears a photograph (default 0.7 with "
+                             "--texture-photos, else 0)")
+    parser.add_argument("--scene-scale", type=float, default=d.scene_scale,
+                        help="scale depths and camera positions by this factor, images unchanged "
+                             "(0.25: a near-range scene; default 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     parser.add_argument("--compress", action="store_true", help="zstd-compress the mcap chunks")
@@ -74,6 +82,9 @@ def config_from_args(args: argparse.Namespace) -> SyntheticConfig:
         min_depth=args.min_depth,
         max_depth=args.max_depth,
         tracking_loss=default_tracking_loss(args.frames) if args.tracking_loss and args.frames > 0 else (),
+        texture_photos=tuple(args.texture_photos),
+        photo_fraction=(0.7 if args.texture_photos else 0.0) if args.photo_fraction is None else args.photo_fraction,
+        scene_scale=args.scene_scale,
     )
     return config.validate()
 

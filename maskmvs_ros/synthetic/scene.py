@@ -21,6 +21,7 @@ from enum import Enum
 import numpy as np
 
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.synthetic.photos import photo_tile
 from maskmvs_ros.synthetic.textures import TEXTURED_KINDS, TextureKind, make_texture
 
 __all__ = [
@@ -279,6 +280,8 @@ class Scene:
         min_depth: float | None = None,
         max_depth: float | None = None,
         texture_size: int = 256,
+        photos: tuple = (),
+        photo_fraction: float = 0.0,
     ) -> Scene:
         """Sample a procedural scene; the same generator state gives the same scene bit for bit.
 
@@ -293,6 +296,8 @@ class Scene:
             n_objects: number of boxes, spheres and slanted planes (default random).
             min_depth, max_depth: depth range in m (default: the profile's).
             texture_size: texture tile side in texels.
+            photos: photograph paths for photo tiles (:mod:`maskmvs_ros.synthetic.photos`).
+            photo_fraction: probability that a textured surface wears a photo tile.
         """
         try:
             profile = DepthProfile(profile)
@@ -300,7 +305,7 @@ class Scene:
             raise DataError(f"profile: unknown profile {profile!r}; choose one of "
                             f"{[p.value for p in DepthProfile]}") from err
         return _SceneSampler(rng, profile, low_texture_fraction, min_depth, max_depth,
-                             texture_size).sample(keep_out_n3, n_objects)
+                             texture_size, photos, photo_fraction).sample(keep_out_n3, n_objects)
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -340,7 +345,10 @@ def _box_distance(P_n3: np.ndarray, c_3: np.ndarray, R_33: np.ndarray, half_3: n
 class _SceneSampler:
     """Draws one procedural scene; every random draw goes through ``rng`` in a fixed order."""
 
-    def __init__(self, rng, profile, low_fraction, min_depth, max_depth, texture_size) -> None:
+    PHOTO_TILES = 8  # photo tiles in a scene's bank when photographs are given
+
+    def __init__(self, rng, profile, low_fraction, min_depth, max_depth, texture_size, photos=(),
+                 photo_fraction=0.0) -> None:
         spec = PROFILES[profile]
         self.rng, self.profile, self.spec = rng, profile, spec
         self.min_depth = spec.min_depth if min_depth is None else float(min_depth)
@@ -355,7 +363,15 @@ class _SceneSampler:
         self.low_fraction = float(low_fraction)
         self.size = int(texture_size)
         self.clearance = self.min_depth / 0.7
+        if not 0.0 <= float(photo_fraction) <= 1.0 or (photo_fraction > 0 and not photos):
+            raise DataError(f"photo_fraction: must be in [0, 1] and needs photographs, got {photo_fraction} "
+                            f"with {len(photos)} photographs")
+        self.photo_fraction = float(photo_fraction)
         self.textures = [make_texture(k, rng, self.size) for k in (*TEXTURED_KINDS, *TEXTURED_KINDS)]
+        self.n_procedural = len(self.textures)
+        if self.photo_fraction > 0:
+            picks = rng.integers(len(photos), size=self.PHOTO_TILES)
+            self.textures += [photo_tile(photos[int(i)], rng, self.size) for i in picks]
         self.n_textured = len(self.textures)
         self.textures.append(make_texture(TextureKind.LOW, rng, self.size))
         self.materials: list[Material] = []
@@ -365,7 +381,14 @@ class _SceneSampler:
     def _material(self, low: bool, distance_m: float, tint=None, texture=None) -> int:
         """Append a material; density falls off with distance so texels stay near pixel size."""
         rng = self.rng
-        tex = self.n_textured if low else int(rng.integers(self.n_textured)) if texture is None else texture
+        if low:
+            tex = self.n_textured
+        elif texture is not None:
+            tex = texture
+        elif self.photo_fraction > 0 and rng.random() < self.photo_fraction:
+            tex = self.n_procedural + int(rng.integers(self.n_textured - self.n_procedural))
+        else:
+            tex = int(rng.integers(self.n_procedural))
         ref = 3.0 * self.spec.object_scale
         density = self.spec.base_density * rng.uniform(0.8, 1.25) * min(1.0, ref / max(distance_m, 1e-3))
         offset = tuple(rng.uniform(0.0, self.size, 2))

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.synthetic.photos import list_photos
 from maskmvs_ros.synthetic.render import raycast, shade
 from maskmvs_ros.synthetic.scene import PROFILES, DepthProfile, Scene
 from maskmvs_ros.synthetic.trajectories import (
@@ -61,6 +62,12 @@ class SyntheticConfig:
         tracking_loss: ``(start, length)`` frame segments whose pose is NaN.
         shading: Lambertian shading under a fixed light (else albedo only).
         texture_size: texture tile side in texels.
+        texture_photos: folders or files of photographs for photo tiles.
+        photo_fraction: probability that a textured surface wears a photo tile
+            (needs ``texture_photos``; 0 = procedural textures only).
+        scene_scale: metric scale of the whole scene: depths and camera
+            positions are multiplied by it, the images stay the same (0.25
+            turns a 0.4-5 m room into a 0.1-1.25 m near-range scene).
     """
 
     width: int = 320
@@ -84,12 +91,18 @@ class SyntheticConfig:
     tracking_loss: tuple[tuple[int, int], ...] = ()
     shading: bool = True
     texture_size: int = 256
+    texture_photos: tuple[str, ...] = ()
+    photo_fraction: float = 0.0
+    scene_scale: float = 1.0
 
     def __post_init__(self) -> None:
         for name, enum in (("profile", DepthProfile), ("trajectory", TrajectoryKind)):
             value = getattr(self, name)
             if isinstance(value, str) and value in {e.value for e in enum}:
                 object.__setattr__(self, name, enum(value))
+        if isinstance(self.texture_photos, (list, str)):
+            photos = [self.texture_photos] if isinstance(self.texture_photos, str) else self.texture_photos
+            object.__setattr__(self, "texture_photos", tuple(str(p) for p in photos))
         try:
             object.__setattr__(self, "tracking_loss", tuple(tuple(s) for s in self.tracking_loss))
         except TypeError:
@@ -142,6 +155,12 @@ class SyntheticConfig:
             raise DataError(f"motion_blur_samples: must be >= 2, got {self.motion_blur_samples}")
         if not 0.0 <= self.low_texture_fraction <= 1.0:
             raise DataError(f"low_texture_fraction: must be in [0, 1], got {self.low_texture_fraction}")
+        if not 0.0 <= self.photo_fraction <= 1.0:
+            raise DataError(f"photo_fraction: must be in [0, 1], got {self.photo_fraction}")
+        if self.photo_fraction > 0 and not self.texture_photos:
+            raise DataError(f"photo_fraction: {self.photo_fraction} needs texture_photos (folders of photographs)")
+        if not np.isfinite(self.scene_scale) or self.scene_scale <= 0:
+            raise DataError(f"scene_scale: must be a positive factor, got {self.scene_scale}")
         lo, hi = self.depth_range
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or lo >= hi:
             raise DataError(f"depth range: need 0 < min_depth < max_depth, got min_depth={lo}, max_depth={hi}")
@@ -194,7 +213,9 @@ def sequence_setup(config: SyntheticConfig) -> tuple[Scene, Trajectory, np.ndarr
     lo, hi = config.depth_range
     scene = Scene.sample(np.random.default_rng([int(config.seed), 1]), config.profile, keep_out_n3=keep_out,
                          low_texture_fraction=config.low_texture_fraction, n_objects=config.n_objects,
-                         min_depth=lo, max_depth=hi, texture_size=config.texture_size)
+                         min_depth=lo, max_depth=hi, texture_size=config.texture_size,
+                         photos=list_photos(config.texture_photos) if config.photo_fraction > 0 else (),
+                         photo_fraction=config.photo_fraction)
     if not config.shading:
         scene = dataclasses.replace(scene, ambient=1.0)
     return scene, traj, config.K_33()
@@ -219,12 +240,14 @@ def generate_sequence(config: SyntheticConfig) -> Iterator[SequenceFrame]:
             rgb /= np.float32(len(offsets))
         else:
             rgb = shade(scene, hits)
+        world_T_cam = np.full((4, 4), np.nan) if lost[i] else pose.copy()
+        world_T_cam[:3, 3] *= config.scene_scale
         yield SequenceFrame(
             stamp_ns=int(config.start_ns) + int(round(i * 1e9 / config.fps)),
             image_hw3=photometry.apply(rgb),
             K_33=K.copy(),
-            world_T_cam=np.full((4, 4), np.nan) if lost[i] else pose,
-            depth_hw=hits.depth_hw,
+            world_T_cam=world_T_cam,
+            depth_hw=hits.depth_hw * np.float32(config.scene_scale) if config.scene_scale != 1.0 else hits.depth_hw,
         )
 
 

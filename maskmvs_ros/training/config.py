@@ -38,6 +38,8 @@ class DataSource:
             ``rotation``, ``orbit``).
         scale_range: this source's scene-scale range ``[lo, hi]``, in place
             of the run's ``scale_range`` (``[1, 1]`` keeps its scale).
+        texture_photos / photo_fraction: for ``synthetic``, photographs as
+            surface textures (see :mod:`maskmvs_ros.synthetic.photos`).
     """
 
     kind: str = "7scenes"
@@ -52,6 +54,8 @@ class DataSource:
     motion_blur: float = 0.0
     trajectories: list[str] = field(default_factory=lambda: ["handheld", "forward", "sideways"])
     scale_range: list[float] | None = None
+    texture_photos: list[str] = field(default_factory=list)
+    photo_fraction: float = 0.0
 
     def validate(self) -> DataSource:
         if self.scale_range is not None:
@@ -73,7 +77,8 @@ class DataSource:
                 try:
                     SyntheticConfig(frames=self.frames_per_sequence, profile=self.profile, trajectory=trajectory,
                                     low_texture_fraction=self.low_texture_fraction,
-                                    motion_blur=self.motion_blur).validate()
+                                    motion_blur=self.motion_blur, texture_photos=tuple(self.texture_photos),
+                                    photo_fraction=self.photo_fraction).validate()
                 except DataError as err:
                     raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
         if self.kind == "synthetic" and self.sequences < 1:

@@ -60,6 +60,7 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
             width=width, height=height, focal_px=0.9 * width, frames=src.frames_per_sequence,
             profile=src.profile, trajectory=src.trajectories[k % len(src.trajectories)], seed=src.seed + k,
             low_texture_fraction=src.low_texture_fraction, motion_blur=src.motion_blur,
+            texture_photos=tuple(src.texture_photos), photo_fraction=src.photo_fraction,
         )
         stores.append(FrameStore(generate_sequence(cfg), height, width, f"synthetic:{src.seed + k}"))
     return stores
