@@ -13,13 +13,13 @@ maskmvs_node:
     network_height: 0
     # network input width in px (0 = the weights' / 320 for planesweep)
     network_width: 0
-    # planesweep planes: inverse, paper or a planes YAML path
-    planes: "inverse"
-    # planesweep nearest plane for 'inverse', m
+    # planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path
+    planes: "auto"
+    # nearest plane for 'inverse' and 'adaptive' (start), m; e.g. 0.2 for a manipulation bin
     plane_min_depth: 0.5
-    # planesweep farthest plane for 'inverse', m
+    # farthest plane for 'inverse' and 'adaptive' (start), m; e.g. 1.5 for a manipulation bin
     plane_max_depth: 10.0
-    # planesweep number of planes for 'inverse'
+    # planesweep number of planes (maskmvs uses its weights')
     num_planes: 16
     # planesweep photometric cost
     planesweep_cost: "zncc"

@@ -102,10 +102,16 @@ class EstimatorConfig:
         device: ``auto | cpu | cuda | cuda:N``.
         height / width: network resolution (px); 0 = the weights' resolution
             (``maskmvs``) or 240 x 320 (``planesweep``).
-        planes: plane set for ``planesweep`` (and to override nothing for
-            ``maskmvs``, whose planes come from its weights): ``inverse``,
-            ``paper`` or a path to a planes YAML.
-        plane_min_depth_m / plane_max_depth_m / num_planes: for ``inverse``.
+        planes: the plane set swept: ``auto`` (the weights' own planes for
+            ``maskmvs``, ``inverse`` for ``planesweep``), ``inverse`` (uniform
+            in inverse depth over ``plane_min/max_depth_m``), ``adaptive``
+            (each frame's planes from the previous frame's depth, starting from
+            ``inverse``; see :class:`~maskmvs_ros.planes.AdaptivePlanes`),
+            ``paper`` or a path to a planes YAML. ``maskmvs`` reads its output
+            relative to the planes (:mod:`maskmvs_ros.plane_units`), so any set
+            with the weights' plane count works.
+        plane_min_depth_m / plane_max_depth_m: range (m) for ``inverse`` and ``adaptive``.
+        num_planes: plane count for ``planesweep`` (``maskmvs`` uses its weights' count).
         cost / window: plane-sweep photometric cost and window size (px, odd).
         threads: torch CPU threads (0 = torch default).
     """
@@ -115,7 +121,7 @@ class EstimatorConfig:
     device: str = "auto"
     height: int = 0
     width: int = 0
-    planes: str = "inverse"
+    planes: str = "auto"
     plane_min_depth_m: float = 0.5
     plane_max_depth_m: float = 10.0
     num_planes: int = 16
@@ -130,6 +136,9 @@ class EstimatorConfig:
         for name in ("weights", "device", "planes"):
             if not isinstance(getattr(self, name), str):
                 raise ConfigError(f"{name}: expected a string, got {getattr(self, name)!r}")
+        if self.planes not in PLANE_SPECS and not self.planes.endswith((".yaml", ".yml")):
+            raise ConfigError(f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, "
+                              f"got {self.planes!r}")
         for name in ("plane_min_depth_m", "plane_max_depth_m"):
             _check_real(self, name)
         for name in ("height", "width"):
@@ -176,6 +185,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T
     obj = cls(**data)
     validate = getattr(obj, "validate", None)
     return validate() if validate else obj
+
+
+PLANE_SPECS = ("auto", "inverse", "adaptive", "paper")
+"""Named plane sets of :attr:`EstimatorConfig.planes` (besides a planes YAML path)."""
 
 
 def resolve_planes(spec: str, d_min: float, d_max: float, num_planes: int) -> np.ndarray:

@@ -21,11 +21,12 @@ import torch
 
 from maskmvs_ros.config import EstimatorConfig, Method, ModelConfig, resolve_planes
 from maskmvs_ros.device import resolve_device
-from maskmvs_ros.errors import EstimatorError, GeometryError, WeightsError
+from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
 from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
 from maskmvs_ros.model import default_weights_path, load_weights
+from maskmvs_ros.planes import AdaptivePlanes, inverse_depth_planes
 from maskmvs_ros.types import PosedImage
 
 __all__ = ["DepthEstimator", "DepthResult", "normalise_image", "resize_view"]
@@ -106,9 +107,11 @@ class DepthEstimator:
     """
 
     def __init__(self, method: DepthMethod, planes_m: np.ndarray, height: int, width: int, device: torch.device,
-                 model_config: ModelConfig | None = None, weights_path: Path | None = None) -> None:
+                 model_config: ModelConfig | None = None, weights_path: Path | None = None,
+                 adaptive: bool = False) -> None:
         self.method = method
         self.planes_m = np.asarray(planes_m, dtype=np.float64)
+        self.adaptive = AdaptivePlanes(self.planes_m) if adaptive else None
         self.height = int(height)
         self.width = int(width)
         self.device = device
@@ -125,10 +128,11 @@ class DepthEstimator:
         device = resolve_device(config.device)
         if config.threads:
             torch.set_num_threads(config.threads)
+        adaptive = config.planes == "adaptive"
         if config.method is Method.PLANESWEEP:
-            planes = resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, config.num_planes)
+            planes = _planes(config, config.num_planes)
             h, w = config.height or 240, config.width or 320
-            return cls(PlaneSweepMethod(config.cost, config.window), planes, h, w, device)
+            return cls(PlaneSweepMethod(config.cost, config.window), planes, h, w, device, adaptive=adaptive)
         path = Path(config.weights) if config.weights else default_weights_path()
         if not path.is_file():
             raise WeightsError(
@@ -138,16 +142,27 @@ class DepthEstimator:
         model = load_weights(path).to(device)
         mc = model.config
         h, w = config.height or mc.height, config.width or mc.width
-        return cls(MaskMVSMethod(model), np.asarray(mc.planes_m), h, w, device, mc, path)
+        planes = np.asarray(mc.planes_m) if config.planes == "auto" else _planes(config, mc.num_planes)
+        if planes.size != mc.num_planes:
+            raise ConfigError(f"planes: {config.planes!r} gives {planes.size} planes; the weights {str(path)!r} "
+                              f"were trained with {mc.num_planes}")
+        return cls(MaskMVSMethod(model), planes, h, w, device, mc, path, adaptive=adaptive)
 
     @property
     def name(self) -> str:
         """The method name (``maskmvs`` or ``planesweep``)."""
         return self.method.name
 
+    def reset_planes(self) -> None:
+        """Return adaptive planes to their initial set (tracking loss, keyframe reset)."""
+        if self.adaptive is not None:
+            self.adaptive.reset()
+            self.planes_m = self.adaptive.current_m.copy()
+            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
+
     def describe(self) -> str:
         """One line for start-up logs: method, weights, planes, resolution, device."""
-        planes = ", ".join(f"{d:.2f}" for d in self.planes_m)
+        planes = ", ".join(f"{d:.2f}" for d in self.planes_m) + (" (adaptive)" if self.adaptive else "")
         weights = str(self.weights_path) if self.weights_path else "none"
         return (
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
@@ -181,11 +196,23 @@ class DepthEstimator:
             inv = out.inv_depth_b1hw[0, 0].float()
             depth = 1.0 / inv.clamp_min(1.0 / self.max_depth_m)
             depth = depth.clamp(self.min_depth_m, self.max_depth_m)
+        planes_used = self.planes_m.copy()
+        depth_hw = depth.cpu().numpy().astype(np.float32)
+        if self.adaptive is not None:
+            self.planes_m = self.adaptive.update(depth_hw).copy()
+            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=dev)
         return DepthResult(
-            depth_hw=depth.cpu().numpy().astype(np.float32),
+            depth_hw=depth_hw,
             inv_depth_hw=inv.cpu().numpy().astype(np.float32),
             masks_dhw=out.masks_bdhw[0].float().cpu().numpy(),
             confidence_hw=out.confidence_b1hw[0, 0].float().cpu().numpy(),
             K_33=r.K_33.copy(),
-            planes_m=self.planes_m.copy(),
+            planes_m=planes_used,
         )
+
+
+def _planes(config: EstimatorConfig, num_planes: int) -> np.ndarray:
+    """The configured plane set with ``num_planes`` planes where it is generated (m)."""
+    if config.planes in ("auto", "adaptive"):
+        return inverse_depth_planes(config.plane_min_depth_m, config.plane_max_depth_m, num_planes)
+    return resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, num_planes)

@@ -91,6 +91,7 @@ class DepthPipeline:
         self.poses = PoseBuffer(params.pose_buffer_config())
         self.keyframes = KeyframeBuffer(params.keyframe_config())
         self.median_depth_m: float | None = None
+        self._planes_reset_at = 0  # keyframe resets seen: adaptive planes restart with them
         self._lock = threading.Lock()
 
     def update_params(self, params: NodeParams) -> None:
@@ -133,6 +134,9 @@ class DepthPipeline:
 
     def run(self, job: Job) -> DepthOutput:
         """Estimate depth for a prepared job and shape it for publishing."""
+        if self.keyframes.resets != self._planes_reset_at:
+            self._planes_reset_at = self.keyframes.resets
+            self.estimator.reset_planes()
         result = self.estimator.estimate(job.ref, job.neighbours)
         p = self.params
         dense = result.depth_hw

@@ -26,6 +26,7 @@ __all__ = [
     "save_planes",
     "PAPER_HIST16_M",
     "check_planes",
+    "AdaptivePlanes",
 ]
 
 PAPER_HIST16_M: tuple[float, ...] = (
@@ -162,3 +163,42 @@ def save_planes(path: str | os.PathLike[str], depths_m: np.ndarray, overwrite: b
     doc = {"planes": [round(float(x), 6) for x in d], "units": "m", **provenance}
     with atomic_output(p) as tmp:
         tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+class AdaptivePlanes:
+    """Planes that follow the scene's scale: each frame's come from the previous frame's depth.
+
+    ``planes: adaptive``. The set keeps the shape of ``initial_m`` (the spacing
+    the networks were trained with) and is scaled so that the last depth map's
+    median sits at the planes' geometric centre ``sqrt(d_0 d_{D-1})``. A scene
+    at s times a room's size then gets planes at s times the room's, which the
+    plane-relative output (:mod:`maskmvs_ros.plane_units`) reads exactly as the
+    room (scale equivariance), so the learnt depth prior of the training rooms
+    no longer biases the scale. From a wrong start it converges in a few frames
+    (measured with the shipped weights: 4 frames from 4x too deep or 3x too
+    shallow). Re-shaping the planes by histogram matching (the paper's future
+    work) is not stable with weights trained on one plane spacing: it narrows
+    them frame by frame. :meth:`reset` (tracking loss, keyframe reset) returns
+    to ``initial_m``. Depths in metres.
+    """
+
+    def __init__(self, initial_m: np.ndarray, min_valid: float = 0.05,
+                 scale_range: tuple[float, float] = (0.01, 100.0)) -> None:
+        self.initial_m = check_planes(initial_m, "adaptive initial planes")
+        self.centre_m = float(np.sqrt(self.initial_m[0] * self.initial_m[-1]))
+        self.min_valid, self.scale_range = min_valid, scale_range
+        self.current_m = self.initial_m.copy()
+
+    def reset(self) -> None:
+        """Back to the initial planes."""
+        self.current_m = self.initial_m.copy()
+
+    def update(self, depth_hw: np.ndarray) -> np.ndarray:
+        """Planes for the next frame from this frame's depth map (m); returns them."""
+        d = np.asarray(depth_hw, dtype=np.float64)
+        valid = d[np.isfinite(d) & (d > 0)]
+        if valid.size < self.min_valid * d.size:
+            return self.current_m
+        scale = float(np.clip(np.median(valid) / self.centre_m, *self.scale_range))
+        self.current_m = self.initial_m * scale
+        return self.current_m

@@ -9,6 +9,7 @@ import pytest
 
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.planes import (
+    AdaptivePlanes,
     PAPER_HIST16_M,
     DepthHistogram,
     check_planes,
@@ -198,3 +199,26 @@ class TestPlaneFiles:
     def test_missing_file(self, tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match="cannot read"):
             load_planes(tmp_path / "nope.yaml")
+
+
+class TestAdaptivePlanes:
+    def test_scales_the_initial_set_to_the_median_depth(self) -> None:
+        initial = inverse_depth_planes(0.5, 10.0, 16)
+        adaptive = AdaptivePlanes(initial)
+        depth = np.full((20, 30), 0.6)
+        depth[:5] = np.nan  # invalid pixels are ignored
+        planes = adaptive.update(depth)
+        np.testing.assert_allclose(planes, initial * 0.6 / np.sqrt(5.0))
+        np.testing.assert_array_equal(adaptive.current_m, planes)
+        adaptive.reset()
+        np.testing.assert_array_equal(adaptive.current_m, initial)
+
+    def test_too_few_valid_depths_keep_the_planes(self) -> None:
+        adaptive = AdaptivePlanes(inverse_depth_planes(0.5, 10.0, 8))
+        depth = np.full((10, 10), np.nan)
+        depth[0, :3] = 50.0  # 3 % valid
+        np.testing.assert_array_equal(adaptive.update(depth), adaptive.initial_m)
+
+    def test_scale_is_clamped(self) -> None:
+        adaptive = AdaptivePlanes(inverse_depth_planes(0.5, 10.0, 8), scale_range=(0.1, 10.0))
+        np.testing.assert_allclose(adaptive.update(np.full((4, 4), 1e6)), adaptive.initial_m * 10.0)

@@ -6,6 +6,7 @@ import torch
 
 from maskmvs_ros.methods.base import MethodOutput
 from maskmvs_ros.model import MaskMVSModel
+from maskmvs_ros.plane_units import reference_to_inverse_depth
 
 __all__ = ["MaskMVSMethod", "mask_confidence"]
 
@@ -23,12 +24,19 @@ def mask_confidence(masks_bdhw: torch.Tensor, valid_bndhw: torch.Tensor) -> torc
 
 
 class MaskMVSMethod:
-    """Runs a :class:`MaskMVSModel` in eval mode on the estimator's volume."""
+    """Runs a :class:`MaskMVSModel` in eval mode on the estimator's volume.
+
+    DispNet's output is read in units of the weights' reference planes and
+    mapped to the planes of the sweep (:mod:`maskmvs_ros.plane_units`), so any
+    plane set with the weights' plane count works.
+    """
 
     name = "maskmvs"
 
     def __init__(self, model: MaskMVSModel) -> None:
         self.model = model.eval()
+        planes = torch.as_tensor(model.config.planes_m, dtype=torch.float32)
+        self.ref_inv_d = (1.0 / planes).to(next(model.parameters()).device)
 
     def infer(
         self,
@@ -38,5 +46,6 @@ class MaskMVSMethod:
         planes_d: torch.Tensor,
     ) -> MethodOutput:
         """See :meth:`maskmvs_ros.methods.base.DepthMethod.infer`."""
-        masks, inv = self.model(ref_b3hw, warped_bnd3hw)
+        masks, h = self.model(ref_b3hw, warped_bnd3hw)
+        inv = reference_to_inverse_depth(h, self.ref_inv_d.to(h.device), 1.0 / planes_d.float())
         return MethodOutput(inv_depth_b1hw=inv, masks_bdhw=masks, confidence_b1hw=mask_confidence(masks, valid_bndhw))
