@@ -115,6 +115,11 @@ class TrainConfig:
         scale_range: ``[lo, hi]`` scene scale factors; each tuple's depths and
             camera positions are scaled by one drawn log-uniformly from it
             (``[1, 1]`` = off, see :func:`maskmvs_ros.training.data._scale_tuple`).
+        plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
+            swept with its own planes, uniform in inverse depth, far / near
+            drawn log-uniformly from the range, centred on the tuple's median
+            depth, and DispNet is trained plane-relative
+            (:mod:`maskmvs_ros.plane_units`); null sweeps the weights' planes.
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
         precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
@@ -144,6 +149,7 @@ class TrainConfig:
     jitter: float = 1.0
     flip: float = 0.0
     scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    plane_ratio_range: list[float] | None = None
     checkpoint_every: int = 100
     eval_every: int = 250
     log_every: int = 10
@@ -170,6 +176,10 @@ class TrainConfig:
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
         _check_scale_range(self.scale_range, "scale_range")
+        if self.plane_ratio_range is not None and (len(self.plane_ratio_range) != 2
+                                                   or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]):
+            raise ConfigError(f"plane_ratio_range: expected [lo, hi] far/near ratios with 1 < lo <= hi, "
+                              f"got {self.plane_ratio_range}")
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:

@@ -16,9 +16,13 @@ DISP_SCALE_WEIGHTS = (0.5, 0.1, 0.1, 0.1, 0.1, 0.1)
 
 
 def gt_masks(depth_b1hw: torch.Tensor, planes_d: torch.Tensor) -> torch.Tensor:
-    """(B, D, H, W) float masks ``depth <= d_i`` (invalid pixels give 0; mask them out)."""
+    """(B, D, H, W) float masks ``depth <= d_i`` (invalid pixels give 0; mask them out).
+
+    ``planes_d`` is (D,) for every sample or (B, D) per sample (m).
+    """
     d = torch.nan_to_num(depth_b1hw, nan=float("inf"))
-    return (d <= planes_d.view(1, -1, 1, 1).to(d)).to(depth_b1hw.dtype)
+    planes = planes_d.reshape(-1, planes_d.shape[-1], 1, 1).to(d)
+    return (d <= planes).to(depth_b1hw.dtype)
 
 
 def downsample_nearest(x_bchw: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:

@@ -31,6 +31,7 @@ from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.metrics import average_metrics, compute_metrics
 from maskmvs_ros.model import MaskMVSModel, load_weights, neighbour_averaged_masks
+from maskmvs_ros.plane_units import reference_to_inverse_depth
 from maskmvs_ros.planes import DepthHistogram, histogram_planes
 from maskmvs_ros.training.config import DataSource, TrainConfig
 from maskmvs_ros.training.data import Batch, FrameStore, TupleSampler
@@ -143,6 +144,8 @@ class Trainer:
         if c.precision == "bf16":
             self.model = self.model.to(memory_format=torch.channels_last)
         self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
+        self.ref_inv_t = 1.0 / self.planes_t
+        self.plane_rng = np.random.default_rng(c.seed + 7 + 1000 * self.rank)
         self.masknet = DDP(model.masknet) if self.distributed else model.masknet
         self.dispnet = DDP(model.dispnet) if self.distributed else model.dispnet
         self.opt_mask = torch.optim.Adam(model.masknet.parameters(), lr=c.lr_masknet, betas=(0.9, 0.999))
@@ -203,14 +206,48 @@ class Trainer:
         return self.opt_joint
 
     # -- steps -------------------------------------------------------------------------------
-    def _volume(self, b: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _tuple_planes(self, depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, random: bool) -> torch.Tensor:
+        """(B, D) planes (m): the reference planes, or with ``plane_ratio_range`` a random set per tuple.
+
+        A random set is uniform in inverse depth with far / near drawn
+        log-uniformly from the range and its geometric centre at the tuple's
+        median GT depth times a log-uniform factor in [0.8, 1.25] (the
+        convention of ``planes: adaptive``).
+        """
+        B, D = depth_b1hw.shape[0], self.planes_t.numel()
+        if self.cfg.plane_ratio_range is None or not random:
+            return self.planes_t.expand(B, D)
+        lo, hi = self.cfg.plane_ratio_range
+        rows = []
+        for b in range(B):
+            d = depth_b1hw[b][valid_b1hw[b]]
+            median = float(d.median()) if d.numel() else float(np.sqrt(self.planes_t[0] * self.planes_t[-1]))
+            ratio = float(np.exp(self.plane_rng.uniform(np.log(lo), np.log(hi))))
+            centre = median * float(np.exp(self.plane_rng.uniform(np.log(0.8), np.log(1.25))))
+            i = torch.arange(D, dtype=torch.float32)
+            inv_near, inv_far = np.sqrt(ratio) / centre, 1.0 / (np.sqrt(ratio) * centre)
+            rows.append(1.0 / (inv_near - (inv_near - inv_far) * i / (D - 1)))  # nearest first
+        return torch.stack(rows).to(self.device)
+
+    def _volume(self, b: Batch, random_planes: bool = True
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Reference, warped volume, GT depth, GT validity and the (B, D) planes of each tuple.
+
+        ``random_planes=False`` sweeps the reference planes (validation).
+        """
         dev = self.device
-        with torch.no_grad():
-            warped, valid = warp_to_planes(b.src_bn3hw.to(dev), b.K_b33.to(dev), b.src_T_ref_bn44.to(dev), self.planes_t)
         depth = b.depth_b1hw.to(dev)
         mc = self.model.config
         gt_valid = torch.isfinite(depth) & (depth >= mc.min_depth_m) & (depth <= mc.max_depth_m)
-        return b.ref_b3hw.to(dev), warped, depth, gt_valid
+        planes_bd = self._tuple_planes(depth, gt_valid, random_planes)
+        src, K, T = b.src_bn3hw.to(dev), b.K_b33.to(dev), b.src_T_ref_bn44.to(dev)
+        with torch.no_grad():
+            if self.cfg.plane_ratio_range is None or not random_planes:
+                warped, _ = warp_to_planes(src, K, T, self.planes_t)
+            else:
+                warped = torch.cat([warp_to_planes(src[i:i + 1], K[i:i + 1], T[i:i + 1], planes_bd[i])[0]
+                                    for i in range(src.shape[0])])
+        return b.ref_b3hw.to(dev), warped, depth, gt_valid, planes_bd
 
     def _autocast(self) -> contextlib.AbstractContextManager[None]:
         """bf16 autocast for the forward passes when ``precision: bf16`` (losses stay fp32)."""
@@ -227,15 +264,16 @@ class Trainer:
             out = neighbour_averaged_masks(self.masknet, ref, warped)
         return [m.float() for m in ([out] if isinstance(out, torch.Tensor) else out)]
 
-    def _inv_depth(self, ref: torch.Tensor, masks: torch.Tensor) -> list[torch.Tensor]:
+    def _inv_depth(self, ref: torch.Tensor, masks: torch.Tensor, planes_bd: torch.Tensor) -> list[torch.Tensor]:
+        """DispNet's multi-scale output mapped from reference-plane units to inverse depth (1/m)."""
         with self._autocast():
             out = self.dispnet(ref, masks)
-        return [p.float() for p in out]
+        return [reference_to_inverse_depth(p, self.ref_inv_t, 1.0 / planes_bd) for p in out]
 
     def train_step(self) -> dict[str, float]:
         """One optimisation step of the current stage; returns losses."""
         stage = self.stage()
-        ref, warped, depth, valid = self._volume(self.sampler.batch(self.cfg.batch_size))
+        ref, warped, depth, valid, planes_bd = self._volume(self.sampler.batch(self.cfg.batch_size))
         opt = {"masknet": self.opt_mask, "dispnet": self.opt_disp}.get(stage) or self._make_joint()
         for group in opt.param_groups:
             group["lr"] = self.cfg.lr_at(self.step)
@@ -243,24 +281,24 @@ class Trainer:
         if stage == "masknet":
             self.model.masknet.train()
             masks = self._masks(ref, warped)
-            loss = mask_bce(masks, depth, valid, self.planes_t)
+            loss = mask_bce(masks, depth, valid, planes_bd)
             self.opt_mask.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_mask.step()
             out["bce"] = float(loss.detach())
             if self.cfg.dispnet_during_masknet:
-                out["l1_inv"] = self._disp_step(ref, masks[0].detach(), depth, valid)
+                out["l1_inv"] = self._disp_step(ref, masks[0].detach(), depth, valid, planes_bd)
         elif stage == "dispnet":
             self.model.masknet.eval()
             with torch.no_grad():
                 masks = self._masks(ref, warped)
-            out["l1_inv"] = self._disp_step(ref, masks[0], depth, valid)
+            out["l1_inv"] = self._disp_step(ref, masks[0], depth, valid, planes_bd)
         else:
             self.model.train()
             masks = self._masks(ref, warped)
-            bce = mask_bce(masks, depth, valid, self.planes_t)
+            bce = mask_bce(masks, depth, valid, planes_bd)
             self.dispnet.train()
-            l1 = inv_depth_l1(self._inv_depth(ref, masks[0]), depth, valid)
+            l1 = inv_depth_l1(self._inv_depth(ref, masks[0], planes_bd), depth, valid)
             loss = l1 + 0.1 * bce
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -269,9 +307,10 @@ class Trainer:
         self.step += 1
         return out
 
-    def _disp_step(self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor) -> float:
+    def _disp_step(self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor,
+                   planes_bd: torch.Tensor) -> float:
         self.model.dispnet.train()
-        loss = inv_depth_l1(self._inv_depth(ref, masks), depth, valid)
+        loss = inv_depth_l1(self._inv_depth(ref, masks, planes_bd), depth, valid)
         self.opt_disp.zero_grad(set_to_none=True)
         loss.backward()
         self.opt_disp.step()
@@ -285,8 +324,8 @@ class Trainer:
         rows = []
         with torch.inference_mode():
             for b in self.val:
-                ref, warped, depth, valid = self._volume(b)
-                _, inv = self.model(ref, warped)
+                ref, warped, depth, valid, _ = self._volume(b, random_planes=False)
+                _, inv = self.model(ref, warped)  # the reference planes: network units are 1/m
                 pred = 1.0 / inv[0, 0].clamp_min(1.0 / self.model.config.max_depth_m)
                 rows.append(compute_metrics(pred.cpu().numpy(), depth[0, 0].cpu().numpy()))
         return {f"val_{k}": v for k, v in average_metrics(rows).items()}

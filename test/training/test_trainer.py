@@ -17,6 +17,7 @@ from maskmvs_ros.cli.main import main
 from maskmvs_ros.config import EstimatorConfig
 from maskmvs_ros.estimator import DepthEstimator
 from maskmvs_ros.config import resolve_planes
+from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.model import load_weights, read_weights_metadata
 from maskmvs_ros.training.config import DataSource, load_train_config
 from maskmvs_ros.training.trainer import Trainer, build_stores
@@ -131,6 +132,8 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"jitter": -1.0}, "jitter"),
         ({"lr_schedule": "step"}, "lr_schedule"),
         ({"precision": "fp8"}, "precision"),
+        ({"plane_ratio_range": [0.5, 20.0]}, "plane_ratio_range"),
+        ({"plane_ratio_range": [30.0, 20.0]}, "plane_ratio_range"),
         ({"lr_min_ratio": 1.5}, "lr_min_ratio"),
         ({"scale_range": [1.5, 0.7]}, "scale_range"),
         ({"scale_range": [0.0, 1.0]}, "scale_range"),
@@ -205,3 +208,24 @@ def test_bf16_steps_follow_fp32_on_identical_batches(tmp_path: Path) -> None:
     assert losses["bf16"] != losses["fp32"]  # autocast did run in bf16
     for fp32, bf16 in zip(losses["fp32"], losses["bf16"]):
         np.testing.assert_allclose(bf16, fp32, rtol=0.03)
+
+
+def test_plane_ratio_range_sweeps_each_tuple_with_its_own_planes(tmp_path: Path) -> None:
+    cfg = load_train_config(_config(tmp_path, plane_ratio_range=[3.0, 30.0], val=[]))
+    trainer = Trainer(cfg, tmp_path / "run", quiet=True)
+    batch = trainer.sampler.batch(6)
+    ref, warped, depth, valid, planes_bd = trainer._volume(batch)
+    assert planes_bd.shape == (6, 16) and warped.shape[:3] == (6, 2, 16)
+    ratios = (planes_bd[:, -1] / planes_bd[:, 0]).numpy()
+    assert np.all((ratios >= 3.0 * 0.999) & (ratios <= 30.0 * 1.001)) and np.ptp(ratios) > 1.0
+    inv = 1.0 / planes_bd.numpy()
+    np.testing.assert_allclose(np.diff(inv, axis=1), np.diff(inv, axis=1)[:, :1].repeat(15, 1), rtol=1e-4)
+    for b in range(6):
+        centre = float(torch.sqrt(planes_bd[b, 0] * planes_bd[b, -1]))
+        median = float(depth[b][valid[b]].median())
+        assert 0.8 * 0.999 <= centre / median <= 1.25 * 1.001
+    # each tuple's warp is its own plane sweep
+    own, _ = warp_to_planes(batch.src_bn3hw[:1], batch.K_b33[:1], batch.src_T_ref_bn44[:1], planes_bd[0])
+    torch.testing.assert_close(warped[:1], own)
+    losses = [trainer.train_step() for _ in range(cfg.masknet_steps + 1)]
+    assert all(np.isfinite(list(step.values())).all() for step in losses)
