@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test soak bench eval eval-data eval-weights clean-venv
+.PHONY: setup demo test soak bench eval eval-data eval-weights eval-synth eval-synth-data clean-venv
 
 setup: $(STAMP)
 
@@ -72,3 +72,28 @@ eval-weights: eval-data
 	    --method maskmvs --set weights=$(WEIGHTS) --gt-depth-topic /camera/depth_gt \
 	    --metrics $(EVAL)/$${set}_$(TAG).json $(EVAL_ARGS) || exit 1; \
 	done
+
+# Held-out synthetic scenes (issue 12): surfaces wear photographs that training never sees
+# (Kodak24; training uses BSDS500 + Urban100), two rooms and two near-range scenes (scene
+# scale 0.3: about 0.1-2 m, baselines scaled alike). NAME,TRAJECTORY,SCALE,SEED each.
+# Writes maskmvs-eval/synth_<name>_<run>.json and prints one table (maskmvs table).
+SYNTH_EVAL := room_handheld,handheld,1.0,9101 room_orbit,orbit,1.0,9102 near_orbit,orbit,0.3,9103 near_handheld,handheld,0.3,9104
+NEAR_ARGS := --gt-min-depth 0.1 --set min_baseline=0.024 --set optimal_baseline=0.045 --set max_baseline=0.15 --set keyframe_min_distance=0.03
+eval-synth-data: $(STAMP)
+	mkdir -p $(EVAL)
+	for spec in $(SYNTH_EVAL); do set -- $$(echo $$spec | tr , ' '); \
+	  test -d $(EVAL)/synth_$$1 || $(BIN)/maskmvs synth --out $(EVAL)/synth_$$1 --frames 40 --width 320 --height 240 \
+	    --trajectory $$2 --scene-scale $$3 --seed $$4 --texture-photos $(SHARED)/textures/kodak24 --quiet || exit 1; \
+	done
+
+eval-synth: eval-synth-data
+	for spec in $(SYNTH_EVAL); do set -- $$(echo $$spec | tr , ' '); \
+	  extra=$$( [ $$3 = 1.0 ] || echo "$(NEAR_ARGS)" ); \
+	  for run in "maskmvs auto" "maskmvs adaptive" "planesweep adaptive"; do set -- $$1 $$run; \
+	    size=$$( [ $$2 = planesweep ] && echo "--set network_height=128 --set network_width=160" ); \
+	    $(BIN)/maskmvs replay $(EVAL)/synth_$$1 --out $(EVAL)/synth_$$1_$$2_$$3$(EVAL_SUFFIX) --overwrite --quiet \
+	      --params config/maskmvs.yaml --method $$2 --set planes=$$3 $$size $$extra --gt-depth-topic /camera/depth_gt \
+	      --metrics $(EVAL)/synth_$$1_$$2_$$3$(EVAL_SUFFIX).json $(EVAL_ARGS) || exit 1; \
+	  done; \
+	done
+	$(BIN)/maskmvs table $(EVAL)/synth_*$(EVAL_SUFFIX).json

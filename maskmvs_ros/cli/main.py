@@ -25,6 +25,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "planes",
     "train",
     "bench",
+    "table",
 )
 
 
