@@ -22,7 +22,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/planes", glob("config/planes/*.yaml")),
     ],
-    install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "psutil"],
+    install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "psutil", "ray"],
     zip_safe=False,
     python_requires=">=3.10",
     description="Live multi-view metric depth (MaskMVS) for ROS 2",

@@ -34,7 +34,7 @@ def test_every_requirement_is_pinned_exactly() -> None:
 def test_pip_console_scripts_exist_and_run() -> None:
     out = subprocess.run([str(BIN / "maskmvs"), "--help"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    for cmd in ("demo", "replay", "convert", "synth", "train", "bench", "planes"):
+    for cmd in ("demo", "replay", "batch", "convert", "synth", "train", "bench", "planes"):
         assert cmd in out.stdout
     assert (BIN / "maskmvs_node").is_file()
 

@@ -22,6 +22,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "synth",
     "convert",
     "replay",
+    "batch",
     "planes",
     "train",
     "bench",

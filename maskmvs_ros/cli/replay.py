@@ -35,7 +35,7 @@ from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResul
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
 
 __all__ = ["register", "run", "default_params_path", "params_from_args", "add_param_arguments",
-           "check_outputs", "replay", "DEFAULT_PREVIEW_MAX"]
+           "add_topic_arguments", "replay_options", "check_outputs", "replay", "DEFAULT_PREVIEW_MAX"]
 
 DEFAULT_PREVIEW_MAX = 24
 _POSE_TYPES = PARAMS_BY_NAME["pose_type"].choices
@@ -93,16 +93,9 @@ def params_from_args(args: argparse.Namespace, **overrides: Any) -> tuple[NodePa
     return validate_params(values), path
 
 
-def register(subparsers: Any) -> None:
-    """Add the ``replay`` subcommand to the ``maskmvs`` parser."""
-    parser = subparsers.add_parser(
-        "replay", help="run a bag through the depth pipeline into a new bag, with metrics and previews",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def add_topic_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``topics`` group (input topics, pose source, GT, output namespace; shared with batch)."""
     d = ReplayOptions()
-    parser.add_argument("input", type=Path, help="rosbag2 folder, .db3 or .mcap file")
-    parser.add_argument("--out", type=Path, required=True, help="output bag folder to create")
     topics = parser.add_argument_group("topics")
     topics.add_argument("--image-topic", default=d.image_topic, help=f"default {d.image_topic}")
     topics.add_argument("--camera-info-topic", default=d.camera_info_topic, help=f"default {d.camera_info_topic}")
@@ -112,6 +105,29 @@ def register(subparsers: Any) -> None:
                         help="take camera poses from /tf and /tf_static (chain WORLD_FRAME -> image frame_id)")
     topics.add_argument("--gt-depth-topic", help="ground-truth depth (16UC1 mm or 32FC1 m), exact stamps")
     topics.add_argument("--output-namespace", default=d.output_namespace, help=f"default {d.output_namespace}")
+
+
+def replay_options(args: argparse.Namespace, **changes: Any) -> ReplayOptions:
+    """ReplayOptions from the topic arguments (and replay's output flags where ``args`` has them), then ``changes``."""
+    values = dict(
+        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic, pose_topic=args.pose_topic,
+        pose_from_tf=args.pose_from_tf, gt_depth_topic=args.gt_depth_topic,
+        output_namespace=args.output_namespace, copy_inputs=getattr(args, "copy_inputs", False),
+        realtime=getattr(args, "realtime", False), overwrite=getattr(args, "overwrite", False),
+    )
+    return ReplayOptions(**{**values, **changes})
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``replay`` subcommand to the ``maskmvs`` parser."""
+    parser = subparsers.add_parser(
+        "replay", help="run a bag through the depth pipeline into a new bag, with metrics and previews",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("input", type=Path, help="rosbag2 folder, .db3 or .mcap file")
+    parser.add_argument("--out", type=Path, required=True, help="output bag folder to create")
+    add_topic_arguments(parser)
     add_param_arguments(parser)
     out = parser.add_argument_group("output")
     out.add_argument("--copy-inputs", action="store_true", help="also copy the input topics into the output bag")
@@ -149,8 +165,11 @@ def check_outputs(input_path: Path, out: Path, metrics: Path | None, preview: Pa
 def replay(harness: ReplayHarness, input_path: Path, out: Path, *, metrics_path: Path | None = None,
            preview_dir: Path | None = None, preview_every: int = 0, preview_max: int = DEFAULT_PREVIEW_MAX,
            max_strips: int | None = None, gt_range: tuple[float, float] = (0.5, 50.0),
-           quiet: bool = False) -> tuple[ReplayResult, dict[str, Any]]:
-    """Run ``harness`` with metrics / preview collectors, write the JSON and PNGs; (result, report)."""
+           quiet: bool = False, progress: Any = None) -> tuple[ReplayResult, dict[str, Any]]:
+    """Run ``harness`` with metrics / preview collectors, write the JSON and PNGs; (result, report).
+
+    ``progress`` replaces the tqdm frame bar (see :meth:`ReplayHarness.run`).
+    """
     observers: list[Any] = []
     collector = MetricsCollector(*gt_range) if harness.options.gt_depth_topic else None
     if collector is not None:
@@ -161,8 +180,9 @@ def replay(harness: ReplayHarness, input_path: Path, out: Path, *, metrics_path:
 
         preview = PreviewCollector(preview_every, preview_max)
         observers.append(preview)
-    with tqdm(unit="frame", desc="replay", disable=quiet) as bar:
-        result = harness.run(input_path, out, observers, handle_sigint=True, progress=bar)
+    with tqdm(unit="frame", desc="replay", disable=quiet or progress is not None) as bar:
+        result = harness.run(input_path, out, observers, handle_sigint=True,
+                             progress=bar if progress is None else progress)
     report = build_report(result, collector)
     if metrics_path is not None:
         write_json(report, metrics_path)
@@ -178,12 +198,7 @@ def run(args: argparse.Namespace) -> int:
     """Replay; 0 on success, 130 when interrupted. User errors raise MaskMVSError (exit 2)."""
     params, params_path = params_from_args(args)
     check_outputs(args.input, args.out, args.metrics, args.preview, args.overwrite)
-    options = ReplayOptions(
-        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic, pose_topic=args.pose_topic,
-        pose_from_tf=args.pose_from_tf, gt_depth_topic=args.gt_depth_topic,
-        output_namespace=args.output_namespace, copy_inputs=args.copy_inputs, realtime=args.realtime,
-        overwrite=args.overwrite,
-    )
+    options = replay_options(args)
     if args.preview_every < 0:
         raise ConfigError(f"--preview-every must be >= 1 (0 = automatic), got {args.preview_every}")
     harness = ReplayHarness(params, options)
