@@ -165,8 +165,8 @@ def discover_bags(inputs: Sequence[Path], out: Path) -> list[Path]:
                 raise ConfigError(f"input {str(path)!r}: no bags in it (rosbag2 folders, .mcap or .db3 files, "
                                   "searched recursively)")
             found += sorted(inside)
-    unique = list({p.resolve(): p for p in reversed(found)}.values())[::-1]
-    return unique
+    seen: set[Path] = set()
+    return [p for p in found if not (p.resolve() in seen or seen.add(p.resolve()))]
 
 
 def unique_names(bags: Sequence[Path]) -> list[str]:
@@ -175,12 +175,13 @@ def unique_names(bags: Sequence[Path]) -> list[str]:
     chains = []
     for bag in bags:
         resolved = bag.resolve()
-        chains.append([resolved.stem if resolved.is_file() else resolved.name] + [p.name for p in resolved.parents])
+        leaf = resolved.stem if resolved.suffix in BAG_SUFFIXES and not resolved.is_dir() else resolved.name
+        chains.append([leaf] + [p.name for p in resolved.parents])
     depth = [1] * len(bags)
     while True:
         names = ["_".join(reversed(c[:d])) for c, d in zip(chains, depth)]
-        counts = collections.Counter(names)
-        deeper = [i for i, n in enumerate(names) if counts[n] > 1 and depth[i] < len(chains[i]) and chains[i][depth[i]]]
+        deeper = [i for i, n in enumerate(names) if depth[i] < len(chains[i]) and chains[i][depth[i]] and any(
+            names[j] == n and chains[j] != chains[i] for j in range(len(names)))]  # parents can tell them apart
         if not deeper:
             break
         for i in deeper:
@@ -259,15 +260,17 @@ def _clean(value: Any) -> Any:
 
 
 def _totals(rows: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
+    """Counts over the finished bags (this run's and skipped ones); rates over this run's bags and wall time."""
     statuses = collections.Counter(r["status"] for r in rows)
-    done = [r for r in rows if r["status"] == "ok"]
-    frames_in = sum(r["frames_in"] or 0 for r in done)
+    done = [r for r in rows if r["status"] in (BagStatus.OK.value, BagStatus.SKIPPED.value)]
+    ran = [r for r in rows if r["status"] == BagStatus.OK.value]
+    frames_ran = sum(r["frames_in"] or 0 for r in ran)
     return {
-        "bags": len(rows), **{s: statuses.get(s, 0) for s in ("ok", "skipped", "failed", "interrupted", "pending")},
-        "frames_in": frames_in, "frames_out": sum(r["frames_out"] or 0 for r in done),
+        "bags": len(rows), **{s.value: statuses.get(s.value, 0) for s in BagStatus},
+        "frames_in": sum(r["frames_in"] or 0 for r in done), "frames_out": sum(r["frames_out"] or 0 for r in done),
         "dropped": sum(r["dropped"] or 0 for r in done), "wall_s": wall_s,
-        "bags_per_min": 60.0 * len(done) / wall_s if wall_s > 0 else None,
-        "frames_per_s": frames_in / wall_s if wall_s > 0 else None,
+        "bags_per_min": 60.0 * len(ran) / wall_s if wall_s > 0 else None,
+        "frames_per_s": frames_ran / wall_s if wall_s > 0 else None,
     }
 
 
@@ -290,12 +293,13 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append("  ".join(cells[:2]) + " " + " ".join(cells[2:]) + (f"  {error}" if error else ""))
     rate = (f"{t['bags_per_min']:.2f} bags/min, {t['frames_per_s']:.2f} frames/s"
             if t["bags_per_min"] is not None else "-")
+    workers, threads = summary["workers"], summary["threads_per_worker"]
     lines.append(f"total: {t['bags']} bags ({t['ok']} ok, {t['skipped']} skipped, {t['failed']} failed"
                  + (f", {t['interrupted']} interrupted" if t["interrupted"] else "")
                  + (f", {t['pending']} not done" if t["pending"] else "")
-                 + f"); {t['frames_in']} frames in, {t['frames_out']} out, {t['dropped']} dropped; "
-                 f"{t['wall_s']:.1f} s on {summary['workers']} workers x {summary['threads_per_worker']} threads "
-                 f"({rate})")
+                 + f"); {t['frames_in']} frames in, {t['frames_out']} out, {t['dropped']} dropped; this run "
+                 f"{t['wall_s']:.1f} s with Ray start-up on {workers} worker{'s' * (workers != 1)} x {threads} "
+                 f"thread{'s' * (threads != 1)} ({rate})")
     return "\n".join(lines)
 
 
@@ -396,5 +400,6 @@ def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParam
         print(f"maskmvs batch: interrupted; {t['ok'] + t['skipped']} of {t['bags']} bags done, kept in "
               f"{out} (--resume continues)", file=sys.stderr)
         return 130
-    return 0 if all(r["status"] in ("ok", "skipped") for r in summary["bags"]) else 1
+    done = (BagStatus.OK.value, BagStatus.SKIPPED.value)
+    return 0 if all(r["status"] in done for r in summary["bags"]) else 1
 
