@@ -78,10 +78,10 @@ class PreviewCollector:
         if len(self.frames) >= self.max_frames:
             if not self.auto:
                 return
-            while len(self.frames) >= self.max_frames:  # thin out: keep positions that are multiples of 2 * every
+            while len(self.frames) >= max(self.max_frames, 2):  # thin out: keep positions, multiples of 2 * every
                 self.every *= 2
                 self.frames = [f for k, f in enumerate(self.frames) if k % 2 == 0]
-            if position % self.every:
+            if len(self.frames) >= self.max_frames or position % self.every:  # max_frames 1: the first frame
                 return
         out = outcome.output
         gt = None if outcome.gt_depth_hw is None else reduce_gt(outcome.gt_depth_hw, out.depth_hw.shape)

@@ -46,6 +46,15 @@ def test_automatic_spread_keeps_at_most_max_evenly(collected) -> None:
     assert [f.index for f in auto.frames] == [(published * 3)[k].index for k in positions]
 
 
+@pytest.mark.timeout(60)
+def test_automatic_spread_of_one_frame_keeps_the_first(collected) -> None:
+    published = [o for o in collected[2] if o.published]
+    single = PreviewCollector(every=0, max_frames=1)  # this once looped for ever: one frame cannot be thinned
+    for outcome in published:
+        single(outcome)
+    assert [f.index for f in single.frames] == [published[0].index]
+
+
 def test_write_preview_files(collected, tmp_path) -> None:
     every_other, metrics, _ = collected
     written = write_preview(tmp_path, every_other, metrics.curve(), "planesweep", max_strips=1)
