@@ -336,9 +336,9 @@ def run(args: argparse.Namespace) -> int:
     for bag in bags:
         if bag.is_dir() and bag.resolve() in (args.out.resolve(), *args.out.resolve().parents):
             raise ConfigError(f"--out {str(args.out)!r} is inside the input bag {str(bag)!r}")
-    gt = args.gt_depth_topic is not None
-    tasks = [BagTask(name, bag, args.out / name, args.out / f"{name}.metrics.json" if gt else None,
-                     args.out / f"{name}.preview" if args.preview else None, args.preview_max)
+    gt, out = args.gt_depth_topic is not None, args.out.absolute()  # absolute: workers may start elsewhere
+    tasks = [BagTask(name, bag.absolute(), out / name, out / f"{name}.metrics.json" if gt else None,
+                     out / f"{name}.preview" if args.preview else None, args.preview_max)
              for bag, name in zip(bags, unique_names(bags))]
     settings = _settings(params, options, args.preview, args.preview_max)
     return _run_tasks(args, tasks, params, options, settings, params_path)
@@ -372,7 +372,7 @@ def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParam
     gpu = params.values["device"].startswith("cuda")
     config = EngineConfig(args.address, args.workers, params.values["threads"], gpu, args.quiet)
     summary: dict[str, Any] = {"settings": settings, "params_file": str(params_path) if params_path else None,
-                               "address": args.address or "local", "workers": args.workers,
+                               "address": args.address or "local", "workers": 0,
                                "threads_per_worker": config.threads, "interrupted": False}
     start = time.perf_counter()
 
@@ -381,17 +381,19 @@ def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParam
             rows[row["name"]] = _clean(row)
         ordered = [rows[t.name] for t in tasks]
         summary.update(bags=ordered, totals=_totals(ordered, time.perf_counter() - start))
+        out.mkdir(parents=True, exist_ok=True)
         _write_summary(out, summary)
 
-    out.mkdir(parents=True, exist_ok=True)
-    save()
+    def started(workers: int) -> None:
+        summary["workers"] = workers
+        save()
+
     interrupted = False
     if todo:
         try:
-            summary["workers"] = run_batch(todo, params, options, config, save)
+            run_batch(todo, params, options, config, started, save)
         except KeyboardInterrupt:
             interrupted = summary["interrupted"] = True
-    summary["workers"] = summary["workers"] or 0
     save()
     if not args.quiet:
         print(format_summary(summary))

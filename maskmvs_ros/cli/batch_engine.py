@@ -148,6 +148,7 @@ def _connect(config: EngineConfig) -> int:
             raise ConfigError(f"local Ray instance came up on {node}, not 127.0.0.1 (ray was imported before "
                               "local_ray_environment() ran)")
     else:
+        _check_reachable(config.address)
         try:
             ray.init(address=config.address, **common)
         except (ConnectionError, RuntimeError, ValueError) as err:
@@ -162,19 +163,32 @@ def _connect(config: EngineConfig) -> int:
     return workers
 
 
+def _check_reachable(address: str) -> None:
+    """Refuse a HOST:PORT nobody listens on now (Ray itself would retry it for minutes)."""
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as err:
+        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err.strerror or err}); "
+                          "start one with `ray start --head`") from None
+
+
 def run_batch(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptions, config: EngineConfig,
-              on_row: Callable[[dict[str, Any]], None]) -> int:
-    """Replay ``tasks`` on Ray, calling ``on_row`` with each finished bag's row; returns the worker count.
+              on_start: Callable[[int], None], on_row: Callable[[dict[str, Any]], None]) -> None:
+    """Replay ``tasks`` on Ray: ``on_start(workers)`` once Ray is up, then ``on_row(row)`` per finished bag.
 
     Ray is shut down (local mode) or disconnected (cluster) on return, also
-    on errors and Ctrl-C (KeyboardInterrupt propagates).
+    on errors and Ctrl-C (KeyboardInterrupt propagates). A cluster that
+    cannot be joined raises ConfigError before ``on_start``.
     """
     try:
         workers = _connect(config)
+        on_start(workers)
         _schedule(tasks, params, options, config, workers, on_row)
     finally:
         ray.shutdown()
-    return workers
 
 
 def _schedule(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptions, config: EngineConfig,

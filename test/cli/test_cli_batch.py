@@ -13,6 +13,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -20,6 +21,9 @@ from pathlib import Path
 
 import psutil
 import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.bag import write_sequence_bag
 from maskmvs_ros.cli.batch import discover_bags, unique_names
@@ -32,6 +36,7 @@ FAST = ["--method", "planesweep", "--set", "network_height=32", "--set", "networ
 REAL = ["--method", "maskmvs", "--set", "min_baseline=0.05", "--device", "cpu"]  # the shipped weights, 160x128
 GT = ["--gt-depth-topic", "/camera/depth_gt"]
 LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1", "::1"}
+TS = get_typestore(Stores.ROS2_JAZZY)
 
 
 def _bag(path: Path, width: int, height: int, frames: int, seed: int) -> Path:
@@ -41,12 +46,23 @@ def _bag(path: Path, width: int, height: int, frames: int, seed: int) -> Path:
     return path
 
 
+def _as_sqlite3(src: Path, dst: Path) -> Path:
+    """The same messages in a sqlite3 (.db3) rosbag2 folder."""
+    with AnyReader([src]) as reader, Writer(dst, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        connections = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=TS) for c in reader.connections}
+        for connection, t, raw in reader.messages():
+            writer.write(connections[connection.topic], t, raw)
+    return dst
+
+
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory) -> Path:
-    """robot1/day/ and robot2/day/ (rosbag2 folders, 80x64), cam640.mcap (one file, 640x480), broken.mcap."""
+    """robot1/day/ (rosbag2 mcap), robot2/day/ (rosbag2 sqlite3), both 80x64; cam640.mcap (one file, 640x480);
+    broken.mcap (truncated)."""
     root = tmp_path_factory.mktemp("batch") / "fleet"
     _bag(root / "robot1" / "day", 80, 64, 8, 3)
-    _bag(root / "robot2" / "day", 80, 64, 8, 4)
+    (root / "robot2").mkdir()
+    _as_sqlite3(_bag(root.parent / "mcap" / "day", 80, 64, 8, 4), root / "robot2" / "day")
     single = _bag(root.parent / "single" / "cam640", 640, 480, 6, 5)
     shutil.copy(single / "cam640.mcap", root / "cam640.mcap")
     data = (root / "robot1" / "day" / "day.mcap").read_bytes()
@@ -56,13 +72,13 @@ def fleet(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def long_bags(tmp_path_factory) -> tuple[Path, Path]:
-    """Two 640x480 bags of 10 frames (a.mcap, b/) and ``maskmvs replay`` of each with the MaskMVS network
-    (a few seconds per bag here: long enough to kill a worker or interrupt the batch mid-bag)."""
+    """a.mcap (6 frames) and b/ (10 frames), 320x240, and ``maskmvs replay`` of each with the MaskMVS network
+    (seconds per bag here: long enough to kill a worker or interrupt the batch mid-bag)."""
     root = tmp_path_factory.mktemp("long")
-    _bag(root / "tmp" / "a", 640, 480, 10, 5)
+    _bag(root / "tmp" / "a", 320, 240, 6, 5)
     (root / "in").mkdir()
     shutil.move(root / "tmp" / "a" / "a.mcap", root / "in" / "a.mcap")
-    _bag(root / "in" / "b", 640, 480, 10, 6)
+    _bag(root / "in" / "b", 320, 240, 10, 6)
     for name, bag in (("a", root / "in" / "a.mcap"), ("b", root / "in" / "b")):
         assert main(["replay", str(bag), "--out", str(root / "ref" / name), *REAL, "--set", "threads=1",
                      "--quiet"]) == 0
@@ -117,8 +133,9 @@ def test_inputs_are_searched_recursively_and_named_uniquely(fleet, tmp_path) -> 
         shutil.rmtree(fleet / ".hidden")
     rel = [str(b.relative_to(fleet)) for b in bags]
     assert rel == ["broken.mcap", "cam640.mcap", "robot1/day", "robot2/day"]  # the repeated input counted once
+    assert sorted(p.name for p in bags[3].iterdir()) == ["day.db3", "metadata.yaml"]
     assert unique_names(bags) == ["broken", "cam640", "robot1_day", "robot2_day"]
-    twins = [tmp_path / "a" / "run", tmp_path / "b" / "run", tmp_path / "b" / "run.mcap", tmp_path / "solo"]
+    twins = [tmp_path / "a" / "run", tmp_path / "b" / "run", tmp_path / "b" / "run.mcap", tmp_path / "solo.db3"]
     assert unique_names(twins) == ["a_run", "b_run", "b_run-2", "solo"]
 
 
@@ -159,6 +176,16 @@ def test_an_earlier_batch_is_not_clobbered(fleet, tmp_path, capsys) -> None:
     assert (out / "summary.json").read_text() == '{"bags": []}' and sorted(os.listdir(out)) == ["summary.json"]
 
 
+def test_an_address_where_no_cluster_answers_exits_2(fleet, tmp_path) -> None:
+    with socket.socket() as probe:  # a free localhost port, closed again: nothing listens there
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    res = subprocess.run([str(MASKMVS), "batch", str(fleet), "--out", str(tmp_path / "out"), "--address",
+                          f"127.0.0.1:{port}", *FAST, "--quiet"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and f"--address '127.0.0.1:{port}': no Ray cluster answers there" in res.stderr
+    assert not (tmp_path / "out").exists()
+
+
 # -- against a real local Ray -----------------------------------------------------------------
 
 
@@ -166,7 +193,7 @@ def test_an_earlier_batch_is_not_clobbered(fleet, tmp_path, capsys) -> None:
 def test_batch_outputs_are_the_bytes_of_replay_and_a_corrupt_bag_is_recorded(fleet, tmp_path, capsys) -> None:
     out, ref = tmp_path / "out", tmp_path / "ref"
     rc = main(["batch", str(fleet), "--out", str(out), "--workers", "2", "--threads-per-worker", "1", *FAST, *GT,
-               "--preview", "--preview-max", "2"])
+               "--preview", "--preview-max", "1"])
     captured = capsys.readouterr()
     assert rc == 1, captured.err  # one bag failed
     rows = _rows(out)
@@ -259,7 +286,7 @@ def test_resume_after_an_interrupted_batch(long_bags, tmp_path, capsys) -> None:
     printed = capsys.readouterr().out
     rows = _rows(out)
     assert rows["a"]["status"] == "skipped" and rows["b"]["status"] == "ok"
-    assert rows["a"]["frames_in"] == first["bags"][0]["frames_in"] == 10  # the earlier run's row is kept
+    assert rows["a"]["frames_in"] == first["bags"][0]["frames_in"] == 6  # the earlier run's row is kept
     assert (out / "a" / "a.mcap").stat().st_mtime_ns == done_mtime  # not redone
     for name in ("a", "b"):
         _same_bag(out / name, ref / name)
