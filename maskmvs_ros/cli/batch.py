@@ -19,7 +19,7 @@ a running cluster (every node needs this package and the same paths). Each
 worker loads the model once. A failing bag is recorded and the others go
 on; a bag whose worker dies is retried once on another worker. ``--resume``
 skips the bags an earlier run of the same settings finished. Exit code 0:
-every bag ok; 1: some failed; 2: bad arguments; 130: Ctrl-C.
+every bag ok; 1: some failed; 2: bad arguments; 130: Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations

@@ -30,7 +30,9 @@ import logging
 import os
 import re
 import shutil
+import signal
 import socket
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -180,15 +182,24 @@ def run_batch(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptio
     """Replay ``tasks`` on Ray: ``on_start(workers)`` once Ray is up, then ``on_row(row)`` per finished bag.
 
     Ray is shut down (local mode) or disconnected (cluster) on return, also
-    on errors and Ctrl-C (KeyboardInterrupt propagates). A cluster that
+    on errors, Ctrl-C and SIGTERM (both raise KeyboardInterrupt). A cluster that
     cannot be joined raises ConfigError before ``on_start``.
     """
+    previous = None
     try:
         workers = _connect(config)
+        if threading.current_thread() is threading.main_thread():  # SIGTERM stops like Ctrl-C (Ray would abort)
+            previous = signal.signal(signal.SIGTERM, _interrupt)
         on_start(workers)
         _schedule(tasks, params, options, config, workers, on_row)
     finally:
         ray.shutdown()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _schedule(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptions, config: EngineConfig,
