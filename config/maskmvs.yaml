@@ -1,7 +1,8 @@
 # Parameters of maskmvs_node (also read by `maskmvs replay --params` and `maskmvs demo`).
 # Standard ROS 2 layout; pass with: --ros-args --params-file config/maskmvs.yaml
+# `/**:` applies to the node under any name and namespace (launch/maskmvs.launch.py).
 # Every parameter is documented in maskmvs_ros/params.py (type, range, live-changeable).
-maskmvs_node:
+/**:
   ros__parameters:
     # depth method: maskmvs (networks) or planesweep (classical, no weights)
     method: "maskmvs"
@@ -31,10 +32,17 @@ maskmvs_node:
     num_neighbours: 2
     # depth below this confidence is published as NaN (0..1) [live]
     min_confidence: 0.0
-    # publish depth at network or camera resolution (nearest upsampling)
-    output_resolution: "network"
-    # also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'points'
+    # published depth size: paired (camera size / an integer, nearest the network size: what
+    # RTAB-Map and depth_image_proc accept), network, or camera (nearest resampling)
+    output_resolution: "paired"
+    # also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'
     publish_points: false
+    # camera poses from the 'pose' topic or from /tf (world_frame to the image frame_id)
+    pose_source: "topic"
+    # pose_source tf: the fixed frame camera poses are looked up in
+    world_frame: "map"
+    # raw: subscribe 'image' (sensor_msgs/Image); compressed: 'image/compressed' (JPEG or PNG)
+    image_transport: "raw"
     # type of the 'pose' topic
     pose_type: "pose_stamped"
     # pose child frame uses the ROS body convention (x forward, z up)
@@ -45,6 +53,9 @@ maskmvs_node:
     input_qos: "sensor_data"
     # QoS of depth/confidence/points publishers
     output_qos: "reliable"
+    # longest wait of an image for a pose at or after its stamp (and its camera_info), s;
+    # covers SLAM latency (wall time live, bag time in replay)
+    pose_wait: 0.5
     # largest image-to-pose time offset used for association, s
     max_pose_dt: 0.05
     # faster camera translation is a tracking jump, m/s

@@ -7,15 +7,19 @@ keyframe distances) can be changed with ``ros2 param set``.
 
 Topics (relative names, remap as usual):
 
-- in: ``image`` (sensor_msgs/Image), ``camera_info`` (sensor_msgs/CameraInfo),
-  ``pose`` (PoseStamped, PoseWithCovarianceStamped or Odometry, by ``pose_type``;
-  camera-to-world of the optical frame, see ``camera_extrinsic``/``pose_is_body_frame``).
-- out: ``depth`` (32FC1 metres, NaN invalid or below ``min_confidence``),
-  ``depth/camera_info`` (K/P of the published resolution, no distortion),
-  ``confidence`` (32FC1, 0..1), ``points`` (PointCloud2 XYZ, optical frame, with
-  ``publish_points``) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
-  Every output carries the input image's header (stamp and frame_id) exactly,
-  so depth_image_proc, nvblox and RTAB-Map can pair them by exact time.
+- in: ``image`` (sensor_msgs/Image) or, with ``image_transport: compressed``,
+  ``image/compressed`` (sensor_msgs/CompressedImage, JPEG or PNG), ``camera_info``
+  (sensor_msgs/CameraInfo), and the camera-to-world pose of the optical frame: ``pose``
+  (PoseStamped, PoseWithCovarianceStamped or Odometry, by ``pose_type``; see
+  ``camera_extrinsic``/``pose_is_body_frame``) or, with ``pose_source: tf``, ``/tf`` +
+  ``/tf_static`` looked up from ``world_frame`` to the image's ``frame_id`` at its stamp.
+- out (:class:`maskmvs_ros.ingest.Output`): ``depth/image_rect`` (32FC1 metres, NaN invalid or
+  below ``min_confidence``) with ``depth/camera_info`` (K/P of the published size, no
+  distortion), ``confidence/image_rect`` (32FC1, 0..1) with ``confidence/camera_info``,
+  ``depth/points`` (PointCloud2 XYZ, optical frame, with ``publish_points``) and
+  ``/diagnostics`` (diagnostic_msgs/DiagnosticArray). Every output carries the input image's
+  header exactly, so depth_image_proc, nvblox and RTAB-Map pair them by exact time; the default
+  size (``output_resolution: paired``) divides the colour image by an integer.
 
 QoS (``input_qos`` / ``output_qos``: ``sensor_data | reliable | system_default``):
 inputs default to ``sensor_data`` (best effort, keep last 5): a best-effort
@@ -26,19 +30,17 @@ makes a driver queue frames for a slow consumer. Outputs default to
 best-effort publisher cannot feed a reliable subscriber.
 
 Threads: callbacks run in a single-threaded executor and never wait for
-inference. They decode and rectify through :class:`msg_adapters.FrameDecoder`
-and prepare frames with :meth:`DepthPipeline.prepare` (pose association,
-keyframe buffer), the same code replay runs, then hand the frame to one
-worker thread through a :class:`maskmvs_ros.worker.LatestSlot`. A newer frame
-replaces a waiting one, which counts as dropped (busy), so the camera can
-outrun the model without a backlog. As in replay, an image waits
-(:class:`maskmvs_ros.worker.PoseWaitQueue`) until a pose at or after its stamp
-has arrived, so its pose is interpolated rather than the nearest older one,
-for at most :data:`POSE_WAIT_S` of wall time; then it takes what the pose
-buffer gives. Malformed messages (and stamps that go backwards)
-are counted by kind, warned about (throttled) and skipped. SIGINT and SIGTERM
-shut down cleanly (exit 0); a bad parameter or an unusable device is one
-error line and exit code 2.
+inference. They feed :class:`maskmvs_ros.ingest.Ingest`, the rules replay runs
+too: an image waits until its camera_info and a pose at or after its stamp
+have arrived (so its pose is interpolated), for at most ``pose_wait`` s of wall
+time; stamps that go back are refused, a jump back by more than ``max_gap`` is a
+clock reset. Ready frames are decoded, rectified and prepared
+(:meth:`DepthPipeline.prepare`) and handed to one worker thread through a
+:class:`maskmvs_ros.worker.LatestSlot`. A newer frame replaces a waiting one,
+which counts as dropped (busy), so the camera can outrun the model without a
+backlog. Malformed messages are counted by kind, warned about (throttled) and
+skipped. SIGINT and SIGTERM shut down cleanly (exit 0); a bad parameter or an
+unusable device is one error line and exit code 2.
 """
 
 from __future__ import annotations
@@ -62,27 +64,25 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
 from maskmvs_ros.diagnostics import HealthLevel, NodeStats
 from maskmvs_ros.errors import ConfigError, MaskMVSError
-from maskmvs_ros.keyframes import ResetReason
+from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
 from maskmvs_ros.pipeline import DepthPipeline, DropReason, Job
-from maskmvs_ros.pose_buffer import PoseRefusal
-from maskmvs_ros.worker import LatestSlot, PoseWaitQueue, trim_heap, tune_malloc
-from msg_adapters import (
-    AdapterError, BadInputReason, FrameDecoder, NoCameraInfoError, PoseType, StampCheck, StampOrder, camera_info_from_K,
-    depth_to_image, depth_to_pointcloud, image_from_numpy, is_tracking_loss, rclpy_types, stamp_ns,
-)
+from maskmvs_ros.worker import LatestSlot, trim_heap, tune_malloc
+from msg_adapters import AdapterError, BadInputReason, FrameDecoder, PoseType, rclpy_types
 
-__all__ = ["NODE_NAME", "POSE_WAIT_S", "MaskMVSNode", "qos_profile", "main"]
+__all__ = ["NODE_NAME", "MaskMVSNode", "qos_profile", "tf_message_class", "main"]
 
 NODE_NAME = "maskmvs_node"
-POSE_WAIT_S = 0.2
-"""How long an image may wait for a pose at or after its stamp, s (wall time)."""
-MAX_WAITING_FRAMES = 6
 WARN_PERIOD_S = 5.0
+_INFO_OUTPUTS = (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
+_TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)  # tf2_ros' listener
+_TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _POSE_MSGS = {PoseType.POSE_STAMPED: PoseStamped, PoseType.POSE_WITH_COVARIANCE: PoseWithCovarianceStamped,
               PoseType.ODOMETRY: Odometry}  # rclpy classes of msg_adapters.POSE_MSGTYPES
@@ -100,6 +100,16 @@ def qos_profile(name: str) -> QoSProfile:
     if name == "system_default":
         return qos_profile_system_default
     raise ConfigError(f"qos: expected sensor_data, reliable or system_default, got {name!r}")
+
+
+def tf_message_class() -> type:
+    """``tf2_msgs.msg.TFMessage``; ConfigError when it is not installed (``make tf2-msgs`` builds it into .venv)."""
+    try:
+        from tf2_msgs.msg import TFMessage
+    except ImportError as err:
+        raise ConfigError("parameter pose_source: 'tf' needs the tf2_msgs Python package, which is not importable "
+                          f"({err}); a ROS install has it, in a pip install run `make tf2-msgs`") from err
+    return TFMessage
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -131,16 +141,6 @@ class _Source:
     received_s: float
 
 
-@dataclass(frozen=True)
-class _Frame:
-    """A decoded, rectified image (a view of the message buffer when undistortion is off) waiting for its pose."""
-
-    source: _Source
-    stamp_ns: int
-    image_hw3: np.ndarray
-    K_33: np.ndarray
-
-
 class MaskMVSNode(Node):
     """Subscribes image + camera_info + pose, publishes depth, confidence, points, diagnostics."""
 
@@ -157,28 +157,39 @@ class MaskMVSNode(Node):
         est = self._pipeline.estimator
         self.get_logger().info(
             f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
-            f"output_qos={p.output_qos} pose_type={p.pose_type} publish_points={p.publish_points}")
+            f"output_qos={p.output_qos} image_transport={p.image_transport} pose_source={p.pose_source} "
+            f"pose_wait={p.pose_wait} s publish_points={p.publish_points}")
         self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
-        self._waiting = PoseWaitQueue(POSE_WAIT_S, MAX_WAITING_FRAMES)  # of _Frame
-        self._stamps = {"image": StampOrder(p.max_gap, strict=True), "pose": StampOrder(p.max_gap, strict=False)}
-        self._clock_resets = 0
+        tf_world = p.world_frame if p.pose_source == "tf" else None
+        self._ingest = Ingest(p, self._pipeline, self._decoder, self, tf_world=tf_world)
         self._warned_s: dict[object, float] = {}
         self._closing = False
 
         qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
-        self._pub_depth = self.create_publisher(Image, "depth", qout)
-        self._pub_info = self.create_publisher(CameraInfo, "depth/camera_info", qout)
-        self._pub_conf = self.create_publisher(Image, "confidence", qout)
-        self._pub_points = self.create_publisher(PointCloud2, "points", qout) if p.publish_points else None
+        self._pubs = {o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
+                      for o in Output if o is not Output.POINTS}
+        if p.publish_points:
+            self._pubs[Output.POINTS] = self.create_publisher(PointCloud2, Output.POINTS.value, qout)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        # pose and camera_info first: when messages of all three are ready, the executor serves them in this order
-        self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin)
+        # poses and camera_info first: when messages of all three are ready, the executor serves them in this order
+        if tf_world is None:
+            self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin)
+            self._pose_topics = self._sub_pose.topic_name
+        else:
+            tf_msg = tf_message_class()
+            self._sub_tf = self.create_subscription(tf_msg, "/tf", lambda m: self._on_tf(m, False), _TF_QOS)
+            self._sub_tf_static = self.create_subscription(tf_msg, "/tf_static", lambda m: self._on_tf(m, True),
+                                                           _TF_STATIC_QOS)
+            self._pose_topics = f"/tf ({p.world_frame} -> image frame_id)"
         self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin)
-        self._sub_image = self.create_subscription(Image, "image", self._on_image, qin)
+        if p.image_transport == "compressed":
+            self._sub_image = self.create_subscription(CompressedImage, "image/compressed", self._on_image, qin)
+        else:
+            self._sub_image = self.create_subscription(Image, "image", self._on_image, qin)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(p.diagnostics_period, self._on_diagnostics_timer)
-        self.create_timer(POSE_WAIT_S / 2, lambda: self._drain_waiting(time.monotonic()))
+        self.create_timer(max(p.pose_wait / 4, 0.005), lambda: self._prepare(self._ingest.poll(time.monotonic_ns())))
         self._slot = LatestSlot()
         self._worker = threading.Thread(target=self._work, name="maskmvs_inference", daemon=True)
         self._worker.start()
@@ -240,89 +251,39 @@ class MaskMVSNode(Node):
             self._warned_s[key] = now
             self.get_logger().warn(text)
 
-    def _bad(self, topic: str, kind: BadInputReason, text: str) -> None:
-        self._stats.record_bad(kind, topic)
-        self._warn(kind, f"bad {topic} message ({kind.value}), skipped: {text}")
+    def bad(self, stream: Stream, reason: BadInputReason, text: str) -> None:
+        """IngestListener: a refused message, counted and warned about (throttled per kind)."""
+        topic = stream.value
+        self._stats.record_bad(reason, topic)
+        self._warn(reason, f"bad {topic} message ({reason.value}), skipped: {text}")
+
+    def clock_reset(self, stream: Stream, back_s: float) -> None:
+        """IngestListener: stamps jumped back (bag loop or restart)."""
+        self.get_logger().warn(f"{stream.value} stamp jumped back {back_s:.3f} s: clock reset "
+                               "(bag loop or restart); pose and keyframe buffers cleared")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
-        changes = self._decoder.camera_info_changes
-        try:
-            self._decoder.set_camera_info(msg)  # maps built once per distinct calibration
-        except AdapterError as err:
-            self._bad("camera_info", err.reason, str(err))
-            return
-        if self._decoder.camera_info_changes != changes:
+        if self._ingest.on_camera_info(msg):
             raw, K = self._decoder.raw_intrinsics, self._decoder.intrinsics.K_33
             self.get_logger().info(f"camera_info: {raw.width}x{raw.height} px fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
                                    f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} distortion={raw.model.value or 'none'}")
-
-    def _stamp_ok(self, topic: str, stamp: int) -> bool:
-        """False (counted) for a stamp going backwards; a jump back by more than max_gap resets."""
-        order = self._stamps[topic]
-        last = order.last_ns
-        check = order.check(stamp)
-        if check is StampCheck.BACKWARDS:
-            self._bad(topic, BadInputReason.STAMP_BACKWARDS, f"stamp {stamp} ns is not after the previous {last} ns")
-            return False
-        if check is StampCheck.CLOCK_RESET:
-            self._clock_resets += 1
-            self.get_logger().warn(f"{topic} stamp jumped back {(last - stamp) * 1e-9:.3f} s: clock reset "
-                                   "(bag loop or restart); pose and keyframe buffers cleared")
-            self._pipeline.poses.clear()
-            self._pipeline.keyframes.reset(ResetReason.GAP)
-            for other, other_order in self._stamps.items():
-                if other != topic:
-                    other_order.clear()
-            for _ in range(self._waiting.clear()):
-                self._stats.record_drop(DropReason.NO_POSE, PoseRefusal.TRACKING_LOST)
-        return True
+        self._prepare(self._ingest.poll(time.monotonic_ns()))
 
     def _on_pose(self, msg: Any) -> None:
-        stamp = stamp_ns(msg.header)
-        try:
-            world_T_cam = self._decoder.decode_pose(msg)
-        except AdapterError as err:
-            self._bad("pose", err.reason, str(err))
-            return
-        if is_tracking_loss(world_T_cam):  # a barrier in the pose timeline; the keyframes are reset
-            self._bad("pose", BadInputReason.NONFINITE_POSE,
-                      f"position at {stamp} ns is not finite; tracking lost, keyframes reset")
-        elif not self._stamp_ok("pose", stamp):
-            return
-        self._pipeline.add_pose(stamp, world_T_cam)
-        self._waiting.note_pose(stamp)
-        self._drain_waiting(time.monotonic())
+        self._prepare(self._ingest.on_pose(msg, time.monotonic_ns()))
 
-    def _on_image(self, msg: Image) -> None:
-        now = time.monotonic()
-        self._stats.record_input(now)
-        try:
-            rgb_hw3, K_33 = self._decoder.decode_image(msg)
-        except NoCameraInfoError:
-            self._stats.record_drop(DropReason.NO_CAMERA_INFO)
-            self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
-            return
-        except AdapterError as err:
-            self._stats.record_drop(DropReason.BAD_MESSAGE, err.reason)
-            self._bad("image", err.reason, str(err))
-            return
-        stamp = stamp_ns(msg.header)
-        if not self._stamp_ok("image", stamp):
-            self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
-            return
-        self._waiting.push(stamp, now, _Frame(_Source(msg.header, now), stamp, rgb_hw3, K_33))
-        self._drain_waiting(now)
+    def _on_tf(self, msg: Any, static: bool) -> None:
+        self._prepare(self._ingest.on_tf(msg, static, time.monotonic_ns()))
 
-    def _drain_waiting(self, now_s: float) -> None:
-        """Prepare, in order, the frames whose pose arrived or whose wait is over (see PoseWaitQueue)."""
-        for frame in self._waiting.pop_ready(now_s):
-            try:
-                # the token is small on purpose: the full-size image is freed here, in the executor thread
-                out = self._pipeline.prepare(frame.stamp_ns, frame.image_hw3, frame.K_33, token=frame.source)
-            except MaskMVSError as err:  # e.g. K that does not fit the image
-                self._stats.record_drop(DropReason.BAD_MESSAGE, BadInputReason.BAD_INTRINSICS)
-                self._bad("image", BadInputReason.BAD_INTRINSICS, str(err))
-                continue
+    def _on_image(self, msg: Image | CompressedImage) -> None:
+        now_ns = time.monotonic_ns()
+        self._stats.record_input(now_ns * 1e-9)
+        self._prepare(self._ingest.on_image(msg, now_ns, token=_Source(msg.header, now_ns * 1e-9)))
+
+    def _prepare(self, released: list[Released]) -> None:
+        """Hand the jobs of released frames to the worker; count the drops."""
+        for frame in released:
+            out = frame.result
             if isinstance(out, Job):
                 if self._slot.put(out) is not None:
                     self._stats.record_drop(DropReason.BUSY)
@@ -330,7 +291,9 @@ class MaskMVSNode(Node):
             self._stats.record_drop(out.reason, out.detail)
             if out.reason is DropReason.NO_POSE:
                 self._warn(out.detail, f"no pose for image at {frame.stamp_ns} ns ({out.detail.value}) on "
-                                       f"{self._sub_pose.topic_name} (pose_type={self._params.pose_type})")
+                                       f"{self._pose_topics} after waiting up to {self._params.pose_wait} s")
+            elif out.reason is DropReason.NO_CAMERA_INFO:
+                self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
 
     # -- inference worker -------------------------------------------------------------------------
     def _work(self) -> None:
@@ -357,26 +320,20 @@ class MaskMVSNode(Node):
             self._stats.record_output(now, inference_s, now - source.received_s)
 
     def _publish(self, header: Any, out: Any) -> None:
-        T = self._types
-        h, w = out.depth_hw.shape
-        self._pub_depth.publish(depth_to_image(out.depth_hw, header, T))
-        self._pub_info.publish(camera_info_from_K(out.K_33, w, h, header, T))
-        self._pub_conf.publish(image_from_numpy(np.ascontiguousarray(out.confidence_hw, np.float32), "32FC1",
-                                                header, T))
-        if self._pub_points is not None:
-            self._pub_points.publish(depth_to_pointcloud(out.depth_hw, out.K_33, header, T))
+        for output, msg in output_messages(header, out, self._types, points=Output.POINTS in self._pubs):
+            self._pubs[output].publish(msg)
 
     # -- diagnostics ------------------------------------------------------------------------------
     def _on_diagnostics_timer(self) -> None:
         waiting = [name for name, missing in (("camera_info", not self._decoder.has_camera_info),
-                                              ("pose", self._stamps["pose"].last_ns is None)) if missing]
+                                              ("pose", not self._ingest.has_pose)) if missing]
         if waiting:
             self._warn("waiting", f"waiting for {' and '.join(waiting)} (topics {self._sub_info.topic_name}, "
-                                  f"{self._sub_pose.topic_name})")
+                                  f"{self._pose_topics})")
         est, kf = self._pipeline.estimator, self._pipeline.keyframes
         extra = [("keyframes", len(kf)), ("keyframe_resets", kf.resets),
-                 ("tracking_losses", self._pipeline.poses.tracking_losses), ("clock_resets", self._clock_resets),
-                 ("waiting_for_pose", len(self._waiting)), ("method", est.name), ("device", est.device),
+                 ("tracking_losses", self._pipeline.poses.tracking_losses), ("clock_resets", self._ingest.clock_resets),
+                 ("waiting_for_pose", self._ingest.waiting), ("method", est.name), ("device", est.device),
                  ("network_resolution", f"{est.width}x{est.height}"),
                  ("output_resolution", self._params.output_resolution)]
         snap = self._stats.snapshot(time.monotonic(), extra, " and ".join(waiting))

@@ -51,9 +51,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("threads", 0, "torch CPU threads (0 = torch default)", 0, 256),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
     ParamSpec("min_confidence", 0.0, "depth below this confidence is published as NaN (0..1)", 0.0, 1.0, live=True),
-    ParamSpec("output_resolution", "network", "publish depth at network or camera resolution (nearest upsampling)",
-              choices=("network", "camera")),
-    ParamSpec("publish_points", False, "also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'points'"),
+    ParamSpec("output_resolution", "paired", "published depth size: paired (the integer divisor of the camera "
+              "image nearest the network size, same aspect ratio, as RTAB-Map and depth_image_proc require), "
+              "network, or camera (nearest resampling)", choices=("paired", "network", "camera")),
+    ParamSpec("publish_points", False, "also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'"),
+    ParamSpec("pose_source", "topic", "camera poses from the 'pose' topic or from /tf (world_frame to the image frame_id)",
+              choices=("topic", "tf")),
+    ParamSpec("world_frame", "map", "pose_source tf: the fixed frame camera poses are looked up in"),
+    ParamSpec("image_transport", "raw", "raw: subscribe 'image' (sensor_msgs/Image); compressed: 'image/compressed' "
+              "(sensor_msgs/CompressedImage, JPEG or PNG)", choices=("raw", "compressed")),
     ParamSpec("pose_type", "pose_stamped", "type of the 'pose' topic",
               choices=("pose_stamped", "pose_with_covariance", "odometry")),
     ParamSpec("pose_is_body_frame", False, "pose child frame uses the ROS body convention (x forward, z up)"),
@@ -61,6 +67,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "static camera optical frame in the pose child frame: x y z qx qy qz qw (m)"),
     ParamSpec("input_qos", "sensor_data", "QoS of image/camera_info/pose subscriptions", choices=_Q),
     ParamSpec("output_qos", "reliable", "QoS of depth/confidence/points publishers", choices=_Q),
+    ParamSpec("pose_wait", 0.5, "longest wait of an image for a pose at or after its stamp (and its camera_info), s "
+              "(wall time live, bag time in replay); covers SLAM latency", 0.001, 10.0),
     ParamSpec("max_pose_dt", 0.05, "largest image-to-pose time offset used for association, s", 0.0001, 10.0),
     ParamSpec("max_speed", 5.0, "faster camera translation is a tracking jump, m/s", 0.01, 1000.0),
     ParamSpec("max_angular_speed", 360.0, "faster camera rotation is a tracking jump, deg/s", 1.0, 100000.0),

@@ -3,7 +3,9 @@
 Per image: associate a camera-to-world pose (pose buffer), resize to network
 resolution, pick neighbours from the keyframe buffer, offer the frame as a
 keyframe, then (possibly in another thread) estimate depth, drop
-low-confidence pixels and scale to the published resolution. The node and
+low-confidence pixels and scale to the published resolution
+(``output_resolution``; the default ``paired`` size divides the camera image
+by an integer, see :func:`paired_size`). The node and
 replay feed it the same decoded inputs, so the same frames and neighbours
 give the same depth.
 """
@@ -11,6 +13,7 @@ give the same depth.
 from __future__ import annotations
 
 import enum
+import math
 import threading
 from dataclasses import dataclass
 
@@ -18,12 +21,13 @@ import cv2
 import numpy as np
 
 from maskmvs_ros.estimator import DepthEstimator, DepthResult
+from maskmvs_ros.geometry.poses import scale_intrinsics
 from maskmvs_ros.keyframes import KeyframeBuffer, NoNeighbourReason, ResetReason
 from maskmvs_ros.params import NodeParams
 from maskmvs_ros.pose_buffer import PoseAddStatus, PoseBuffer, PoseRefusal
 from maskmvs_ros.types import PosedImage
 
-__all__ = ["DropReason", "Drop", "Job", "DepthOutput", "DepthPipeline"]
+__all__ = ["DropReason", "Drop", "Job", "DepthOutput", "DepthPipeline", "paired_size", "pairs_with"]
 
 
 class DropReason(enum.Enum):
@@ -80,6 +84,28 @@ class DepthOutput:
     dense_depth_hw: np.ndarray
     K_33: np.ndarray
     result: DepthResult
+
+
+def pairs_with(depth_hw: tuple[int, int], camera_hw: tuple[int, int]) -> bool:
+    """True when ``depth_hw`` is the camera size divided by one integer (same aspect ratio), px.
+
+    RTAB-Map and depth_image_proc's ``point_cloud_xyzrgb`` refuse any other depth size for a colour image.
+    """
+    (h, w), (ch, cw) = depth_hw, camera_hw
+    return h > 0 and w > 0 and ch % h == 0 and cw % w == 0 and ch // h == cw // w
+
+
+def paired_size(camera_hw: tuple[int, int], network_hw: tuple[int, int]) -> tuple[int, int]:
+    """The camera size divided by the integer nearest the network size (px; ties: the larger map).
+
+    "Nearest" is the sum of the log size ratios over height and width: 640x480 with a 160x128
+    network gives 160x120 (divisor 4), 1280x720 gives 160x90 (divisor 8).
+    """
+    ch, cw = camera_hw
+    nh, nw = network_hw
+    divisors = [d for d in range(1, math.gcd(ch, cw) + 1) if ch % d == 0 and cw % d == 0]
+    best = min(divisors, key=lambda d: (abs(math.log(ch / d / nh)) + abs(math.log(cw / d / nw)), d))
+    return ch // best, cw // best
 
 
 class DepthPipeline:
@@ -141,11 +167,13 @@ class DepthPipeline:
         if finite.size:
             self.median_depth_m = float(np.median(finite))
         K = result.K_33
-        if p.output_resolution == "camera" and tuple(dense.shape) != tuple(job.camera_hw):
-            h, w = job.camera_hw
+        out_hw = {"camera": tuple(job.camera_hw), "network": tuple(dense.shape),
+                  "paired": paired_size(job.camera_hw, dense.shape)}[p.output_resolution]
+        if out_hw != tuple(dense.shape):
+            h, w = out_hw
             dense = cv2.resize(dense, (w, h), interpolation=cv2.INTER_NEAREST)
             conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_NEAREST)
-            K = job.camera_K_33.copy()
+            K = scale_intrinsics(job.camera_K_33, job.camera_hw, out_hw)
         depth = dense.copy()
         depth[~(conf >= p.min_confidence)] = np.nan
         return DepthOutput(depth, conf.astype(np.float32), dense.astype(np.float32), K, result)

@@ -1,10 +1,5 @@
 """ROS-free helpers of the live node's inference worker (no rclpy import).
 
-- :class:`PoseWaitQueue`: decoded images waiting for their pose. An image
-  waits until a pose at or after its stamp has arrived (so its pose is
-  interpolated, not the nearest older one), for at most ``max_wait_s`` of
-  wall time; then it takes what the pose buffer gives. Replay applies the
-  same rule in bag time.
 - :class:`LatestSlot`: the one-item mailbox between the executor thread,
   which prepares frames, and the single inference thread. A newer frame
   replaces a waiting one (latest-frame-only), so the camera can outrun the
@@ -24,75 +19,15 @@ Example::
 
 from __future__ import annotations
 
-import collections
 import ctypes
 import ctypes.util
 import sys
 import threading
-from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["PoseWaitQueue", "LatestSlot", "tune_malloc", "trim_heap"]
+__all__ = ["LatestSlot", "tune_malloc", "trim_heap"]
 
 _M_ARENA_MAX = -8  # glibc mallopt parameter
-
-
-@dataclass(frozen=True)
-class _Entry:
-    stamp_ns: int
-    received_s: float
-    item: Any
-
-
-class PoseWaitQueue:
-    """FIFO of images (any item) waiting for a pose at or after their stamp.
-
-    Args:
-        max_wait_s: longest wait of one image, s (the caller's monotonic clock).
-        max_waiting: more images than this waiting releases the oldest at once.
-
-    Stamps are int ns (header time), ``received_s`` / ``now_s`` monotonic
-    seconds. The oldest image holds the younger ones, so they leave in order.
-    """
-
-    def __init__(self, max_wait_s: float, max_waiting: int) -> None:
-        if not max_wait_s > 0 or int(max_waiting) < 1:
-            raise ValueError(f"PoseWaitQueue max_wait_s={max_wait_s} must be > 0 s and max_waiting={max_waiting} >= 1")
-        self.max_wait_s = float(max_wait_s)
-        self.max_waiting = int(max_waiting)
-        self._entries: collections.deque[_Entry] = collections.deque()
-        self.newest_pose_ns: int | None = None
-        """Newest stamp in the pose timeline (tracking losses included), ns."""
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def push(self, stamp_ns: int, received_s: float, item: Any) -> None:
-        """Queue ``item`` (an image stamped ``stamp_ns``, received at ``received_s``)."""
-        self._entries.append(_Entry(int(stamp_ns), float(received_s), item))
-
-    def note_pose(self, stamp_ns: int) -> None:
-        """A pose (or a tracking loss) at ``stamp_ns`` entered the pose buffer."""
-        stamp_ns = int(stamp_ns)
-        self.newest_pose_ns = stamp_ns if self.newest_pose_ns is None else max(self.newest_pose_ns, stamp_ns)
-
-    def pop_ready(self, now_s: float) -> list[Any]:
-        """Remove and return, oldest first, the items whose pose has arrived or whose wait is over."""
-        ready = []
-        while self._entries:
-            head = self._entries[0]
-            pose_seen = self.newest_pose_ns is not None and self.newest_pose_ns >= head.stamp_ns
-            if not pose_seen and now_s - head.received_s < self.max_wait_s and len(self._entries) <= self.max_waiting:
-                break
-            ready.append(self._entries.popleft().item)
-        return ready
-
-    def clear(self) -> int:
-        """Forget the waiting items and the pose timeline (clock reset); the number of items discarded."""
-        discarded = len(self._entries)
-        self._entries.clear()
-        self.newest_pose_ns = None
-        return discarded
 
 
 class LatestSlot:

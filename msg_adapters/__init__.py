@@ -19,6 +19,13 @@ from msg_adapters.camera_info import (
     camera_info_to_intrinsics,
     check_image_matches_info,
 )
+from msg_adapters.compressed import (
+    compressed_depth_from_depth,
+    compressed_depth_to_depth,
+    compressed_from_rgb,
+    compressed_to_rgb,
+    is_compressed,
+)
 from msg_adapters.errors import (
     AdapterError,
     BadInputReason,
@@ -92,6 +99,10 @@ __all__ = [
     "XYZ_FIELDS",
     "camera_info_from_K",
     "camera_info_to_intrinsics",
+    "compressed_depth_from_depth",
+    "compressed_depth_to_depth",
+    "compressed_from_rgb",
+    "compressed_to_rgb",
     "check_image_matches_info",
     "copy_header",
     "depth_to_image",
@@ -103,6 +114,7 @@ __all__ = [
     "image_to_numpy",
     "image_to_rgb",
     "image_view",
+    "is_compressed",
     "is_tracking_loss",
     "make_header",
     "make_image",

@@ -69,6 +69,7 @@ class MessageTypes:
     Odometry: Any
     TwistWithCovariance: Any
     Twist: Any
+    CompressedImage: Any
 
     def uint8_data(self, buffer: Any) -> Any:
         """Pack a bytes-like object or numpy array into a ``uint8[]`` field value.
@@ -112,7 +113,7 @@ def rclpy_types() -> MessageTypes:
         Vector3,
     )
     from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField, RegionOfInterest
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField, RegionOfInterest
     from std_msgs.msg import Header
 
     return MessageTypes(
@@ -136,6 +137,7 @@ def rclpy_types() -> MessageTypes:
         Odometry=Odometry,
         TwistWithCovariance=TwistWithCovariance,
         Twist=Twist,
+        CompressedImage=CompressedImage,
     )
 
 
@@ -171,6 +173,7 @@ def rosbags_types(typestore: Any = None) -> MessageTypes:
         Odometry=t["nav_msgs/msg/Odometry"],
         TwistWithCovariance=t["geometry_msgs/msg/TwistWithCovariance"],
         Twist=t["geometry_msgs/msg/Twist"],
+        CompressedImage=t["sensor_msgs/msg/CompressedImage"],
     )
 
 

@@ -6,7 +6,8 @@
 * ``set_camera_info(msg)``: the latest ``sensor_msgs/CameraInfo``; its
   intrinsics and undistortion maps are built once per distinct calibration
   and cached.
-* ``decode_image(msg) -> (rgb_hw3, K_33)``: uint8 RGB, rectified (lens
+* ``decode_image(msg) -> (rgb_hw3, K_33)``: an Image or a CompressedImage
+  (JPEG / PNG) as uint8 RGB, rectified (lens
   distortion removed) and ``K_33`` in pixels of that image, after checking that
   the image has the CameraInfo's size (after binning and ROI).
 * ``decode_pose(msg) -> world_T_cam``: the (4, 4) camera-to-world matrix in
@@ -42,6 +43,7 @@ from __future__ import annotations
 
 import enum
 from collections import OrderedDict
+from types import SimpleNamespace
 from typing import Any, Sequence
 
 import numpy as np
@@ -52,6 +54,7 @@ from msg_adapters.camera_info import (
     camera_info_to_intrinsics,
     check_image_matches_info,
 )
+from msg_adapters.compressed import compressed_to_rgb, is_compressed
 from msg_adapters.errors import BadInputReason, CameraInfoAdapterError, PoseAdapterError
 from msg_adapters.image import image_to_rgb
 from msg_adapters.pose import PoseType, matrix_from_xyz_quat, pose_to_matrix
@@ -230,8 +233,13 @@ class FrameDecoder:
             raise NoCameraInfoError(
                 f"Image (frame_id={getattr(msg.header, 'frame_id', '?')!r}) arrived before any usable CameraInfo"
             )
-        rgb_hw3 = image_to_rgb(msg)
-        check_image_matches_info(msg, undistorter.intrinsics)
+        if is_compressed(msg):  # JPEG / PNG
+            rgb_hw3 = compressed_to_rgb(msg)
+            check_image_matches_info(SimpleNamespace(height=rgb_hw3.shape[0], width=rgb_hw3.shape[1]),
+                                     undistorter.intrinsics)
+        else:
+            rgb_hw3 = image_to_rgb(msg)
+            check_image_matches_info(msg, undistorter.intrinsics)
         rgb_hw3 = undistorter(np.ascontiguousarray(rgb_hw3))
         return rgb_hw3, undistorter.intrinsics.K_33.copy()
 

@@ -1,4 +1,4 @@
-"""PoseWaitQueue and LatestSlot (the node's frame hand-over) and the malloc helpers, without ROS."""
+"""LatestSlot (the node's frame hand-over) and the malloc helpers, without ROS."""
 
 from __future__ import annotations
 
@@ -10,39 +10,7 @@ import time
 
 import pytest
 
-from maskmvs_ros.worker import LatestSlot, PoseWaitQueue
-
-MS = 1_000_000
-
-
-def test_image_waits_for_a_pose_at_or_after_its_stamp() -> None:
-    queue = PoseWaitQueue(max_wait_s=0.2, max_waiting=6)
-    queue.note_pose(970 * MS)  # an older pose within max_pose_dt is not enough: wait to interpolate
-    queue.push(1000 * MS, 10.0, "a")
-    queue.push(1033 * MS, 10.03, "b")
-    assert queue.pop_ready(10.05) == [] and len(queue) == 2
-    queue.note_pose(1020 * MS)  # brackets a, not b
-    assert queue.pop_ready(10.06) == ["a"]
-    queue.note_pose(1000 * MS)  # an out-of-order pose does not move the newest stamp back
-    assert queue.newest_pose_ns == 1020 * MS and queue.pop_ready(10.07) == []
-    queue.note_pose(1033 * MS)  # exactly at b's stamp
-    assert queue.pop_ready(10.08) == ["b"] and len(queue) == 0
-
-
-def test_wait_ends_after_max_wait_or_with_too_many_waiting() -> None:
-    queue = PoseWaitQueue(max_wait_s=0.2, max_waiting=3)
-    queue.push(0, 5.0, "old")
-    queue.push(40 * MS, 5.1, "young")
-    assert queue.pop_ready(5.199) == []
-    assert queue.pop_ready(5.2) == ["old"]  # waited out; the younger one still waits
-    assert queue.pop_ready(5.25) == []
-    for i in range(3):
-        queue.push((80 + 40 * i) * MS, 5.26, i)
-    assert queue.pop_ready(5.27) == ["young"]  # four waiting: the oldest goes at once
-    assert queue.clear() == 3 and len(queue) == 0 and queue.newest_pose_ns is None
-    with pytest.raises(ValueError, match="max_waiting=0"):
-        PoseWaitQueue(max_wait_s=0.2, max_waiting=0)
-
+from maskmvs_ros.worker import LatestSlot
 
 def test_put_replaces_and_returns_the_waiting_item() -> None:
     slot = LatestSlot()

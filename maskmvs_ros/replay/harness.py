@@ -2,17 +2,18 @@
 
 :class:`ReplayHarness` reads the image, camera_info and pose (or ``/tf`` +
 ``/tf_static``) topics, plus optional ground-truth depth, in log-time order
-and feeds them through the code the node runs: :class:`msg_adapters.frames.FrameDecoder`
-and :class:`maskmvs_ros.pipeline.DepthPipeline` (pose association, keyframe
-buffer, estimator). It writes ``depth`` (32FC1, m, NaN invalid),
-``depth/camera_info`` and ``confidence`` (32FC1 in [0, 1]) under the output
-namespace, each with the input image's header and log time.
-
-Ordering, as in the node: an image waits in a FIFO until a pose at or after
-its stamp has been seen (so a pose logged just after its image is used) and
-a CameraInfo has arrived, or until ``max_wait_s`` of bag time has passed, or
-the bag ends. An image is decoded with the newest CameraInfo when it leaves
-the FIFO.
+and feeds them through the code the node runs: :class:`maskmvs_ros.ingest.Ingest`
+(the wait rule, stamp order and clock resets, bad-input counting, decoding with
+:class:`msg_adapters.frames.FrameDecoder`) and :class:`maskmvs_ros.pipeline.DepthPipeline`
+(pose association, keyframe buffer, estimator), on bag log time: an image waits
+until its CameraInfo and a pose at or after its stamp have been logged, for at
+most ``pose_wait`` s of bag time, or until the bag ends. It writes the node's
+outputs (:class:`maskmvs_ros.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
+invalid, ``depth/camera_info``, ``confidence/image_rect`` in [0, 1],
+``confidence/camera_info``) under the output namespace, each with the input
+image's header and log time. Images may be ``sensor_msgs/Image`` or
+``sensor_msgs/CompressedImage`` (by the topic's type), ground truth 16UC1 / 32FC1
+or ``compressedDepth``.
 
 Deterministic mode (default) runs every frame that gets neighbours. With
 ``realtime`` a simulated single worker emulates the node's latest-frame-only
@@ -30,6 +31,7 @@ the metrics and preview collectors of :mod:`maskmvs_ros.replay.report` and
 from __future__ import annotations
 
 import collections
+import dataclasses
 import enum
 import signal
 import threading
@@ -43,20 +45,22 @@ import numpy as np
 
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
 from maskmvs_ros.bag.source import BagSource
-from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
+from maskmvs_ros.errors import BagError, ConfigError
+from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.params import NodeParams
 from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.replay.tf import TF_MSGTYPE, TfBuffer
-from msg_adapters.camera_info import camera_info_from_K
+from maskmvs_ros.tf_buffer import TF_MSGTYPE
+from msg_adapters.compressed import compressed_depth_to_depth, is_compressed
 from msg_adapters.errors import AdapterError, BadInputReason
 from msg_adapters.flavours import rosbags_types, stamp_ns
-from msg_adapters.frames import POSE_MSGTYPES, FrameDecoder, NoCameraInfoError
-from msg_adapters.image import depth_to_image, image_from_numpy, image_to_depth
+from msg_adapters.frames import POSE_MSGTYPES, FrameDecoder
+from msg_adapters.image import image_to_depth
 from msg_adapters.pose import PoseType
 
 __all__ = ["ReplayOptions", "FrameOutcome", "ReplayResult", "ReplayHarness", "BadMessage", "output_topics"]
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 _GT_KEEP = 512  # ground-truth messages kept while waiting for their image
 _OUTPUT_QOS = {"sensor_data": BagQos.SENSOR_DATA, "reliable": BagQos.RELIABLE, "system_default": BagQos.RELIABLE}
@@ -82,7 +86,8 @@ class ReplayOptions:
         gt_depth_topic: ground-truth depth images (16UC1 mm or 32FC1 m),
             associated with images by exact header stamp.
         copy_inputs: also write every input topic read, unchanged.
-        max_wait_s: longest (bag time) an image waits for a later pose, s.
+
+    The wait for a later pose is the ``pose_wait`` parameter (bag time here).
     """
 
     image_topic: str = "/camera/image_raw"
@@ -94,15 +99,14 @@ class ReplayOptions:
     copy_inputs: bool = False
     realtime: bool = False
     overwrite: bool = False
-    max_wait_s: float = 1.0
     tf_topic: str = "/tf"
     tf_static_topic: str = "/tf_static"
 
 
-def output_topics(namespace: str) -> dict[str, str]:
-    """``depth``, ``camera_info`` and ``confidence`` topic names under ``namespace``."""
+def output_topics(namespace: str) -> dict[Output, str]:
+    """The node's output topic names under ``namespace`` (points excluded: replay writes none)."""
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    return {"depth": f"{ns}/depth", "camera_info": f"{ns}/depth/camera_info", "confidence": f"{ns}/confidence"}
+    return {o: f"{ns}/{o.value}" for o in Output if o is not Output.POINTS}
 
 
 @dataclass
@@ -153,10 +157,14 @@ class ReplayResult:
     wall_s: float = 0.0
 
 
-@dataclass
-class _Waiting:
+_BAD_STREAMS = {Stream.CAMERA_INFO: BadMessage.CAMERA_INFO, Stream.POSE: BadMessage.POSE, Stream.TF: BadMessage.TF}
+
+
+@dataclass(frozen=True)
+class _Token:
+    """The replay's data of an image in the ingest: its index among the bag's images, log time, message."""
+
     index: int
-    stamp_ns: int
     log_time_ns: int
     msg: Any
 
@@ -183,8 +191,6 @@ class ReplayHarness:
         named = [t for t in topics if t]
         if len(set(named)) != len(named):
             raise ConfigError(f"replay topics must differ, got {named}")
-        if o.max_wait_s <= 0:
-            raise ConfigError(f"max_wait_s: must be > 0 s, got {o.max_wait_s}")
 
     @property
     def pipeline(self) -> DepthPipeline:
@@ -210,7 +216,7 @@ class ReplayHarness:
             if counts_known and counts.get(topic, 0) == 0:
                 raise BagError(f"{where}: {what} topic {topic!r} has no messages{hint}")
 
-        need(o.image_topic, IMAGE_TYPE, "image", " (--image-topic)")
+        need(o.image_topic, {IMAGE_TYPE, COMPRESSED_TYPE}, "image", " (--image-topic)")
         need(o.camera_info_topic, CAMERA_INFO_TYPE, "camera_info", " (--camera-info-topic): no camera_info")
         topics = [o.image_topic, o.camera_info_topic]
         if o.pose_from_tf:
@@ -230,7 +236,7 @@ class ReplayHarness:
             need(o.pose_topic, POSE_MSGTYPES[kind], "pose", f": no poses{hint}")
             topics.append(o.pose_topic)
         if o.gt_depth_topic:
-            need(o.gt_depth_topic, IMAGE_TYPE, "ground-truth depth", " (--gt-depth-topic)")
+            need(o.gt_depth_topic, {IMAGE_TYPE, COMPRESSED_TYPE}, "ground-truth depth", " (--gt-depth-topic)")
             topics.append(o.gt_depth_topic)
         return topics
 
@@ -294,26 +300,24 @@ class ReplayHarness:
         o, params = self.options, self.params
         self._result, self._writer = result, writer
         self._types = rosbags_types(writer.typestore)
-        self._decoder = FrameDecoder.from_params(params)
-        self._tf = TfBuffer(max_dt_s=params.max_pose_dt) if o.pose_from_tf else None
+        self._ingest = Ingest(params, self.pipeline, FrameDecoder.from_params(params), self,
+                              tf_world=o.pose_from_tf)
         self._out = output_topics(o.output_namespace)
         qos = _OUTPUT_QOS[params.output_qos]
-        writer.add_topic(self._out["depth"], IMAGE_TYPE, qos)
-        writer.add_topic(self._out["camera_info"], CAMERA_INFO_TYPE, qos)
-        writer.add_topic(self._out["confidence"], IMAGE_TYPE, qos)
+        for output, topic in self._out.items():
+            info = output in (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
+            writer.add_topic(topic, CAMERA_INFO_TYPE if info else IMAGE_TYPE, qos)
         if o.copy_inputs:
             types = bag.topics()
             for topic in topics:
                 writer.add_topic(topic, types[topic], BagQos.LATCHED if topic == o.tf_static_topic else BagQos.RELIABLE)
-        self._waiting: collections.deque[_Waiting] = collections.deque()
         self._outcomes: collections.deque[FrameOutcome] = collections.deque()
         self._gt: collections.OrderedDict[int, Any] = collections.OrderedDict()
         self._gt_newest: int | None = None
-        self._newest_pose: int | None = None
         self._slot: Job | None = None
         self._busy_until = 0
         self._ended = False
-        wait_ns = int(o.max_wait_s * 1e9)
+        self._stop = stop
         now = 0
         seen = dict.fromkeys(topics, 0)
         for m in bag.messages(topics):
@@ -322,24 +326,19 @@ class ReplayHarness:
             if o.copy_inputs:
                 writer.write(m.topic, now, m.msg)
             self._advance(now)
-            while self._waiting and not stop.is_set() and now - self._waiting[0].log_time_ns > wait_ns:
-                self._process(self._waiting.popleft(), now)  # waited long enough before this message came
+            self._take(self._ingest.poll(now), now)  # waited long enough before this message came
             if m.topic == o.image_topic:
-                self._waiting.append(_Waiting(result.frames_in, stamp_ns(m.msg.header), now, m.msg))
+                released = self._ingest.on_image(m.msg, now, _Token(result.frames_in, now, m.msg))
                 result.frames_in += 1
             else:
-                self._handle(m.topic, m.msg)
-            while self._waiting and not stop.is_set() and (
-                self._ready(self._waiting[0]) or now - self._waiting[0].log_time_ns > wait_ns
-            ):
-                self._process(self._waiting.popleft(), now)
+                released = self._handle(m.topic, m.msg, now)
+            self._take(released, now)
             self._emit()
             if stop.is_set():
                 break
         else:
             self._check_seen(bag, seen)
-            while self._waiting and not stop.is_set():
-                self._process(self._waiting.popleft(), now)
+            self._take(self._ingest.flush(), now)
             if not stop.is_set():
                 self._advance(None)
         if self._slot is not None:  # interrupted with a frame queued: never inferred
@@ -357,34 +356,31 @@ class ReplayHarness:
             what = ", ".join(empty + ([] if any(seen[t] for t in pose_topics) else [f"poses ({', '.join(pose_topics)})"]))
             raise BagError(f"bag {str(bag.path)!r} has no messages for {what}")
 
-    def _handle(self, topic: str, msg: Any) -> None:
-        o, pipeline, bad = self.options, self.pipeline, self._result.bad_messages
-        try:
-            if topic == o.camera_info_topic:
-                self._decoder.set_camera_info(msg)
-            elif topic == o.gt_depth_topic:
-                stamp = stamp_ns(msg.header)
-                self._gt[stamp] = msg
-                while len(self._gt) > _GT_KEEP:
-                    self._gt.popitem(last=False)
-                self._gt_newest = stamp if self._gt_newest is None else max(self._gt_newest, stamp)
-            elif self._tf is not None:
-                self._tf.add_message(msg, static=topic == o.tf_static_topic)
-            else:
-                stamp = stamp_ns(msg.header)
-                pipeline.add_pose(stamp, self._decoder.decode_pose(msg))
-                self._newest_pose = stamp if self._newest_pose is None else max(self._newest_pose, stamp)
-        except AdapterError:
-            kind = {o.camera_info_topic: BadMessage.CAMERA_INFO, o.gt_depth_topic: BadMessage.GT_DEPTH}.get(
-                topic, BadMessage.POSE)
+    def _handle(self, topic: str, msg: Any, now: int) -> list[Released]:
+        o, ingest = self.options, self._ingest
+        if topic == o.camera_info_topic:
+            ingest.on_camera_info(msg)
+        elif topic == o.gt_depth_topic:
+            stamp = stamp_ns(msg.header)
+            self._gt[stamp] = msg
+            while len(self._gt) > _GT_KEEP:
+                self._gt.popitem(last=False)
+            self._gt_newest = stamp if self._gt_newest is None else max(self._gt_newest, stamp)
+        elif o.pose_from_tf:
+            return ingest.on_tf(msg, topic == o.tf_static_topic, now)
+        else:
+            return ingest.on_pose(msg, now)
+        return ingest.poll(now)
+
+    def bad(self, stream: Stream, reason: BadInputReason, text: str) -> None:
+        """IngestListener: count a refused non-image message (refused images are counted as drops)."""
+        kind = _BAD_STREAMS.get(stream)
+        if kind is not None:
+            bad = self._result.bad_messages
             bad[kind] = bad.get(kind, 0) + 1
 
-    def _ready(self, waiting: _Waiting) -> bool:
-        if not self._decoder.has_camera_info:
-            return False  # its CameraInfo may be logged right after it
-        if self._tf is not None:
-            return self._tf.ready(self.options.pose_from_tf, waiting.msg.header.frame_id, waiting.stamp_ns)
-        return self._newest_pose is not None and self._newest_pose >= waiting.stamp_ns
+    def clock_reset(self, stream: Stream, back_s: float) -> None:
+        """IngestListener: a clock reset (the buffers were cleared; nothing more to do here)."""
 
     def _drop(self, outcome: FrameOutcome, drop: Drop) -> None:
         outcome.drop = drop
@@ -394,41 +390,30 @@ class ReplayHarness:
         key = drop.reason.value + (f"/{drop.detail.value}" if drop.detail is not None else "")
         r.drop_details[key] = r.drop_details.get(key, 0) + 1
 
-    def _process(self, waiting: _Waiting, now: int) -> None:
-        """Decode, associate and prepare one image; run or queue its inference."""
-        outcome = FrameOutcome(waiting.index, waiting.stamp_ns, waiting.log_time_ns)
-        self._outcomes.append(outcome)
-        msg, stamp = waiting.msg, waiting.stamp_ns
-        try:
-            rgb_hw3, K_33 = self._decoder.decode_image(msg)
-        except NoCameraInfoError:
-            return self._drop(outcome, Drop(DropReason.NO_CAMERA_INFO))
-        except AdapterError as err:
-            return self._drop(outcome, Drop(DropReason.BAD_MESSAGE, err.reason))
-        outcome.image_hw3 = rgb_hw3
-        if self._tf is not None:
-            found = self._tf.lookup(self.options.pose_from_tf, msg.header.frame_id, stamp)
-            if not found.ok:
-                return self._drop(outcome, Drop(DropReason.NO_POSE, found.refusal))
-            self.pipeline.add_pose(stamp, found.target_T_source)
-        try:
-            job = self.pipeline.prepare(stamp, rgb_hw3, K_33, token=(outcome, msg))
-        except MaskMVSError:  # e.g. a K that does not fit the image (the node drops these alike)
-            return self._drop(outcome, Drop(DropReason.BAD_MESSAGE, BadInputReason.BAD_INTRINSICS))
-        if isinstance(job, Drop):
-            return self._drop(outcome, job)
-        outcome.neighbour_stamps_ns = tuple(int(n.stamp_ns) for n in job.neighbours)
-        if not self.options.realtime:
-            self._run(job)
-            return None
-        self._advance(now)
-        if self._slot is None and self._busy_until <= now:
-            self._busy_until = now + self._run(job)
-        else:
-            if self._slot is not None:
-                self._drop(self._slot.token[0], Drop(DropReason.BUSY))
-            self._slot = job
-        return None
+    def _take(self, released: list[Released], now: int) -> None:
+        """Record the frames the ingest released; run or queue their inference."""
+        for frame in released:
+            if self._stop.is_set():
+                return
+            token: _Token = frame.token
+            outcome = FrameOutcome(token.index, frame.stamp_ns, token.log_time_ns, image_hw3=frame.image_hw3)
+            self._outcomes.append(outcome)
+            job = frame.result
+            if isinstance(job, Drop):
+                self._drop(outcome, job)
+                continue
+            job = dataclasses.replace(job, token=(outcome, token.msg))
+            outcome.neighbour_stamps_ns = tuple(int(n.stamp_ns) for n in job.neighbours)
+            if not self.options.realtime:
+                self._run(job)
+                continue
+            self._advance(now)
+            if self._slot is None and self._busy_until <= now:
+                self._busy_until = now + self._run(job)
+            else:
+                if self._slot is not None:
+                    self._drop(self._slot.token[0], Drop(DropReason.BUSY))
+                self._slot = job
 
     def _advance(self, now: int | None) -> None:
         """Realtime: start the pending job whenever the simulated worker is free by ``now`` (None: the end)."""
@@ -443,15 +428,10 @@ class ReplayHarness:
         out = self.pipeline.run(job)
         elapsed_s = self.clock() - t0
         outcome.output, outcome.inference_s = out, elapsed_s
-        r, types, w = self._result, self._types, self._writer
-        r.frames_out += 1
-        r.inference_s.append(elapsed_s)
-        header = msg.header
-        h, wd = out.depth_hw.shape
-        w.write(self._out["depth"], outcome.log_time_ns, depth_to_image(out.depth_hw, header, types))
-        w.write(self._out["camera_info"], outcome.log_time_ns, camera_info_from_K(out.K_33, wd, h, header, types))
-        w.write(self._out["confidence"], outcome.log_time_ns,
-                image_from_numpy(np.ascontiguousarray(out.confidence_hw, dtype=np.float32), "32FC1", header, types))
+        self._result.frames_out += 1
+        self._result.inference_s.append(elapsed_s)
+        for output, message in output_messages(msg.header, out, self._types):
+            self._writer.write(self._out[output], outcome.log_time_ns, message)
         return int(round(elapsed_s * 1e9))
 
     def _resolve_gt(self, outcome: FrameOutcome) -> bool:
@@ -465,7 +445,7 @@ class ReplayHarness:
         msg = self._gt.pop(outcome.stamp_ns, None)
         if msg is not None:
             try:
-                outcome.gt_depth_hw = image_to_depth(msg).copy()
+                outcome.gt_depth_hw = (compressed_depth_to_depth(msg) if is_compressed(msg) else image_to_depth(msg)).copy()
             except AdapterError:
                 bad = self._result.bad_messages
                 bad[BadMessage.GT_DEPTH] = bad.get(BadMessage.GT_DEPTH, 0) + 1

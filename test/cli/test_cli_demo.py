@@ -33,7 +33,7 @@ def test_demo_writes_bags_metrics_and_preview(tmp_path, capsys) -> None:
     with open_bag(out / "input") as bag:
         assert bag.message_counts()["/camera/depth_gt"] == 8
     with open_bag(out / "output") as bag:
-        assert bag.message_counts()["/camera/depth"] == report["frames_out"]
+        assert bag.message_counts()["/camera/depth/image_rect"] == report["frames_out"]
     pngs = sorted(p.name for p in (out / "preview").iterdir())
     assert "contact_sheet.png" in pngs and "error_vs_depth.png" in pngs
     assert len([p for p in pngs if p.startswith("frame_")]) == 1

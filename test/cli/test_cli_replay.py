@@ -52,7 +52,7 @@ def test_replay_writes_bag_metrics_and_preview(bag, tmp_path, capsys) -> None:
     assert report["method"] == "planesweep" and report["params"]["min_confidence"] == 0.25
     assert report["frames_in"] == 8 and 0 < report["frames_evaluated"] == report["frames_out"]
     with open_bag(out) as result:
-        assert result.message_counts()["/camera/depth"] == report["frames_out"]
+        assert result.message_counts()["/camera/depth/image_rect"] == report["frames_out"]
     pngs = sorted(p.name for p in preview.iterdir())
     assert "contact_sheet.png" in pngs and "error_vs_depth.png" in pngs
     assert len([p for p in pngs if p.startswith("frame_")]) == 2
@@ -126,7 +126,7 @@ def _corrupt_db3(path: Path, frames) -> Path:
     ("folder-without-metadata", "no metadata.yaml"),
     ("truncated-mcap", "corrupt or truncated"),
     ("corrupt-db3", "corrupt or truncated"),
-    ("topic-absent", "has no topic '/nope' (expected type sensor_msgs/msg/Image); it has: /camera/camera_info ("),
+    ("topic-absent", "has no topic '/nope' (expected type sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image); it has: /camera/camera_info ("),
     ("wrong-type", "has type 'sensor_msgs/msg/Image', expected 'sensor_msgs/msg/CameraInfo'"),
     ("pose-type-mismatch", "has type 'geometry_msgs/msg/PoseStamped', expected 'nav_msgs/msg/Odometry'"),
     ("no-camera-info-topic", "has no topic '/camera/camera_info'"),
@@ -176,7 +176,7 @@ def test_existing_outputs_are_refused_unless_overwrite(bag, tmp_path, capsys) ->
     assert "--metrics" in _one_error_line(capsys) and metrics.read_text() == "{}"
     assert _replay(bag, out, "--quiet", "--overwrite") == 0
     with open_bag(out) as result:
-        assert result.message_counts()["/camera/depth"] > 0
+        assert result.message_counts()["/camera/depth/image_rect"] > 0
 
 
 def test_output_may_not_replace_the_input(bag, tmp_path, capsys) -> None:
@@ -214,7 +214,7 @@ def test_ctrl_c_exits_130_and_keeps_the_output(bag, tmp_path, capsys, monkeypatc
     report = json.loads(metrics.read_text())
     assert report["interrupted"] is True and report["frames_out"] == 2 and report["frames_in"] < 8
     with open_bag(out) as result:
-        depth = [m.msg for m in result.messages(["/camera/depth"])]
+        depth = [m.msg for m in result.messages(["/camera/depth/image_rect"])]
     assert [d.header.stamp.sec * 10**9 + d.header.stamp.nanosec for d in depth] == calls
     assert all(np.isfinite(np.frombuffer(d.data, np.float32)).any() for d in depth)
 
@@ -225,5 +225,5 @@ def test_copy_inputs_realtime_and_namespace_flags(bag, tmp_path) -> None:
     with open_bag(out) as result:
         topics, counts = result.topics(), result.message_counts()
     assert {"/camera/image_raw", "/camera/camera_info", "/camera/pose"} <= set(topics)
-    assert counts["/camera/image_raw"] == 8 and counts["/depth_cam/depth"] == counts["/depth_cam/confidence"] > 0
+    assert counts["/camera/image_raw"] == 8 and counts["/depth_cam/depth/image_rect"] == counts["/depth_cam/confidence/image_rect"] > 0
     assert "/camera/depth_gt" not in topics  # only the topics the replay read are copied

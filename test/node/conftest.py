@@ -124,6 +124,7 @@ class Received:
     info: CameraInfo | None = None
     confidence_hw: np.ndarray | None = None
     confidence_header: tuple[int, str] | None = None
+    confidence_info: CameraInfo | None = None
     points_hw3: np.ndarray | None = None
     points_header: tuple[int, str] | None = None
 
@@ -150,10 +151,11 @@ class Harness:
         self.published_s: dict[int, float] = {}
         self.diagnostics: list[dict[str, str]] = []
         self.subs = [
-            self.node.create_subscription(Image, "depth", self._on_depth, q),
+            self.node.create_subscription(Image, "depth/image_rect", self._on_depth, q),
             self.node.create_subscription(CameraInfo, "depth/camera_info", self._on_info, q),
-            self.node.create_subscription(Image, "confidence", self._on_confidence, q),
-            self.node.create_subscription(PointCloud2, "points", self._on_points, q),
+            self.node.create_subscription(Image, "confidence/image_rect", self._on_confidence, q),
+            self.node.create_subscription(CameraInfo, "confidence/camera_info", self._on_confidence_info, q),
+            self.node.create_subscription(PointCloud2, "depth/points", self._on_points, q),
             self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, q),
         ]
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -190,6 +192,10 @@ class Harness:
             conf_hw = image_to_depth(msg)
             rec.confidence_hw = conf_hw.copy() if self.keep_arrays else np.empty((0, 0), np.float32)
             rec.confidence_header = (stamp_ns(msg.header), msg.header.frame_id)
+
+    def _on_confidence_info(self, msg: CameraInfo) -> None:
+        with self.lock:
+            self._record(msg).confidence_info = msg
 
     def _on_points(self, msg: PointCloud2) -> None:
         with self.lock:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -12,7 +13,7 @@ from sensor_msgs.msg import Image
 from maskmvs_ros.metrics import compute_metrics
 from msg_adapters import camera_info_from_K, image_from_numpy, make_header, pose_stamped_from_matrix, rclpy_types
 
-DOMAIN = 81
+DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 T = rclpy_types()
 MS = 1_000_000
 

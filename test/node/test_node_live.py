@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from maskmvs_ros.geometry.poses import scale_intrinsics
 from maskmvs_ros.metrics import compute_metrics
 
-DOMAIN = 80
+DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 
 
 def _play_and_collect(harness, node, frames, rate_hz=10.0, order=("image", "info", "pose")):

@@ -15,6 +15,7 @@ median of the last quarter minus the median of the first quarter.
 
 from __future__ import annotations
 
+import os
 import time
 
 import cv2
@@ -24,7 +25,7 @@ import pytest
 
 from maskmvs_ros.geometry.poses import scale_intrinsics
 
-DOMAIN = 83
+DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 RATE_HZ = 30.0
 MAX_RSS_GROWTH_MB = 50.0
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -11,7 +13,7 @@ from rclpy.parameter import Parameter
 
 from maskmvs_ros.params import PARAMS
 
-DOMAIN = 82
+DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 
 
 def _params_file(tmp_path, **values):

@@ -51,7 +51,7 @@ def read_mcap(path: Path) -> dict[str, list[tuple[int, Any]]]:
     return out
 
 
-def depth_by_stamp(messages: dict[str, list[tuple[int, Any]]], topic: str = "/camera/depth") -> dict[int, np.ndarray]:
+def depth_by_stamp(messages: dict[str, list[tuple[int, Any]]], topic: str = "/camera/depth/image_rect") -> dict[int, np.ndarray]:
     """Depth images of ``topic`` keyed by header stamp (ns)."""
     return {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: image_to_depth(m).copy()
             for _, m in messages.get(topic, [])}

@@ -22,8 +22,9 @@ from replay_helpers import (
     NET_H, NET_W, depth_by_stamp, frame_messages, read_mcap, read_rosbags, write_plain_mcap, write_rosbag2,
 )
 
-OUT_TOPICS = {"/camera/depth": "sensor_msgs/msg/Image", "/camera/depth/camera_info": "sensor_msgs/msg/CameraInfo",
-              "/camera/confidence": "sensor_msgs/msg/Image"}
+OUT_TOPICS = {"/camera/depth/image_rect": "sensor_msgs/msg/Image", "/camera/depth/camera_info": "sensor_msgs/msg/CameraInfo",
+              "/camera/confidence/image_rect": "sensor_msgs/msg/Image",
+              "/camera/confidence/camera_info": "sensor_msgs/msg/CameraInfo"}
 
 
 def _replay(params, src: Path, out: Path, **options):
@@ -56,7 +57,7 @@ def test_round_trip_read_back_with_rosbags_and_mcap(seq_bag, params, frames, tmp
     _, info = by_rosbags["/camera/depth/camera_info"][0]
     assert (info.height, info.width) == (NET_H, NET_W)
     np.testing.assert_allclose(np.asarray(info.k).reshape(3, 3), K_net, atol=1e-9)
-    conf = depth_by_stamp(by_rosbags, "/camera/confidence")
+    conf = depth_by_stamp(by_rosbags, "/camera/confidence/image_rect")
     assert all(c.shape == (NET_H, NET_W) and np.all((c >= 0) & (c <= 1)) for c in conf.values())
     metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     for entry in metadata["topics_with_message_count"]:
@@ -114,7 +115,7 @@ def test_images_wait_for_a_pose_logged_after_them(frames, params, tmp_path) -> N
     waited, _ = _replay(params, src, tmp_path / "waited")
     assert DropReason.NO_POSE not in waited.drops
     assert waited.frames_out >= 5
-    hurried, _ = _replay(params, src, tmp_path / "hurried", max_wait_s=1e-6)  # no waiting: the pose is too new
+    hurried, _ = _replay(params.replace(pose_wait=0.001), src, tmp_path / "hurried")  # the pose (30 ms) is too late
     assert hurried.drops[DropReason.NO_POSE] == len(frames)
     assert hurried.drop_details == {f"no_pose/{PoseRefusal.EMPTY.value}": 1,
                                     f"no_pose/{PoseRefusal.TOO_NEW.value}": len(frames) - 1}
@@ -124,7 +125,8 @@ def test_copy_inputs_copies_every_input_topic(seq_bag, params, tmp_path) -> None
     _replay(params, seq_bag, tmp_path / "out", copy_inputs=True, gt_depth_topic="/camera/depth_gt",
             output_namespace="/maskmvs")
     got, src = read_mcap(tmp_path / "out"), read_rosbags(seq_bag)
-    assert set(got) == set(src) | {"/maskmvs/depth", "/maskmvs/depth/camera_info", "/maskmvs/confidence"}
+    assert set(got) == set(src) | {"/maskmvs/depth/image_rect", "/maskmvs/depth/camera_info", "/maskmvs/confidence/image_rect",
+                                    "/maskmvs/confidence/camera_info"}
     for topic, messages in src.items():
         assert [t for t, _ in got[topic]] == [t for t, _ in messages]
     np.testing.assert_equal(depth_by_stamp(got, "/camera/depth_gt"), depth_by_stamp(src, "/camera/depth_gt"))
@@ -195,7 +197,7 @@ def test_ctrl_c_finishes_the_frame_and_keeps_the_output(seq_bag, params, tmp_pat
     assert sorted(depth_by_stamp(read_mcap(tmp_path / "out"))) == published
 
 
-NODE_DOMAIN = 91  # this module's own DDS domain (localhost only)
+NODE_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own DDS domain (localhost only)
 
 
 @pytest.mark.timeout(120)
@@ -242,7 +244,7 @@ def test_replay_equals_the_live_node_over_dds(seq_bag, params, tmp_path) -> None
             with lock:
                 received[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = to_depth(msg).copy()
 
-        sub = me.create_subscription(Image, "/camera/depth", on_depth, q)
+        sub = me.create_subscription(Image, "/camera/depth/image_rect", on_depth, q)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(me)
         stop = threading.Event()

@@ -1,4 +1,4 @@
-"""A ROS-free TF buffer for ``maskmvs replay --pose-from-tf``.
+"""A ROS-free TF buffer, shared by replay (``--pose-from-tf``) and the node (``pose_source: tf``).
 
 It stores the transforms of ``tf2_msgs/msg/TFMessage`` messages from ``/tf``
 (dynamic, time-stamped) and ``/tf_static`` (valid at every time), as a tree
@@ -153,6 +153,10 @@ class TfBuffer:
             self.add_transform(parent, child, stamp_ns(transform.header), matrix, static)
             stored += 1
         return stored
+
+    def clear_dynamic(self) -> None:
+        """Forget every time-stamped transform (a clock reset); static ones stay."""
+        self._edges = {child: edge for child, edge in self._edges.items() if edge.static}
 
     def _path_to_root(self, frame: str) -> list[str] | TfRefusal:
         path = [frame]
