@@ -6,13 +6,14 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
+TF2_STAMP := $(VENV)/.stamp-tf2-msgs
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test soak bench eval eval-data eval-weights clean-venv
+.PHONY: setup tf2-msgs demo test soak bench eval eval-data eval-weights clean-venv
 
-setup: $(STAMP)
+setup: $(STAMP) $(TF2_STAMP)
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,13 +21,20 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
+# tf2_msgs/msg/TFMessage built from interfaces/tf2_msgs into .venv (the node's pose_source: tf; ~30 s once).
+tf2-msgs: $(TF2_STAMP)
+
+$(TF2_STAMP): $(STAMP) interfaces/tf2_msgs/CMakeLists.txt interfaces/tf2_msgs/package.xml interfaces/tf2_msgs/msg/TFMessage.msg scripts/build_tf2_msgs.sh
+	scripts/build_tf2_msgs.sh $(VENV)
+	@touch $(TF2_STAMP)
+
 demo: $(STAMP)
 	$(BIN)/maskmvs demo $(DEMO_ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(TF2_STAMP)
 	$(BIN)/python -m pytest -m "not soak" $(PYTEST_ARGS)
 
-soak: $(STAMP)
+soak: $(STAMP) $(TF2_STAMP)
 	$(BIN)/python -m pytest -m soak -s $(PYTEST_ARGS)
 
 bench: $(STAMP)

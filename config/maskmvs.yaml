@@ -49,8 +49,8 @@
     pose_is_body_frame: false
     # static camera optical frame in the pose child frame: x y z qx qy qz qw (m)
     camera_extrinsic: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-    # QoS of image/camera_info/pose subscriptions
-    input_qos: "sensor_data"
+    # QoS of image/camera_info/pose subscriptions (sensor_data for best-effort publishers)
+    input_qos: "reliable"
     # QoS of depth/confidence/points publishers
     output_qos: "reliable"
     # longest wait of an image for a pose at or after its stamp (and its camera_info), s;

@@ -21,13 +21,16 @@ Topics (relative names, remap as usual):
   header exactly, so depth_image_proc, nvblox and RTAB-Map pair them by exact time; the default
   size (``output_resolution: paired``) divides the colour image by an integer.
 
-QoS (``input_qos`` / ``output_qos``: ``sensor_data | reliable | system_default``):
-inputs default to ``sensor_data`` (best effort, keep last 5): a best-effort
-subscriber matches both reliable and best-effort camera drivers, and never
-makes a driver queue frames for a slow consumer. Outputs default to
-``reliable`` (keep last 5): a reliable publisher feeds reliable subscribers
-(RTAB-Map's and nvblox's defaults) and best-effort ones alike, whereas a
-best-effort publisher cannot feed a reliable subscriber.
+QoS (``input_qos`` / ``output_qos``: ``sensor_data | reliable | system_default``,
+keep last 5): inputs default to ``reliable``. On Fast DDS's default transports a
+best-effort subscription loses a large share of 640x480 and larger images (see
+the README's delivery table), a reliable one loses none; a best-effort-only
+publisher does not match it, which the node reports (incompatible QoS warning:
+set ``input_qos:=sensor_data``). Outputs default to ``reliable``: a reliable
+publisher feeds reliable subscribers (RTAB-Map's and nvblox's defaults) and
+best-effort ones alike. ``config/fastdds_large_images.xml`` (a 32 MB
+shared-memory segment, for every process) removes the losses and the late
+small messages behind them.
 
 Threads: callbacks run in a single-threaded executor and never wait for
 inference. They feed :class:`maskmvs_ros.ingest.Ingest`, the rules replay runs
@@ -59,6 +62,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -166,6 +170,7 @@ class MaskMVSNode(Node):
         self._closing = False
 
         qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
+        events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         self._pubs = {o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
                       for o in Output if o is not Output.POINTS}
         if p.publish_points:
@@ -173,7 +178,8 @@ class MaskMVSNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # poses and camera_info first: when messages of all three are ready, the executor serves them in this order
         if tf_world is None:
-            self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin)
+            self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin,
+                                                      event_callbacks=events)
             self._pose_topics = self._sub_pose.topic_name
         else:
             tf_msg = tf_message_class()
@@ -181,11 +187,12 @@ class MaskMVSNode(Node):
             self._sub_tf_static = self.create_subscription(tf_msg, "/tf_static", lambda m: self._on_tf(m, True),
                                                            _TF_STATIC_QOS)
             self._pose_topics = f"/tf ({p.world_frame} -> image frame_id)"
-        self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin)
-        if p.image_transport == "compressed":
-            self._sub_image = self.create_subscription(CompressedImage, "image/compressed", self._on_image, qin)
-        else:
-            self._sub_image = self.create_subscription(Image, "image", self._on_image, qin)
+        self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin,
+                                                  event_callbacks=events)
+        compressed = p.image_transport == "compressed"
+        self._sub_image = self.create_subscription(CompressedImage if compressed else Image,
+                                                   "image/compressed" if compressed else "image", self._on_image, qin,
+                                                   event_callbacks=events)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(p.diagnostics_period, self._on_diagnostics_timer)
@@ -261,6 +268,11 @@ class MaskMVSNode(Node):
         """IngestListener: stamps jumped back (bag loop or restart)."""
         self.get_logger().warn(f"{stream.value} stamp jumped back {back_s:.3f} s: clock reset "
                                "(bag loop or restart); pose and keyframe buffers cleared")
+
+    def _on_incompatible_qos(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
+        self._warn("incompatible_qos", f"a publisher's QoS does not match input_qos={self._params.input_qos} "
+                                       f"(policy id {info.last_policy_kind}); it is not received. A best-effort "
+                                       "publisher needs input_qos:=sensor_data")
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if self._ingest.on_camera_info(msg):

@@ -65,7 +65,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("pose_is_body_frame", False, "pose child frame uses the ROS body convention (x forward, z up)"),
     ParamSpec("camera_extrinsic", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
               "static camera optical frame in the pose child frame: x y z qx qy qz qw (m)"),
-    ParamSpec("input_qos", "sensor_data", "QoS of image/camera_info/pose subscriptions", choices=_Q),
+    ParamSpec("input_qos", "reliable", "QoS of image/camera_info/pose subscriptions (sensor_data for best-effort "
+              "publishers)", choices=_Q),
     ParamSpec("output_qos", "reliable", "QoS of depth/confidence/points publishers", choices=_Q),
     ParamSpec("pose_wait", 0.5, "longest wait of an image for a pose at or after its stamp (and its camera_info), s "
               "(wall time live, bag time in replay); covers SLAM latency", 0.001, 10.0),

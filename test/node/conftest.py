@@ -218,14 +218,17 @@ class Harness:
             time.sleep(period)
         return predicate()
 
-    def wait_for_node(self, node: NodeProcess | None = None, timeout: float = 60.0) -> None:
-        """Block until the node's subscriptions and depth publisher are matched (and it sent diagnostics)."""
+    def wait_for_node(self, node: NodeProcess | None = None, timeout: float = 60.0,
+                      inputs: Iterable[Any] | None = None) -> None:
+        """Block until the node's subscriptions (of ``inputs``, default image, camera_info and pose) and its
+        depth publisher are matched (and it sent diagnostics)."""
+        inputs = list(inputs) if inputs is not None else [self.pub_image, self.pub_info, self.pub_pose]
+
         def ready() -> bool:
             if node is not None and not node.alive():
                 raise AssertionError(f"maskmvs_node exited with {node.proc.returncode}:\n{node.stderr}")
-            return (self.pub_image.get_subscription_count() > 0 and self.pub_info.get_subscription_count() > 0
-                    and self.pub_pose.get_subscription_count() > 0 and self.subs[0].get_publisher_count() > 0
-                    and bool(self.diagnostics))
+            return (all(pub.get_subscription_count() > 0 for pub in inputs)
+                    and self.subs[0].get_publisher_count() > 0 and bool(self.diagnostics))
         assert self.wait_until(ready, timeout, 0.1), f"node not ready after {timeout} s:\n{node.stderr if node else ''}"
         time.sleep(0.5)  # let both ends of every match settle
 
