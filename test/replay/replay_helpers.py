@@ -57,12 +57,15 @@ def depth_by_stamp(messages: dict[str, list[tuple[int, Any]]], topic: str = "/ca
             for _, m in messages.get(topic, [])}
 
 
-def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "camera_optical_frame"):
+def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "camera_optical_frame",
+                   compressed: bool = False):
     """(topic, log_time_ns, msgtype, msg) of a sequence bag's four topics, in write order per frame.
 
-    With ``pose_delay_ns`` each pose is stamped and logged that much after its image.
+    With ``pose_delay_ns`` each pose is stamped and logged that much after its image. ``compressed`` writes
+    the image as JPEG (q90) and the ground truth as ``16UC1; compressedDepth png`` CompressedImages.
     """
     from msg_adapters.camera_info import camera_info_from_K
+    from msg_adapters.compressed import compressed_depth_from_depth, compressed_from_rgb
     from msg_adapters.flavours import make_header, rosbags_types
     from msg_adapters.image import depth_to_image, image_from_numpy
     from msg_adapters.pose import pose_stamped_from_matrix
@@ -72,17 +75,24 @@ def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "
     for f in frames:
         header = make_header(f.stamp_ns, frame_id, types)
         h, w = f.image_hw3.shape[:2]
-        out.append(("/camera/image_raw", f.stamp_ns, IMAGE, image_from_numpy(f.image_hw3, "rgb8", header, types)))
+        if compressed:
+            out.append(("/camera/image_raw", f.stamp_ns, COMPRESSED, compressed_from_rgb(f.image_hw3, header, types)))
+        else:
+            out.append(("/camera/image_raw", f.stamp_ns, IMAGE, image_from_numpy(f.image_hw3, "rgb8", header, types)))
         out.append(("/camera/camera_info", f.stamp_ns, INFO, camera_info_from_K(f.K_33, w, h, header, types)))
         if np.all(np.isfinite(f.world_T_cam)):
             t = f.stamp_ns + pose_delay_ns
             out.append(("/camera/pose", t, POSE, pose_stamped_from_matrix(f.world_T_cam, make_header(t, "world", types),
                                                                           types)))
-        out.append(("/camera/depth_gt", f.stamp_ns, IMAGE, depth_to_image(f.depth_hw, header, types)))
+        if compressed:
+            out.append(("/camera/depth_gt", f.stamp_ns, COMPRESSED, compressed_depth_from_depth(f.depth_hw, header, types)))
+        else:
+            out.append(("/camera/depth_gt", f.stamp_ns, IMAGE, depth_to_image(f.depth_hw, header, types)))
     return out
 
 
 IMAGE, INFO, POSE = "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo", "geometry_msgs/msg/PoseStamped"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
 
 
 def write_rosbag2(path: Path, messages, storage: str = "sqlite3") -> Path:
