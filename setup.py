@@ -21,6 +21,8 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/config/planes", glob("config/planes/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.xml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "psutil"],
     zip_safe=False,

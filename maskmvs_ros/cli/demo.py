@@ -4,8 +4,8 @@ Renders a synthetic indoor sequence with exact depth, writes it as a
 rosbag2 (mcap) bag, and replays it through the node's depth pipeline with
 the shipped weights, or with the classical ``planesweep`` method while no
 weights ship (it says which). Into ``--out`` (default ``./maskmvs-demo``) it
-writes ``input/`` (the synthetic bag), ``output/`` (depth, depth/camera_info
-and confidence), ``metrics.json`` and ``preview/`` (contact sheet,
+writes ``input/`` (the synthetic bag), ``output/`` (the node's depth and
+confidence topics with their camera_infos), ``metrics.json`` and ``preview/`` (contact sheet,
 error-vs-depth plot and a few frame strips), then prints the metrics table
 with the oracle-median reference row. An existing non-empty ``--out`` is
 refused unless ``--overwrite`` (which replaces only these outputs).

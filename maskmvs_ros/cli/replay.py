@@ -1,11 +1,12 @@
 """``maskmvs replay INPUT --out OUTPUT``: run a bag through the node's depth pipeline, offline.
 
 INPUT is a rosbag2 folder (sqlite3 or mcap), a single .db3 / .mcap, or a
-plain .mcap written outside ROS. OUTPUT is a new rosbag2 (mcap) bag with
-``depth`` (32FC1 m, NaN invalid), ``depth/camera_info`` and ``confidence``
-under ``--output-namespace``, stamped like the input images.
+plain .mcap written outside ROS. OUTPUT is a new rosbag2 (mcap) bag with the
+node's topics, ``depth/image_rect`` (32FC1 m, NaN invalid), ``depth/camera_info``,
+``confidence/image_rect`` and ``confidence/camera_info``, under
+``--output-namespace``, stamped like the input images.
 
-The code path is the node's (message adapters, pose association, keyframe
+The code path is the node's (ingest rules, message adapters, pose association, keyframe
 buffer, estimator) with the node's parameters: ``--params`` (default: the
 shipped config/maskmvs.yaml), then ``--set NAME=VALUE``, then ``--method``,
 ``--weights``, ``--device`` and ``--pose-type``. Every frame is processed
@@ -104,13 +105,14 @@ def register(subparsers: Any) -> None:
     parser.add_argument("input", type=Path, help="rosbag2 folder, .db3 or .mcap file")
     parser.add_argument("--out", type=Path, required=True, help="output bag folder to create")
     topics = parser.add_argument_group("topics")
-    topics.add_argument("--image-topic", default=d.image_topic, help=f"default {d.image_topic}")
+    topics.add_argument("--image-topic", default=d.image_topic,
+                        help=f"sensor_msgs/Image or CompressedImage (JPEG, PNG); default {d.image_topic}")
     topics.add_argument("--camera-info-topic", default=d.camera_info_topic, help=f"default {d.camera_info_topic}")
     topics.add_argument("--pose-topic", default=d.pose_topic, help=f"default {d.pose_topic}")
     topics.add_argument("--pose-type", choices=_POSE_TYPES, help="pose message layout (default: params, pose_stamped)")
     topics.add_argument("--pose-from-tf", metavar="WORLD_FRAME",
                         help="take camera poses from /tf and /tf_static (chain WORLD_FRAME -> image frame_id)")
-    topics.add_argument("--gt-depth-topic", help="ground-truth depth (16UC1 mm or 32FC1 m), exact stamps")
+    topics.add_argument("--gt-depth-topic", help="ground-truth depth (16UC1 mm, 32FC1 m or compressedDepth), exact stamps")
     topics.add_argument("--output-namespace", default=d.output_namespace, help=f"default {d.output_namespace}")
     add_param_arguments(parser)
     out = parser.add_argument_group("output")
