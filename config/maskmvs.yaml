@@ -37,7 +37,8 @@
     output_resolution: "paired"
     # also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'
     publish_points: false
-    # camera poses from the 'pose' topic or from /tf (world_frame to the image frame_id)
+    # camera poses from the 'pose' topic or from /tf (world_frame to the image frame_id;
+    # camera_extrinsic and pose_is_body_frame apply to the topic only)
     pose_source: "topic"
     # pose_source tf: the fixed frame camera poses are looked up in
     world_frame: "map"

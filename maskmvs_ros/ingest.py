@@ -234,12 +234,8 @@ class Ingest:
         """Queue an image (Image or CompressedImage); frames that became ready are returned."""
         stamp = stamp_ns(msg.header)
         released: list[Released] = []
-        drop = None
-        last = self._stamps[Stream.IMAGE].last_ns
-        if not self._stamp_ok(Stream.IMAGE, stamp, released):
-            drop = Drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
-            self.listener.bad(Stream.IMAGE, BadInputReason.STAMP_BACKWARDS,
-                              f"stamp {stamp} ns is not after the previous {last} ns")
+        drop = None if self._stamp_ok(Stream.IMAGE, stamp, released) else Drop(DropReason.BAD_MESSAGE,
+                                                                                BadInputReason.STAMP_BACKWARDS)
         self._queue.push(stamp, now_ns, _Waiting(msg, stamp, token, drop))
         return released + self.poll(now_ns)
 
@@ -263,15 +259,14 @@ class Ingest:
         return self.newest_pose_ns is not None and self.newest_pose_ns >= stamp
 
     def _stamp_ok(self, stream: Stream, stamp: int, released: list[Released]) -> bool:
-        """False for a stamp going backwards; a jump back by more than max_gap resets (cleared frames
-        are appended to ``released``)."""
+        """False (reported as bad) for a stamp going backwards; a jump back by more than max_gap resets
+        (the cleared frames are appended to ``released``)."""
         order = self._stamps[stream]
         last = order.last_ns
         check = order.check(stamp)
         if check is StampCheck.BACKWARDS:
-            if stream is Stream.POSE:
-                self.listener.bad(stream, BadInputReason.STAMP_BACKWARDS,
-                                  f"stamp {stamp} ns is not after the previous {last} ns")
+            self.listener.bad(stream, BadInputReason.STAMP_BACKWARDS,
+                              f"stamp {stamp} ns is not after the previous {last} ns")
             return False
         if check is StampCheck.CLOCK_RESET:
             self.clock_resets += 1

@@ -55,8 +55,8 @@ PARAMS: tuple[ParamSpec, ...] = (
               "image nearest the network size, same aspect ratio, as RTAB-Map and depth_image_proc require), "
               "network, or camera (nearest resampling)", choices=("paired", "network", "camera")),
     ParamSpec("publish_points", False, "also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'"),
-    ParamSpec("pose_source", "topic", "camera poses from the 'pose' topic or from /tf (world_frame to the image frame_id)",
-              choices=("topic", "tf")),
+    ParamSpec("pose_source", "topic", "camera poses from the 'pose' topic or from /tf (world_frame to the image "
+              "frame_id; camera_extrinsic and pose_is_body_frame apply to the topic only)", choices=("topic", "tf")),
     ParamSpec("world_frame", "map", "pose_source tf: the fixed frame camera poses are looked up in"),
     ParamSpec("image_transport", "raw", "raw: subscribe 'image' (sensor_msgs/Image); compressed: 'image/compressed' "
               "(sensor_msgs/CompressedImage, JPEG or PNG)", choices=("raw", "compressed")),

@@ -3,7 +3,7 @@
 Colour: ``format`` is ``jpeg`` / ``png`` or image_transport's ``"<encoding>; <jpeg|png> compressed <enc>"``;
 the bytes are decoded with OpenCV into uint8 RGB (H, W, 3).
 
-Depth (``compressedDepth``): ``format`` is ``"16UC1; compressedDepth png"`` or ``"32FC1; compressedDepth png"``;
+Depth (``compressedDepth``, PNG only): ``format`` is ``"16UC1; compressedDepth[ png]"`` or ``"32FC1; ..."``;
 ``data`` is a 12-byte header (int32 format, float32 ``depthQuantA``, float32 ``depthQuantB``, little endian)
 then a 16-bit PNG. 16UC1 holds millimetres (0 invalid); 32FC1 holds quantised inverse depth
 ``q = depthQuantA / depth + depthQuantB`` (0 invalid), so ``depth = depthQuantA / (q - depthQuantB)`` m.
@@ -56,9 +56,9 @@ def compressed_depth_to_depth(msg: Any) -> np.ndarray:
     """A ``compressedDepth`` CompressedImage as float32 metres (H, W), NaN invalid."""
     fmt = str(msg.format)
     encoding = fmt.split(";")[0].strip()
-    if "compresseddepth" not in fmt.lower() or encoding not in ("16UC1", "32FC1"):
+    if "compresseddepth" not in fmt.lower() or encoding not in ("16UC1", "32FC1") or "rvl" in fmt.lower():
         raise ImageAdapterError(f"CompressedImage.format={fmt!r}; expected '16UC1; compressedDepth png' or "
-                                "'32FC1; compressedDepth png'", BadInputReason.UNKNOWN_ENCODING)
+                                "'32FC1; compressedDepth png' (RVL is not supported)", BadInputReason.UNKNOWN_ENCODING)
     buf_u8 = _data_as_u8(msg.data)
     if buf_u8.size <= _DEPTH_HEADER.size:
         raise ImageAdapterError(f"compressedDepth data is {buf_u8.size} bytes; expected a 12-byte header and a PNG",
