@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from conftest import REPO, node_env
 from maskmvs_ros.geometry.poses import scale_intrinsics
@@ -104,3 +105,14 @@ def test_pose_published_just_before_its_image_is_never_late(stream, start_node, 
     summary = {k: v for k, v in diag.items() if k.startswith(("frames", "dropped", "bad")) and v != "0"}
     assert int(diag["frames_in"]) == len(stamps) and int(diag["dropped.no_pose"]) == 0, summary
     assert int(diag["dropped.no_camera_info"]) == 0 and harness.outputs(), summary
+
+
+@pytest.mark.timeout(90)
+def test_best_effort_publisher_is_reported_as_incompatible(start_node, make_harness, fast_params, textured_frames):
+    """The default input_qos is reliable: a best-effort-only camera does not match, and the node says how to fix it."""
+    node = start_node(fast_params, DOMAIN)
+    harness = make_harness(DOMAIN, reliable_qos=QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
+    harness.wait_for_node(node, inputs=[])
+    harness.play(textured_frames[:5], 10.0)
+    assert harness.wait_until(lambda: "input_qos:=sensor_data" in node.stderr, 10.0), node.stderr
+    assert int(harness.latest_diagnostics()["frames_in"]) == 0
