@@ -38,6 +38,8 @@ class DataSource:
             ``rotation``, ``orbit``).
         scale_range: this source's scene-scale range ``[lo, hi]``, in place
             of the run's ``scale_range`` (``[1, 1]`` keeps its scale).
+        texture_photos / photo_fraction: for ``synthetic``, photographs as
+            surface textures (see :mod:`maskmvs_ros.synthetic.photos`).
     """
 
     kind: str = "7scenes"
@@ -52,6 +54,8 @@ class DataSource:
     motion_blur: float = 0.0
     trajectories: list[str] = field(default_factory=lambda: ["handheld", "forward", "sideways"])
     scale_range: list[float] | None = None
+    texture_photos: list[str] = field(default_factory=list)
+    photo_fraction: float = 0.0
 
     def validate(self) -> DataSource:
         if self.scale_range is not None:
@@ -73,7 +77,8 @@ class DataSource:
                 try:
                     SyntheticConfig(frames=self.frames_per_sequence, profile=self.profile, trajectory=trajectory,
                                     low_texture_fraction=self.low_texture_fraction,
-                                    motion_blur=self.motion_blur).validate()
+                                    motion_blur=self.motion_blur, texture_photos=tuple(self.texture_photos),
+                                    photo_fraction=self.photo_fraction).validate()
                 except DataError as err:
                     raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
         if self.kind == "synthetic" and self.sequences < 1:
@@ -82,6 +87,7 @@ class DataSource:
 
 
 LR_SCHEDULES = ("constant", "cosine")
+TRAIN_PRECISIONS = ("fp32", "bf16")
 
 
 @dataclass
@@ -109,8 +115,16 @@ class TrainConfig:
         scale_range: ``[lo, hi]`` scene scale factors; each tuple's depths and
             camera positions are scaled by one drawn log-uniformly from it
             (``[1, 1]`` = off, see :func:`maskmvs_ros.training.data._scale_tuple`).
+        plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
+            swept with its own planes, uniform in inverse depth, far / near
+            drawn log-uniformly from the range, centred on the tuple's median
+            depth, and DispNet is trained plane-relative
+            (:mod:`maskmvs_ros.plane_units`); null sweeps the weights' planes.
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
+        precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
+            channels_last networks (fp32 master weights, optimiser state and
+            losses); about 2-3x faster on CPUs with AMX / AVX512-BF16.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -135,12 +149,14 @@ class TrainConfig:
     jitter: float = 1.0
     flip: float = 0.0
     scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    plane_ratio_range: list[float] | None = None
     checkpoint_every: int = 100
     eval_every: int = 250
     log_every: int = 10
     val_tuples: int = 16
     seed: int = 0
     threads: int = 2
+    precision: str = "fp32"
 
     def validate(self) -> TrainConfig:
         if self.neighbours not in (1, 2):
@@ -151,6 +167,8 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if self.precision not in TRAIN_PRECISIONS:
+            raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
@@ -158,6 +176,10 @@ class TrainConfig:
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
         _check_scale_range(self.scale_range, "scale_range")
+        if self.plane_ratio_range is not None and (len(self.plane_ratio_range) != 2
+                                                   or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]):
+            raise ConfigError(f"plane_ratio_range: expected [lo, hi] far/near ratios with 1 < lo <= hi, "
+                              f"got {self.plane_ratio_range}")
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:
