@@ -124,6 +124,7 @@ class Received:
     info: CameraInfo | None = None
     confidence_hw: np.ndarray | None = None
     confidence_header: tuple[int, str] | None = None
+    confidence_info: CameraInfo | None = None
     points_hw3: np.ndarray | None = None
     points_header: tuple[int, str] | None = None
 
@@ -150,10 +151,11 @@ class Harness:
         self.published_s: dict[int, float] = {}
         self.diagnostics: list[dict[str, str]] = []
         self.subs = [
-            self.node.create_subscription(Image, "depth", self._on_depth, q),
+            self.node.create_subscription(Image, "depth/image_rect", self._on_depth, q),
             self.node.create_subscription(CameraInfo, "depth/camera_info", self._on_info, q),
-            self.node.create_subscription(Image, "confidence", self._on_confidence, q),
-            self.node.create_subscription(PointCloud2, "points", self._on_points, q),
+            self.node.create_subscription(Image, "confidence/image_rect", self._on_confidence, q),
+            self.node.create_subscription(CameraInfo, "confidence/camera_info", self._on_confidence_info, q),
+            self.node.create_subscription(PointCloud2, "depth/points", self._on_points, q),
             self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, q),
         ]
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -191,6 +193,10 @@ class Harness:
             rec.confidence_hw = conf_hw.copy() if self.keep_arrays else np.empty((0, 0), np.float32)
             rec.confidence_header = (stamp_ns(msg.header), msg.header.frame_id)
 
+    def _on_confidence_info(self, msg: CameraInfo) -> None:
+        with self.lock:
+            self._record(msg).confidence_info = msg
+
     def _on_points(self, msg: PointCloud2) -> None:
         with self.lock:
             rec = self._record(msg)
@@ -212,14 +218,17 @@ class Harness:
             time.sleep(period)
         return predicate()
 
-    def wait_for_node(self, node: NodeProcess | None = None, timeout: float = 60.0) -> None:
-        """Block until the node's subscriptions and depth publisher are matched (and it sent diagnostics)."""
+    def wait_for_node(self, node: NodeProcess | None = None, timeout: float = 60.0,
+                      inputs: Iterable[Any] | None = None) -> None:
+        """Block until the node's subscriptions (of ``inputs``, default image, camera_info and pose) and its
+        depth publisher are matched (and it sent diagnostics)."""
+        inputs = list(inputs) if inputs is not None else [self.pub_image, self.pub_info, self.pub_pose]
+
         def ready() -> bool:
             if node is not None and not node.alive():
                 raise AssertionError(f"maskmvs_node exited with {node.proc.returncode}:\n{node.stderr}")
-            return (self.pub_image.get_subscription_count() > 0 and self.pub_info.get_subscription_count() > 0
-                    and self.pub_pose.get_subscription_count() > 0 and self.subs[0].get_publisher_count() > 0
-                    and bool(self.diagnostics))
+            return (all(pub.get_subscription_count() > 0 for pub in inputs)
+                    and self.subs[0].get_publisher_count() > 0 and bool(self.diagnostics))
         assert self.wait_until(ready, timeout, 0.1), f"node not ready after {timeout} s:\n{node.stderr if node else ''}"
         time.sleep(0.5)  # let both ends of every match settle
 
