@@ -27,6 +27,8 @@ maskmvs_node:
     planesweep_window: 7
     # torch CPU threads (0 = torch default)
     threads: 0
+    # network precision: auto (bf16 on a CPU with AMX / AVX512-BF16, fp16 on CUDA, else fp32), fp32, bf16 or fp16 (CUDA only)
+    precision: "auto"
     # neighbour keyframes per reference frame
     num_neighbours: 2
     # depth below this confidence is published as NaN (0..1) [live]

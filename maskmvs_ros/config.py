@@ -19,6 +19,7 @@ import numpy as np
 
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+from maskmvs_ros.precision import Precision
 from maskmvs_ros.yamlio import load_yaml
 
 __all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]
@@ -108,6 +109,9 @@ class EstimatorConfig:
         plane_min_depth_m / plane_max_depth_m / num_planes: for ``inverse``.
         cost / window: plane-sweep photometric cost and window size (px, odd).
         threads: torch CPU threads (0 = torch default).
+        precision: network precision for ``maskmvs``, ``auto | fp32 | bf16 | fp16``
+            (:mod:`maskmvs_ros.precision`; ``auto``: bf16 on a CPU with bf16
+            matrix units, fp16 on CUDA, fp32 otherwise).
     """
 
     method: Method = Method.MASKMVS
@@ -122,10 +126,12 @@ class EstimatorConfig:
     cost: PhotoCost = PhotoCost.ZNCC
     window: int = 7
     threads: int = 0
+    precision: Precision = Precision.AUTO
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
         self.method = _enum(Method, self.method, "method")
+        self.precision = _enum(Precision, self.precision, "precision")
         self.cost = _enum(PhotoCost, self.cost, "cost")
         for name in ("weights", "device", "planes"):
             if not isinstance(getattr(self, name), str):

@@ -3,10 +3,13 @@
 ``DepthEstimator.estimate(ref, neighbours)`` takes a reference
 :class:`~maskmvs_ros.types.PosedImage` and neighbour PosedImages (any size,
 each with its own pixel intrinsics and camera-to-world pose in metres),
-resizes them to the network resolution (scaling K to match), normalises them
-per image, warps every neighbour through every plane in one batched
-``grid_sample`` and runs the selected method under ``torch.inference_mode``.
-It returns metric depth at network resolution with the matching K.
+resizes them to the network resolution (scaling K to match), uploads the
+uint8 images and the geometry once (pinned, non-blocking on CUDA), normalises
+them per image on the device, warps every neighbour through every plane in
+one batched ``grid_sample`` and runs the selected method under
+``torch.inference_mode`` at the configured precision. It returns metric depth
+at network resolution with the matching K, brought back in one
+device-to-host copy; the loop has no other host synchronisation.
 """
 
 from __future__ import annotations
@@ -26,9 +29,10 @@ from maskmvs_ros.geometry.poses import check_intrinsics, check_pose, relative_po
 from maskmvs_ros.geometry.warp import warp_to_planes
 from maskmvs_ros.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
 from maskmvs_ros.model import default_weights_path, load_weights
+from maskmvs_ros.precision import Precision, resolve_precision
 from maskmvs_ros.types import PosedImage
 
-__all__ = ["DepthEstimator", "DepthResult", "normalise_image", "resize_view"]
+__all__ = ["DepthEstimator", "DepthResult", "normalise_image", "normalise_images", "resize_view"]
 
 
 @dataclass(frozen=True)
@@ -66,12 +70,17 @@ def resize_view(view: PosedImage, height: int, width: int) -> PosedImage:
     return PosedImage(out, K, view.world_T_cam, view.stamp_ns)
 
 
+def normalise_images(images_bhw3: torch.Tensor) -> torch.Tensor:
+    """uint8 RGB (B, H, W, 3) -> float32 (B, 3, H, W), zero mean and unit std per image and channel."""
+    x = images_bhw3.permute(0, 3, 1, 2).to(torch.float32) / 255.0
+    mean = x.mean(dim=(2, 3), keepdim=True)
+    std = x.std(dim=(2, 3), keepdim=True).clamp_min(1e-2)
+    return (x - mean) / std
+
+
 def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
     """uint8 RGB (H, W, 3) -> float32 (3, H, W), zero mean and unit std per channel."""
-    x = torch.from_numpy(np.ascontiguousarray(image_hw3)).permute(2, 0, 1).to(torch.float32) / 255.0
-    mean = x.mean(dim=(1, 2), keepdim=True)
-    std = x.std(dim=(1, 2), keepdim=True).clamp_min(1e-2)
-    return (x - mean) / std
+    return normalise_images(torch.from_numpy(np.ascontiguousarray(image_hw3))[None])[0]
 
 
 _MAX_PP_OFFSET = 0.2
@@ -102,12 +111,16 @@ class DepthEstimator:
     """Metric depth from a reference view and posed neighbours.
 
     Build it with :meth:`from_config`; it holds the method, the planes, the
-    network resolution and the device, loaded once.
+    network resolution, the device and the precision, loaded once.
+    ``warp`` is the plane-sweep warp (:func:`warp_to_planes`).
     """
 
     def __init__(self, method: DepthMethod, planes_m: np.ndarray, height: int, width: int, device: torch.device,
-                 model_config: ModelConfig | None = None, weights_path: Path | None = None) -> None:
+                 model_config: ModelConfig | None = None, weights_path: Path | None = None,
+                 precision: Precision = Precision.FP32) -> None:
         self.method = method
+        self.precision = precision
+        self.warp = warp_to_planes
         self.planes_m = np.asarray(planes_m, dtype=np.float64)
         self.height = int(height)
         self.width = int(width)
@@ -125,20 +138,24 @@ class DepthEstimator:
         device = resolve_device(config.device)
         if config.threads:
             torch.set_num_threads(config.threads)
+        # OpenCV (resizing, undistortion) runs in the calling thread, so that it
+        # never competes with torch's threads for the cores.
+        cv2.setNumThreads(1)
         if config.method is Method.PLANESWEEP:
             planes = resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, config.num_planes)
             h, w = config.height or 240, config.width or 320
             return cls(PlaneSweepMethod(config.cost, config.window), planes, h, w, device)
+        precision = resolve_precision(config.precision, device)
         path = Path(config.weights) if config.weights else default_weights_path()
         if not path.is_file():
             raise WeightsError(
                 f"weights: {str(path)!r} does not exist"
                 + ("" if config.weights else " (no shipped weights in this install; use method: planesweep)")
             )
-        model = load_weights(path).to(device)
+        model = load_weights(path)
         mc = model.config
         h, w = config.height or mc.height, config.width or mc.width
-        return cls(MaskMVSMethod(model), np.asarray(mc.planes_m), h, w, device, mc, path)
+        return cls(MaskMVSMethod(model, precision, device), np.asarray(mc.planes_m), h, w, device, mc, path, precision)
 
     @property
     def name(self) -> str:
@@ -151,7 +168,7 @@ class DepthEstimator:
         weights = str(self.weights_path) if self.weights_path else "none"
         return (
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
-            f"resolution={self.width}x{self.height} device={self.device}"
+            f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value}"
         )
 
     def prepare(self, view: PosedImage) -> PosedImage:
@@ -168,24 +185,43 @@ class DepthEstimator:
             _check_view(n, f"neighbours[{i}]")
         r = resize_view(ref, self.height, self.width)
         ns = [resize_view(n, self.height, self.width) for n in neighbours]
-        dev = self.device
+        images_bhw3, geometry = self._upload(r, ns)
         with torch.inference_mode():
-            ref_b3hw = normalise_image(r.image_hw3).unsqueeze(0).to(dev)
-            src_bn3hw = torch.stack([normalise_image(n.image_hw3) for n in ns]).unsqueeze(0).to(dev)
-            K_b33 = torch.as_tensor(r.K_33, dtype=torch.float64, device=dev).unsqueeze(0)
-            K_src = torch.as_tensor(np.stack([n.K_33 for n in ns]), dtype=torch.float64, device=dev).unsqueeze(0)
-            src_T_ref = np.stack([relative_pose(r.world_T_cam, n.world_T_cam) for n in ns])
-            src_T_ref_bn44 = torch.as_tensor(src_T_ref, dtype=torch.float64, device=dev).unsqueeze(0)
-            warped, valid = warp_to_planes(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src)
+            x_b3hw = normalise_images(images_bhw3)
+            ref_b3hw, src_bn3hw = x_b3hw[:1], x_b3hw[1:].unsqueeze(0)
+            N = len(ns)
+            K_b33 = geometry[:9].view(1, 3, 3)
+            K_src_bn33 = geometry[9 : 9 + 9 * N].view(1, N, 3, 3)
+            src_T_ref_bn44 = geometry[9 + 9 * N :].view(1, N, 4, 4)
+            warped, valid = self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33)
             out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
-            inv = out.inv_depth_b1hw[0, 0].float()
-            depth = 1.0 / inv.clamp_min(1.0 / self.max_depth_m)
-            depth = depth.clamp(self.min_depth_m, self.max_depth_m)
+            inv = out.inv_depth_b1hw[0].float()
+            depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
+            # One device-to-host copy: depth, inverse depth, confidence, masks.
+            host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()
         return DepthResult(
-            depth_hw=depth.cpu().numpy().astype(np.float32),
-            inv_depth_hw=inv.cpu().numpy().astype(np.float32),
-            masks_dhw=out.masks_bdhw[0].float().cpu().numpy(),
-            confidence_hw=out.confidence_b1hw[0, 0].float().cpu().numpy(),
+            depth_hw=host_chw[0],
+            inv_depth_hw=host_chw[1],
+            masks_dhw=host_chw[3:],
+            confidence_hw=host_chw[2],
             K_33=r.K_33.copy(),
             planes_m=self.planes_m.copy(),
         )
+
+    def _upload(self, ref: PosedImage, neighbours: list[PosedImage]) -> tuple[torch.Tensor, torch.Tensor]:
+        """uint8 images (1 + N, H, W, 3) and the packed float64 geometry on the device.
+
+        The geometry is ``K_ref`` (9), every ``K_src`` (9 N) and every
+        ``src_T_ref`` (16 N), row-major. On CUDA both come from pinned memory,
+        non-blocking.
+        """
+        images = torch.from_numpy(np.stack([ref.image_hw3] + [n.image_hw3 for n in neighbours]))
+        geometry = torch.from_numpy(np.concatenate(
+            [np.asarray(ref.K_33, dtype=np.float64).ravel()]
+            + [np.asarray(n.K_33, dtype=np.float64).ravel() for n in neighbours]
+            + [relative_pose(ref.world_T_cam, n.world_T_cam).ravel() for n in neighbours]
+        ))
+        if self.device.type != "cuda":
+            return images, geometry
+        return (images.pin_memory().to(self.device, non_blocking=True),
+                geometry.pin_memory().to(self.device, non_blocking=True))

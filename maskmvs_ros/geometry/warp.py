@@ -3,20 +3,58 @@
 For a fronto-parallel plane ``z = d`` (metres) in the reference camera, a
 reference pixel ``p`` maps to the neighbour (source) pixel
 
-    H_i p,   H_i = K (R + t (0, 0, 1/d_i)) K^-1          (paper, Sec. 3.2)
+    H_i p,   H_i = K_src (R + t (0, 0, 1/d_i)) K^-1      (paper, Sec. 3.2)
 
-with ``(R, t)`` = ``src_T_ref``. When the source view has its own intrinsics
-the left ``K`` is the source's (``K_src (R + t n^T / d_i) K_ref^-1``).
-Pixel coordinates are in pixels with the
-centre of the top-left pixel at (0, 0).
+with ``(R, t)`` = ``src_T_ref`` and ``K_src = K`` unless the source has its
+own intrinsics. Because the last row of a pinhole ``K^-1`` is (0, 0, 1),
+this is ``H_i p = A p + b / d_i`` with ``A = K_src R K^-1`` and
+``b = K_src t``: the warp computes ``A p`` once per pixel and adds ``b / d_i``
+per plane, in float32, on a cached pixel grid. Pixel coordinates are in
+pixels with the centre of the top-left pixel at (0, 0).
 """
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plane_homographies", "warp_to_planes"]
+__all__ = ["plane_homographies", "plane_sweep_affine", "warp_to_planes"]
+
+_MIN_Z = 1e-6
+"""Smallest projective depth (source camera z per reference z) counted as in front of the source."""
+
+
+def _pinhole_inverse(K_b33: torch.Tensor) -> torch.Tensor:
+    """Closed-form inverse of pinhole intrinsics ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (no host sync)."""
+    fx, s, cx = K_b33[..., 0, 0], K_b33[..., 0, 1], K_b33[..., 0, 2]
+    fy, cy = K_b33[..., 1, 1], K_b33[..., 1, 2]
+    inv = torch.zeros_like(K_b33)
+    inv[..., 0, 0] = 1.0 / fx
+    inv[..., 0, 1] = -s / (fx * fy)
+    inv[..., 0, 2] = (s * cy - cx * fy) / (fx * fy)
+    inv[..., 1, 1] = 1.0 / fy
+    inv[..., 1, 2] = -cy / fy
+    inv[..., 2, 2] = 1.0
+    return inv
+
+
+def plane_sweep_affine(
+    K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, K_src_bn33: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``A = K_src R K^-1`` (B, N, 3, 3) and ``b = K_src t`` (B, N, 3): ``H_i p = A p + b / d_i``.
+
+    Args:
+        K_b33: (B, 3, 3) reference pinhole intrinsics (px).
+        src_T_ref_bn44: (B, N, 4, 4) reference-to-source poses (m).
+        K_src_bn33: optional (B, N, 3, 3) source intrinsics; default ``K_b33``.
+    """
+    K_src = K_b33[:, None] if K_src_bn33 is None else K_src_bn33.to(K_b33)
+    R = src_T_ref_bn44[..., :3, :3].to(K_b33)
+    t = src_T_ref_bn44[..., :3, 3:4].to(K_b33)
+    A = K_src @ R @ _pinhole_inverse(K_b33)[:, None]
+    return A, (K_src @ t)[..., 0]
 
 
 def plane_homographies(
@@ -25,27 +63,31 @@ def plane_homographies(
     depths_d: torch.Tensor,
     K_src_bn33: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Homographies from reference pixels to source pixels for every plane.
+    """Homographies (B, N, D, 3, 3) from reference pixels to source pixels for every plane.
 
     Args:
         K_b33: (B, 3, 3) reference intrinsics (px).
         src_T_ref_bn44: (B, N, 4, 4) reference-to-source poses (m).
         depths_d: (D,) plane depths in metres (reference camera z).
         K_src_bn33: optional (B, N, 3, 3) source intrinsics; default ``K_b33``.
-
-    Returns:
-        (B, N, D, 3, 3) homographies.
     """
-    R = src_T_ref_bn44[..., :3, :3]  # B N 3 3
-    t = src_T_ref_bn44[..., :3, 3:4]  # B N 3 1
-    n = torch.zeros(3, dtype=K_b33.dtype, device=K_b33.device)
-    n[2] = 1.0
-    inv_d = (1.0 / depths_d).to(K_b33)  # D
-    tn = t @ n.view(1, 3)  # B N 3 3
-    M = R.unsqueeze(2) + tn.unsqueeze(2) * inv_d.view(1, 1, -1, 1, 1)  # B N D 3 3
-    K_src = K_b33[:, None, None] if K_src_bn33 is None else K_src_bn33.to(K_b33)[:, :, None]
-    K_inv = torch.linalg.inv(K_b33)[:, None, None]
-    return K_src @ M @ K_inv
+    A, b = plane_sweep_affine(K_b33, src_T_ref_bn44, K_src_bn33)
+    inv_d = (1.0 / depths_d).to(K_b33)
+    # b n^T K^-1 = b (0, 0, 1) because the last row of K^-1 is (0, 0, 1).
+    bn = torch.zeros(*b.shape, 3, dtype=b.dtype, device=b.device)
+    bn[..., 2] = b
+    return A.unsqueeze(2) + bn.unsqueeze(2) * inv_d.view(1, 1, -1, 1, 1)
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_grid(height: int, width: int, device: torch.device) -> torch.Tensor:
+    """Homogeneous pixel centres (H*W, 3) float32 of an ``height x width`` image, row-major."""
+    ys, xs = torch.meshgrid(
+        torch.arange(height, dtype=torch.float32, device=device),
+        torch.arange(width, dtype=torch.float32, device=device),
+        indexing="ij",
+    )
+    return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(height * width, device=device)], dim=1)
 
 
 def warp_to_planes(
@@ -57,10 +99,13 @@ def warp_to_planes(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Warp every source image through every plane into the reference view.
 
-    One batched ``grid_sample`` call does all (B, N, D) warps.
+    One batched ``grid_sample`` call does all (B, N, D) warps. Samples inside
+    the source image are clamped to its pixel centres (border behaviour in
+    the outer half pixel); the rest point far outside it, so zero padding
+    gives zero there with no separate masking pass.
 
     Args:
-        src_bn3hw: (B, N, C, H, W) source (neighbour) images.
+        src_bn3hw: (B, N, C, H, W) float32 source (neighbour) images.
         K_b33: (B, 3, 3) intrinsics (px) for this image size.
         src_T_ref_bn44: (B, N, 4, 4) reference-to-source poses (m).
         depths_d: (D,) plane depths (m).
@@ -75,37 +120,22 @@ def warp_to_planes(
         raise ValueError(f"src_bn3hw: expected (B, N, C, H, W), got {tuple(src_bn3hw.shape)}")
     B, N, C, H, W = src_bn3hw.shape
     D = depths_d.numel()
-    Hm = plane_homographies(
-        K_b33.to(torch.float64),
-        src_T_ref_bn44.to(torch.float64),
-        depths_d.to(torch.float64),
-        None if K_src_bn33 is None else K_src_bn33.to(torch.float64),
-    )
-    ys, xs = torch.meshgrid(
-        torch.arange(H, dtype=torch.float64, device=src_bn3hw.device),
-        torch.arange(W, dtype=torch.float64, device=src_bn3hw.device),
-        indexing="ij",
-    )
-    pix_3p = torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(H * W, dtype=torch.float64, device=xs.device)])
-    proj = Hm @ pix_3p  # B N D 3 P
-    z = proj[..., 2, :]
-    z_safe = torch.where(z.abs() < 1e-9, torch.full_like(z, 1e-9), z)
-    u = proj[..., 0, :] / z_safe
-    v = proj[..., 1, :] / z_safe
-    valid = (z > 1e-9) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
-    # align_corners=False: normalised coordinate -1 is the left edge of pixel 0.
-    gx = (u + 0.5) / W * 2.0 - 1.0
-    gy = (v + 0.5) / H * 2.0 - 1.0
-    gx = torch.where(valid, gx, torch.full_like(gx, -2.0))
-    gy = torch.where(valid, gy, torch.full_like(gy, -2.0))
-    grid = torch.stack([gx, gy], dim=-1).to(src_bn3hw.dtype)  # B N D P 2
-    grid = grid.reshape(B * N, D * H, W, 2)
-    # "border" so that valid samples in the outer half pixel are not blended with
-    # zeros; everything outside the source is zeroed by ``valid`` below.
+    # Fold the pixel -> grid_sample normalisation (align_corners=False: -1 is the
+    # left edge of pixel 0) into the homographies: g = (2 u + 1) / size - 1.
+    to_grid = torch.tensor([[2.0 / W, 0.0, 1.0 / W - 1.0], [0.0, 2.0 / H, 1.0 / H - 1.0], [0.0, 0.0, 1.0]],
+                           dtype=K_b33.dtype, device=K_b33.device)
+    Hm = to_grid @ plane_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)  # B N D 3 3
+    Ht = Hm.reshape(B * N, D, 3, 3).transpose(2, 3).to(torch.float32)
+    proj = _pixel_grid(H, W, src_bn3hw.device) @ Ht  # BN D P 3: (x, y, z) per pixel and plane
+    z = proj[..., 2]
+    inv_z = torch.where(z > _MIN_Z, z.reciprocal(), torch.nan)  # NaN behind the source camera
+    g = proj[..., :2] * inv_z.unsqueeze(-1)  # BN D P 2, the grid layout
+    valid = g.abs().amax(dim=-1) <= 1.0  # False for NaN
+    lim = torch.tensor([1.0 - 1.0 / W, 1.0 - 1.0 / H], device=g.device)
+    g.clamp_(min=-lim, max=lim).masked_fill_(~valid.unsqueeze(-1), -4.0)
+    grid = g.view(B * N, D * H, W, 2).to(src_bn3hw.dtype)
     warped = F.grid_sample(
-        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border", align_corners=False
+        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )  # BN C DH W
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
-    valid = valid.reshape(B, N, D, H, W)
-    warped = warped * valid.unsqueeze(3).to(warped.dtype)
-    return warped, valid
+    return warped, valid.reshape(B, N, D, H, W)

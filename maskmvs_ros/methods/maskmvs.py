@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
 from maskmvs_ros.methods.base import MethodOutput
 from maskmvs_ros.model import MaskMVSModel
+from maskmvs_ros.networks.blocks import fold_batchnorm
+from maskmvs_ros.precision import Precision
 
-__all__ = ["MaskMVSMethod", "mask_confidence"]
+__all__ = ["MaskMVSMethod", "mask_confidence", "inference_model"]
 
 
 def mask_confidence(masks_bdhw: torch.Tensor, valid_bndhw: torch.Tensor) -> torch.Tensor:
@@ -22,13 +26,49 @@ def mask_confidence(masks_bdhw: torch.Tensor, valid_bndhw: torch.Tensor) -> torc
     return (decisive * coverage).clamp(0.0, 1.0)
 
 
+def inference_model(model: MaskMVSModel, precision: Precision, device: torch.device) -> MaskMVSModel:
+    """An eval-mode copy of ``model`` on ``device`` for ``precision`` (fp32, bf16 or fp16).
+
+    BatchNorm is folded into the convolutions. For bf16 / fp16 the weights
+    are cast once (autocast would cast them on every call) and the model and
+    its padded inputs use channels_last, the layout oneDNN's bf16 and cuDNN's
+    fp16 convolutions are fast in.
+    """
+    m = fold_batchnorm(copy.deepcopy(model).eval()).to(device)
+    for p in m.parameters():
+        p.requires_grad_(False)
+    if precision is not Precision.FP32:
+        m = m.to(dtype=precision.dtype, memory_format=torch.channels_last)
+        m.masknet.memory_format = m.dispnet.memory_format = torch.channels_last
+    return m
+
+
 class MaskMVSMethod:
-    """Runs a :class:`MaskMVSModel` in eval mode on the estimator's volume."""
+    """Runs a :class:`MaskMVSModel` for inference at a resolved ``precision`` on ``device``."""
 
     name = "maskmvs"
 
-    def __init__(self, model: MaskMVSModel) -> None:
-        self.model = model.eval()
+    def __init__(self, model: MaskMVSModel, precision: Precision = Precision.FP32,
+                 device: torch.device | None = None) -> None:
+        if precision is Precision.AUTO:
+            raise ValueError("MaskMVSMethod: resolve Precision.AUTO first (maskmvs_ros.precision.resolve_precision)")
+        self.precision = precision
+        self.device = device or next(model.parameters()).device
+        self.model = inference_model(model, precision, self.device)
+
+    def _autocast(self) -> torch.autocast:
+        return torch.autocast(self.device.type, dtype=self.precision.dtype, enabled=self.precision is not Precision.FP32)
+
+    def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor:
+        """Neighbour-averaged MaskNet masks (B, D, H, W) in the method's precision."""
+        dtype = self.precision.dtype
+        with self._autocast():
+            return self.model.masks(ref_b3hw.to(dtype), warped_bnd3hw.to(dtype))
+
+    def inverse_depth(self, ref_b3hw: torch.Tensor, masks_bdhw: torch.Tensor) -> torch.Tensor:
+        """DispNet inverse depth (B, 1, H, W) in 1/m, in the method's precision."""
+        with self._autocast():
+            return self.model.dispnet(ref_b3hw.to(self.precision.dtype), masks_bdhw)
 
     def infer(
         self,
@@ -37,6 +77,8 @@ class MaskMVSMethod:
         valid_bndhw: torch.Tensor,
         planes_d: torch.Tensor,
     ) -> MethodOutput:
-        """See :meth:`maskmvs_ros.methods.base.DepthMethod.infer`."""
-        masks, inv = self.model(ref_b3hw, warped_bnd3hw)
+        """See :meth:`maskmvs_ros.methods.base.DepthMethod.infer`; outputs are float32."""
+        masks = self.masks(ref_b3hw, warped_bnd3hw)
+        inv = self.inverse_depth(ref_b3hw, masks).float()
+        masks = masks.float()
         return MethodOutput(inv_depth_b1hw=inv, masks_bdhw=masks, confidence_b1hw=mask_confidence(masks, valid_bndhw))

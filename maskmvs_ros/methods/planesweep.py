@@ -71,8 +71,9 @@ class PlaneSweepMethod:
         per_view = self._cost_volume(ref_b3hw, warped_bnd3hw)
         valid = valid_bndhw.to(per_view.dtype)
         n_valid = valid.sum(dim=1)
-        worst = 2.0 if self.cost is PhotoCost.ZNCC else float(per_view.max().item()) + 1.0
-        cost = torch.where(n_valid > 0, (per_view * valid).sum(dim=1) / n_valid.clamp_min(1), torch.full_like(n_valid, worst))
+        # Uncovered pixels get a cost above every real one (a tensor, so no host sync).
+        worst = per_view.new_tensor(2.0) if self.cost is PhotoCost.ZNCC else per_view.amax() + 1.0
+        cost = torch.where(n_valid > 0, (per_view * valid).sum(dim=1) / n_valid.clamp_min(1), worst)
         B, D, H, W = cost.shape
         best = cost.argmin(dim=1, keepdim=True)  # B 1 H W
         lo = (best - 1).clamp(0, D - 1)

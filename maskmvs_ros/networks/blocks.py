@@ -6,7 +6,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["conv_bn", "scaled", "pad_to_multiple", "crop_to", "upsample_to"]
+__all__ = ["conv_bn", "scaled", "pad_to_multiple", "crop_to", "upsample_to", "fold_batchnorm"]
 
 
 def scaled(channels: int, width: float) -> int:
@@ -41,3 +41,18 @@ def crop_to(x_bchw: torch.Tensor, h: int, w: int) -> torch.Tensor:
 def upsample_to(x_bchw: torch.Tensor, ref_bchw: torch.Tensor) -> torch.Tensor:
     """Bilinear upsampling of ``x`` to the spatial size of ``ref``."""
     return F.interpolate(x_bchw, size=ref_bchw.shape[-2:], mode="bilinear", align_corners=False)
+
+
+def fold_batchnorm(module: nn.Module) -> nn.Module:
+    """Fold every eval-mode BatchNorm of a :func:`conv_bn` block into its convolution, in place.
+
+    For inference only: the convolution gets the BatchNorm's scale and shift
+    (``w' = w * gamma / sqrt(var + eps)``, a new bias) and the BatchNorm
+    becomes an identity, which saves one pass over every activation.
+    """
+    for seq in module.modules():
+        if isinstance(seq, nn.Sequential) and len(seq) == 3 and isinstance(seq[0], nn.Conv2d) \
+                and isinstance(seq[1], nn.BatchNorm2d):
+            seq[0] = nn.utils.fusion.fuse_conv_bn_eval(seq[0].eval(), seq[1].eval())
+            seq[1] = nn.Identity()
+    return module

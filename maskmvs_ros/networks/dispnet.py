@@ -47,8 +47,13 @@ class DispNet(nn.Module):
             ReLU heads start alive at a plausible inverse depth.
 
     ``forward(ref_b3hw, masks_bdhw)`` returns (B, 1, H, W) inverse depth in
-    eval mode, a list finest-to-coarsest (six scales) in training mode.
+    eval mode, a list finest-to-coarsest (six scales) in training mode. Inputs
+    are padded to a multiple of ``pad_multiple`` (64: the six stride-2 stages)
+    in layout ``memory_format``, as in :class:`MaskNet`.
     """
+
+    pad_multiple = 2 ** len(_ENC)
+    memory_format = torch.contiguous_format
 
     def __init__(self, num_planes: int = 16, width: float = 1.0, init_inv_depth: float = 0.5) -> None:
         super().__init__()
@@ -82,7 +87,8 @@ class DispNet(nn.Module):
         B, _, H, W = ref_b3hw.shape
         if masks_bdhw.shape != (B, self.num_planes, H, W):
             raise ValueError(f"masks_bdhw: expected ({B}, {self.num_planes}, {H}, {W}), got {tuple(masks_bdhw.shape)}")
-        x0 = pad_to_multiple(torch.cat([ref_b3hw, masks_bdhw], dim=1), 64)
+        x0 = pad_to_multiple(torch.cat([ref_b3hw, masks_bdhw], dim=1), self.pad_multiple)
+        x0 = x0.contiguous(memory_format=self.memory_format)
         feats = [x0]
         x = x0
         for stage in self.encoder:

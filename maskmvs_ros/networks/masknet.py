@@ -30,10 +30,15 @@ class MaskNet(nn.Module):
 
     ``forward(ref_b3hw, warped_bd3hw)`` takes the normalised reference image
     and the neighbour warped through all D planes. Any H, W works: inputs are
-    padded to a multiple of 64 and outputs cropped back. In eval mode it
+    padded to a multiple of ``pad_multiple`` (32: the five stride-2 stages)
+    and outputs cropped back; ``memory_format`` is the layout the padded input
+    takes (channels_last for bf16 inference). In eval mode it
     returns the finest masks (B, D, H, W); in training mode a list of masks
     from finest to coarsest.
     """
+
+    pad_multiple = 2 ** len(_ENC)
+    memory_format = torch.contiguous_format
 
     def __init__(self, num_planes: int = 16, width: float = 1.0) -> None:
         super().__init__()
@@ -70,7 +75,7 @@ class MaskNet(nn.Module):
                 f"warped_bd3hw: expected ({B}, {self.num_planes}, 3, {H}, {W}), got {tuple(warped_bd3hw.shape)}"
             )
         x = torch.cat([ref_b3hw, warped_bd3hw.reshape(B, -1, H, W)], dim=1)
-        x = pad_to_multiple(x, 64)
+        x = pad_to_multiple(x, self.pad_multiple).contiguous(memory_format=self.memory_format)
         skips = []
         for block in self.encoder:
             x = block(x)
