@@ -29,6 +29,8 @@ maskmvs_node:
     threads: 0
     # network precision: auto (bf16 on a CPU with AMX / AVX512-BF16, fp16 on CUDA, else fp32), fp32, bf16 or fp16 (CUDA only)
     precision: "auto"
+    # torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile
+    compile: false
     # neighbour keyframes per reference frame
     num_neighbours: 2
     # depth below this confidence is published as NaN (0..1) [live]

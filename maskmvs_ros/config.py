@@ -112,6 +112,8 @@ class EstimatorConfig:
         precision: network precision for ``maskmvs``, ``auto | fp32 | bf16 | fp16``
             (:mod:`maskmvs_ros.precision`; ``auto``: bf16 on a CPU with bf16
             matrix units, fp16 on CUDA, fp32 otherwise).
+        compile: ``torch.compile`` the networks for the fixed network size
+            (on CUDA with CUDA graphs); the first frames pay the compilation.
     """
 
     method: Method = Method.MASKMVS
@@ -127,6 +129,7 @@ class EstimatorConfig:
     window: int = 7
     threads: int = 0
     precision: Precision = Precision.AUTO
+    compile: bool = False
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
@@ -144,6 +147,8 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be 0 (default) or an integer in [16, 4096] px, got {v!r}")
         if not isinstance(self.window, int) or self.window < 1 or self.window % 2 == 0 or self.window > 31:
             raise ConfigError(f"window: must be an odd integer in [1, 31] px, got {self.window!r}")
+        if not isinstance(self.compile, bool):
+            raise ConfigError(f"compile: expected true or false, got {self.compile!r}")
         if not isinstance(self.threads, int) or self.threads < 0:
             raise ConfigError(f"threads: must be an integer >= 0, got {self.threads!r}")
         if not isinstance(self.num_planes, int) or not 2 <= self.num_planes <= 256:

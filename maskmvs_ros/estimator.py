@@ -155,7 +155,8 @@ class DepthEstimator:
         model = load_weights(path)
         mc = model.config
         h, w = config.height or mc.height, config.width or mc.width
-        return cls(MaskMVSMethod(model, precision, device), np.asarray(mc.planes_m), h, w, device, mc, path, precision)
+        method = MaskMVSMethod(model, precision, device, compile=config.compile)
+        return cls(method, np.asarray(mc.planes_m), h, w, device, mc, path, precision)
 
     @property
     def name(self) -> str:
@@ -185,14 +186,8 @@ class DepthEstimator:
             _check_view(n, f"neighbours[{i}]")
         r = resize_view(ref, self.height, self.width)
         ns = [resize_view(n, self.height, self.width) for n in neighbours]
-        images_bhw3, geometry = self._upload(r, ns)
         with torch.inference_mode():
-            x_b3hw = normalise_images(images_bhw3)
-            ref_b3hw, src_bn3hw = x_b3hw[:1], x_b3hw[1:].unsqueeze(0)
-            N = len(ns)
-            K_b33 = geometry[:9].view(1, 3, 3)
-            K_src_bn33 = geometry[9 : 9 + 9 * N].view(1, N, 3, 3)
-            src_T_ref_bn44 = geometry[9 + 9 * N :].view(1, N, 4, 4)
+            ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
             warped, valid = self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33)
             out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
             inv = out.inv_depth_b1hw[0].float()
@@ -208,20 +203,24 @@ class DepthEstimator:
             planes_m=self.planes_m.copy(),
         )
 
-    def _upload(self, ref: PosedImage, neighbours: list[PosedImage]) -> tuple[torch.Tensor, torch.Tensor]:
-        """uint8 images (1 + N, H, W, 3) and the packed float64 geometry on the device.
+    def inputs(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> tuple[torch.Tensor, ...]:
+        """Device tensors for views at network resolution: ``ref_b3hw``, ``src_bn3hw`` (normalised),
+        ``K_b33``, ``K_src_bn33`` (px) and ``src_T_ref_bn44`` (m).
 
-        The geometry is ``K_ref`` (9), every ``K_src`` (9 N) and every
-        ``src_T_ref`` (16 N), row-major. On CUDA both come from pinned memory,
-        non-blocking.
+        The uint8 images and the float64 geometry (``K_ref``, every ``K_src``,
+        every ``src_T_ref``) go to the device in one copy each, from pinned
+        memory and non-blocking on CUDA; normalisation runs on the device.
         """
+        N = len(neighbours)
         images = torch.from_numpy(np.stack([ref.image_hw3] + [n.image_hw3 for n in neighbours]))
         geometry = torch.from_numpy(np.concatenate(
             [np.asarray(ref.K_33, dtype=np.float64).ravel()]
             + [np.asarray(n.K_33, dtype=np.float64).ravel() for n in neighbours]
             + [relative_pose(ref.world_T_cam, n.world_T_cam).ravel() for n in neighbours]
         ))
-        if self.device.type != "cuda":
-            return images, geometry
-        return (images.pin_memory().to(self.device, non_blocking=True),
-                geometry.pin_memory().to(self.device, non_blocking=True))
+        if self.device.type == "cuda":
+            images = images.pin_memory().to(self.device, non_blocking=True)
+            geometry = geometry.pin_memory().to(self.device, non_blocking=True)
+        x_b3hw = normalise_images(images)
+        return (x_b3hw[:1], x_b3hw[1:].unsqueeze(0), geometry[:9].view(1, 3, 3),
+                geometry[9 : 9 + 9 * N].view(1, N, 3, 3), geometry[9 + 9 * N :].view(1, N, 4, 4))

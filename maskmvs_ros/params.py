@@ -51,6 +51,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("threads", 0, "torch CPU threads (0 = torch default)", 0, 256),
     ParamSpec("precision", "auto", "network precision: auto (bf16 on a CPU with AMX / AVX512-BF16, fp16 on CUDA, "
               "else fp32), fp32, bf16 or fp16 (CUDA only)", choices=("auto", "fp32", "bf16", "fp16")),
+    ParamSpec("compile", False, "torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); "
+              "the first frames compile"),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
     ParamSpec("min_confidence", 0.0, "depth below this confidence is published as NaN (0..1)", 0.0, 1.0, live=True),
     ParamSpec("output_resolution", "network", "publish depth at network or camera resolution (nearest upsampling)",
@@ -128,6 +130,7 @@ class NodeParams:
             width=v["network_width"], planes=v["planes"], plane_min_depth_m=v["plane_min_depth"],
             plane_max_depth_m=v["plane_max_depth"], num_planes=v["num_planes"], cost=v["planesweep_cost"],
             window=v["planesweep_window"], threads=v["threads"], precision=v["precision"],
+            compile=v["compile"],
         ).validate()
 
     def keyframe_config(self) -> KeyframeConfig:

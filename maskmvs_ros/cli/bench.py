@@ -1,9 +1,10 @@
-"""``maskmvs bench``: per-frame timings, FLOPs and the ratio to a dense-matmul peak from the same run."""
+"""``maskmvs bench``: end-to-end rate from Image message to depth message, a same-run baseline, a roofline."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import tempfile
 from pathlib import Path
 
 from maskmvs_ros.atomic import atomic_output
@@ -11,66 +12,115 @@ from maskmvs_ros.errors import ConfigError
 
 __all__ = ["register", "run"]
 
+_STAGES = ("upload", "warp", "masknet", "dispnet")
+
 
 def _size(text: str) -> tuple[int, int]:
     try:
         h, w = (int(v) for v in text.lower().split("x"))
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"--size: expected HxW in pixels, got {text!r}") from err
+        raise argparse.ArgumentTypeError(f"expected HxW in pixels, got {text!r}") from err
     if h < 16 or w < 16:
-        raise argparse.ArgumentTypeError(f"--size: need at least 16x16 px, got {text!r}")
+        raise argparse.ArgumentTypeError(f"need at least 16x16 px, got {text!r}")
     return h, w
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
-    p = subparsers.add_parser("bench", help="time warping, MaskNet and DispNet; FLOPs and GFLOP/s")
-    p.add_argument("--width", type=float, action="append", help="model width multiplier (repeatable; default 0.25 and 1.0)")
-    p.add_argument("--size", type=_size, action="append", help="HxW network resolution (repeatable; default 128x160 and 240x320)")
+    p = subparsers.add_parser("bench", help="end-to-end depth rate, per-stage times, baseline speedup, roofline")
+    p.add_argument("--size", type=_size, action="append",
+                   help="HxW network resolution, one profile each (repeatable; default 128x160 and 240x320)")
+    p.add_argument("--width", type=float,
+                   help="bench a randomly initialised model of this width (1.0 = the paper's) instead of the weights")
+    p.add_argument("--weights", default="", help="weights file (default: the shipped weights)")
+    p.add_argument("--camera", type=_size, default=(480, 640), help="HxW of the camera images (default 480x640)")
     p.add_argument("--neighbours", type=int, default=2, help="neighbour views per frame (default 2)")
+    p.add_argument("--precision", default="auto", help="auto | fp32 | bf16 | fp16 (default auto)")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
-    p.add_argument("--repeats", type=int, default=3, help="timed repeats per measurement (median)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    p.add_argument("--frames", type=int, default=12, help="timed frames per profile (default 12)")
+    p.add_argument("--warmup", type=int, default=4, help="untimed frames that fill the keyframe buffer first")
+    p.add_argument("--repeats", type=int, default=5, help="repeats of each stage timing (median)")
+    p.add_argument("--peak-n", type=int, default=2048, help="matrix size of the matmul peaks (default 2048)")
+    p.add_argument("--no-baseline", action="store_true", help="skip the pre-issue-13 baseline run")
     p.add_argument("--no-messages", action="store_true", help="skip the msg_adapters conversion timings")
     p.add_argument("--json", help="also write the results as JSON")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.set_defaults(func=run)
 
 
+def _print_profile(r) -> None:
+    print(f"\nprofile {r.name}: network {r.network_hw[0]}x{r.network_hw[1]}, camera {r.camera_hw[0]}x{r.camera_hw[1]}, "
+          f"{r.neighbours} neighbours, width {r.width}, {r.frames} timed frames")
+    print(f"{'run':<10} {'precision':>9} {'e2e ms':>7} {'Hz':>6} {'decode':>7} {'estimate':>8} {'output':>7} | "
+          + " ".join(f"{s:>8}" for s in _STAGES) + f" {'warp %':>6}")
+    for label, t in (("this", r.run), ("baseline", r.baseline)):
+        if t is None:
+            continue
+        print(f"{label:<10} {t.precision:>9} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} {t.estimate_ms:>8.1f} "
+              f"{t.output_ms:>7.2f} | " + " ".join(f"{t.stages_ms[s]:>8.1f}" for s in _STAGES)
+              + f" {100 * t.stages_ms['warp'] / t.end_to_end_ms:>6.1f}")
+    if r.speedup is not None:
+        print(f"speedup over the baseline (end to end, same run): {r.speedup:.2f}x")
+    peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({v:.0f})" for k, v in r.peaks_gflops.items())
+    print(f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}")
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the benchmark grid and print a table."""
+    """Render the frames, bench every profile and print the tables."""
     import torch
 
-    from maskmvs_ros.bench import bench_messages, bench_model, matmul_peak_gflops
+    from maskmvs_ros.bench import bench_messages, bench_profile, matmul_peak_gflops, synthetic_messages
+    from maskmvs_ros.config import ModelConfig
     from maskmvs_ros.device import resolve_device
+    from maskmvs_ros.model import MaskMVSModel, save_weights
+    from maskmvs_ros.params import validate_params
+    from maskmvs_ros.planes import PAPER_HIST16_M
+    from maskmvs_ros.precision import resolve_precision
 
-    if args.neighbours < 1:
-        raise ConfigError(f"--neighbours: need >= 1, got {args.neighbours}")
+    for name in ("neighbours", "frames", "repeats", "peak_n"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')}: need >= 1, got {getattr(args, name)}")
+    if args.warmup < 2:
+        raise ConfigError(f"--warmup: need >= 2 frames to have a neighbour, got {args.warmup}")
     if args.json and Path(args.json).exists() and not args.overwrite:
         raise ConfigError(f"--json: {args.json!r} exists; pass --overwrite to replace it")
+    if args.width is not None and args.weights:
+        raise ConfigError("--width and --weights: give one of them")
     if args.threads:
         torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
-    widths = args.width or [0.25, 1.0]
+    resolve_precision(args.precision, device)
     sizes = args.size or [(128, 160), (240, 320)]
-    peak = matmul_peak_gflops(device)
-    print(f"device {device}, torch threads {torch.get_num_threads()}, dense matmul peak {peak:.1f} GFLOP/s (measured now)")
-    header = f"{'width':>5} {'size':>8} {'N':>2} {'warp ms':>8} {'masknet':>8} {'dispnet':>8} {'total':>8} {'Hz':>6} {'GFLOP':>7} {'GFLOP/s':>8} {'of peak':>7}"
-    print(header)
-    rows = []
-    for w in widths:
-        for h, wd in sizes:
-            r = bench_model(w, h, wd, args.neighbours, device, peak, args.repeats)
-            rows.append(r.as_dict())
-            print(f"{w:>5.2f} {f'{h}x{wd}':>8} {args.neighbours:>2} {r.warp_ms:>8.1f} {r.masknet_ms:>8.1f} {r.dispnet_ms:>8.1f} "
-                  f"{r.total_ms:>8.1f} {r.hz:>6.2f} {r.gflop:>7.1f} {r.gflops_per_s:>8.1f} {r.peak_ratio:>7.2f}")
-    result: dict[str, object] = {"device": str(device), "matmul_peak_gflops": peak, "rows": rows}
+    with tempfile.TemporaryDirectory(prefix="maskmvs-bench-") as tmp:
+        weights = args.weights
+        if args.width is not None:
+            torch.manual_seed(0)
+            cfg = ModelConfig(planes_m=list(PAPER_HIST16_M), masknet_width=args.width, dispnet_width=args.width)
+            weights = str(save_weights(Path(tmp) / "random.safetensors", MaskMVSModel(cfg)))
+        base = {"weights": weights, "device": args.device, "precision": args.precision, "threads": args.threads,
+                "num_neighbours": args.neighbours}
+        params = [validate_params({**base, "network_height": h, "network_width": w}) for h, w in sizes]
+        n = args.peak_n
+        peaks = {"fp32": matmul_peak_gflops(device, n=n), "bf16": matmul_peak_gflops(device, torch.bfloat16, n=n)}
+        if device.type == "cuda":
+            peaks["fp16"] = matmul_peak_gflops(device, torch.float16, n=n)
+        print(f"device {device}, torch threads {torch.get_num_threads()}, dense {n}x{n} matmul peaks (measured now): "
+              + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items()))
+        print(f"rendering {args.warmup + args.frames} synthetic {args.camera[0]}x{args.camera[1]} frames ...")
+        messages = synthetic_messages(args.camera, args.warmup + args.frames)
+        results = []
+        for (h, w), p in zip(sizes, params):
+            r = bench_profile(f"{h}x{w}", p, messages, args.warmup, not args.no_baseline, args.repeats, peaks)
+            results.append(r)
+            _print_profile(r)
+    result: dict[str, object] = {"device": str(device), "threads": torch.get_num_threads(), "peaks_gflops": peaks,
+                                 "profiles": [r.as_dict() for r in results]}
     if not args.no_messages:
         msgs = bench_messages()
         result["messages"] = msgs
-        for k, v in msgs.items():
-            print(f"{k}: {v:.3f} ms")
+        print("\n" + ", ".join(f"{k}: {v:.3f} ms" for k, v in msgs.items()))
     if args.json:
-        with atomic_output(args.json) as tmp:
-            tmp.write_text(json.dumps(result, indent=2))
+        with atomic_output(args.json) as tmp_json:
+            tmp_json.write_text(json.dumps(result, indent=2))
     return 0

@@ -80,14 +80,21 @@ def plane_homographies(
 
 
 @functools.lru_cache(maxsize=8)
-def _pixel_grid(height: int, width: int, device: torch.device) -> torch.Tensor:
-    """Homogeneous pixel centres (H*W, 3) float32 of an ``height x width`` image, row-major."""
-    ys, xs = torch.meshgrid(
-        torch.arange(height, dtype=torch.float32, device=device),
-        torch.arange(width, dtype=torch.float32, device=device),
-        indexing="ij",
-    )
-    return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(height * width, device=device)], dim=1)
+def _grid_constants(height: int, width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per image size, made once (so the loop copies nothing from the host):
+
+    - homogeneous pixel centres (H*W, 3) float32, row-major;
+    - the float64 (3, 3) map from pixels to ``grid_sample`` coordinates
+      (align_corners=False: -1 is the left edge of pixel 0, ``g = (2 u + 1) / size - 1``);
+    - (2,) float32 grid coordinates of the outermost pixel centres.
+    """
+    ys, xs = torch.meshgrid(torch.arange(height, dtype=torch.float32), torch.arange(width, dtype=torch.float32),
+                            indexing="ij")
+    pix_p3 = torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(height * width)], dim=1)
+    to_grid_33 = torch.tensor([[2.0 / width, 0.0, 1.0 / width - 1.0], [0.0, 2.0 / height, 1.0 / height - 1.0],
+                               [0.0, 0.0, 1.0]], dtype=torch.float64)
+    lim_2 = torch.tensor([1.0 - 1.0 / width, 1.0 - 1.0 / height])
+    return pix_p3.to(device), to_grid_33.to(device), lim_2.to(device)
 
 
 def warp_to_planes(
@@ -120,19 +127,16 @@ def warp_to_planes(
         raise ValueError(f"src_bn3hw: expected (B, N, C, H, W), got {tuple(src_bn3hw.shape)}")
     B, N, C, H, W = src_bn3hw.shape
     D = depths_d.numel()
-    # Fold the pixel -> grid_sample normalisation (align_corners=False: -1 is the
-    # left edge of pixel 0) into the homographies: g = (2 u + 1) / size - 1.
-    to_grid = torch.tensor([[2.0 / W, 0.0, 1.0 / W - 1.0], [0.0, 2.0 / H, 1.0 / H - 1.0], [0.0, 0.0, 1.0]],
-                           dtype=K_b33.dtype, device=K_b33.device)
-    Hm = to_grid @ plane_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)  # B N D 3 3
+    pix_p3, to_grid_33, lim_2 = _grid_constants(H, W, src_bn3hw.device)
+    # The pixel -> grid_sample normalisation is folded into the homographies.
+    Hm = to_grid_33.to(K_b33) @ plane_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)  # B N D 3 3
     Ht = Hm.reshape(B * N, D, 3, 3).transpose(2, 3).to(torch.float32)
-    proj = _pixel_grid(H, W, src_bn3hw.device) @ Ht  # BN D P 3: (x, y, z) per pixel and plane
+    proj = pix_p3 @ Ht  # BN D P 3: (x, y, z) per pixel and plane
     z = proj[..., 2]
     inv_z = torch.where(z > _MIN_Z, z.reciprocal(), torch.nan)  # NaN behind the source camera
     g = proj[..., :2] * inv_z.unsqueeze(-1)  # BN D P 2, the grid layout
     valid = g.abs().amax(dim=-1) <= 1.0  # False for NaN
-    lim = torch.tensor([1.0 - 1.0 / W, 1.0 - 1.0 / H], device=g.device)
-    g.clamp_(min=-lim, max=lim).masked_fill_(~valid.unsqueeze(-1), -4.0)
+    g.clamp_(min=-lim_2, max=lim_2).masked_fill_(~valid.unsqueeze(-1), -4.0)
     grid = g.view(B * N, D * H, W, 2).to(src_bn3hw.dtype)
     warped = F.grid_sample(
         src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="zeros", align_corners=False

@@ -44,17 +44,27 @@ def inference_model(model: MaskMVSModel, precision: Precision, device: torch.dev
 
 
 class MaskMVSMethod:
-    """Runs a :class:`MaskMVSModel` for inference at a resolved ``precision`` on ``device``."""
+    """Runs a :class:`MaskMVSModel` for inference at a resolved ``precision`` on ``device``.
+
+    ``compile`` wraps both networks in ``torch.compile`` for a fixed input
+    size; on CUDA with ``mode="reduce-overhead"``, which replays CUDA graphs.
+    """
 
     name = "maskmvs"
 
     def __init__(self, model: MaskMVSModel, precision: Precision = Precision.FP32,
-                 device: torch.device | None = None) -> None:
+                 device: torch.device | None = None, compile: bool = False) -> None:
         if precision is Precision.AUTO:
             raise ValueError("MaskMVSMethod: resolve Precision.AUTO first (maskmvs_ros.precision.resolve_precision)")
         self.precision = precision
         self.device = device or next(model.parameters()).device
+        self.source_model = model
+        """The model as given (training layout), kept for FLOP counts and the bench baseline."""
         self.model = inference_model(model, precision, self.device)
+        if compile:
+            mode = "reduce-overhead" if self.device.type == "cuda" else None
+            self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)
+            self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)
 
     def _autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=self.precision.dtype, enabled=self.precision is not Precision.FP32)

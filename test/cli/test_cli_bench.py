@@ -1,4 +1,4 @@
-"""``maskmvs bench``: timings, FLOPs and the ratio to a matmul peak measured in the same run."""
+"""``maskmvs bench``: end-to-end timings through the node's pipeline, the same-run baseline and the roofline."""
 
 from __future__ import annotations
 
@@ -10,24 +10,40 @@ import pytest
 from maskmvs_ros.cli.main import main
 
 
-def test_bench_writes_ratios_measured_in_one_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
-    args = ["bench", "--width", "0.1", "--size", "64x80", "--neighbours", "2", "--repeats", "1",
-            "--device", "cpu", "--json", str(out)]
+    args = ["bench", "--width", "0.1", "--size", "48x64", "--camera", "120x160", "--frames", "2", "--warmup", "3",
+            "--repeats", "1", "--peak-n", "256", "--device", "cpu", "--precision", "fp32", "--json", str(out)]
     assert main(args) == 0
     result = json.loads(out.read_text())
-    peak = result["matmul_peak_gflops"]
-    (row,) = result["rows"]
-    assert peak > 0 and row["gflop"] > 0
-    assert row["peak_ratio"] == pytest.approx(row["gflops_per_s"] / peak)
-    assert row["total_ms"] == pytest.approx(row["warp_ms"] + row["masknet_ms"] + row["dispnet_ms"])
-    assert row["hz"] == pytest.approx(1000.0 / row["total_ms"])
-    msgs = result["messages"]
-    assert msgs["rgb8_640x480_to_numpy_ms"] > 0 and msgs["depth_640x480_to_32FC1_msg_ms"] > 0
-    assert "GFLOP/s" in capsys.readouterr().out
+    peaks = result["peaks_gflops"]
+    assert peaks["fp32"] > 0 and peaks["bf16"] > 0
+    (prof,) = result["profiles"]
+    assert prof["network_hw"] == [48, 64] and prof["camera_hw"] == [120, 160] and prof["neighbours"] == 2
+    assert prof["frames"] == 2
+    run, base = prof["run"], prof["baseline"]
+    assert run["precision"] == "fp32" and base["precision"] == "fp32"
+    for t in (run, base):
+        assert set(t["stages_ms"]) == {"upload", "warp", "masknet", "dispnet"}
+        assert all(v > 0 for v in t["stages_ms"].values())
+        assert t["end_to_end_ms"] >= t["estimate_ms"] > 0 and t["decode_ms"] > 0 and t["output_ms"] > 0
+    assert prof["speedup"] == pytest.approx(base["end_to_end_ms"] / run["end_to_end_ms"])
+    assert prof["hz"] == pytest.approx(1000.0 / run["end_to_end_ms"])
+    assert prof["warp_share"] == pytest.approx(run["stages_ms"]["warp"] / run["end_to_end_ms"])
+    assert prof["gflop_per_frame"] > 0
+    assert prof["achieved_gflops"] == pytest.approx(
+        prof["gflop_per_frame"] / ((run["stages_ms"]["masknet"] + run["stages_ms"]["dispnet"]) / 1e3))
+    assert result["messages"]["depth_640x480_to_32FC1_msg_ms"] > 0
+    text = capsys.readouterr().out
+    assert "speedup over the baseline" in text and "of the bf16 peak" in text and "of the fp32 peak" in text
     assert main(args) == 2  # an existing --json is not clobbered
 
 
-def test_bench_cuda_without_cuda_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+def test_bench_user_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--device", "cuda", "--width", "0.1", "--size", "32x32"]) == 2
     assert "CUDA" in capsys.readouterr().err
+    assert main(["bench", "--device", "cpu", "--precision", "fp16", "--width", "0.1", "--size", "32x32",
+                 "--no-baseline", "--frames", "1"]) == 2
+    assert "fp16 needs a CUDA device" in capsys.readouterr().err
+    assert main(["bench", "--warmup", "1"]) == 2
+    assert "--warmup" in capsys.readouterr().err

@@ -173,9 +173,10 @@ class TestWarpToPlanes:
         m = valid[0, 0, i].numpy()
         assert m.mean() > 0.6, "the views should overlap on most of the image"
         diff = np.abs(out[0, 0, i].permute(1, 2, 0).numpy() - ref)[m]
-        assert diff.mean() < 0.3, f"mean abs diff {diff.mean():.3f} grey levels through the true plane"
+        # Measured with the float32 warp: mean 0.18, p99 0.99, max 5.2 grey levels.
+        assert diff.mean() < 0.25, f"mean abs diff {diff.mean():.3f} grey levels through the true plane"
         # Valid rim pixels (the source's outer half pixel) extrapolate the edge: a few grey levels at most.
-        assert np.percentile(diff, 99) < 2.0 and diff.max() < 8.0
+        assert np.percentile(diff, 99) < 1.5 and diff.max() < 7.0
 
     def test_other_planes_do_not(self, warped) -> None:
         """Even the planes next to the true one (about 1 px of parallax away) differ clearly."""
@@ -199,9 +200,28 @@ class TestWarpToPlanes:
             assert not got[far_out].any()
             clear_in = (u > 0) & (u < W - 1) & (v > 0) & (v < H - 1)
             assert got[clear_in].all()
-            assert got.sum() == pytest.approx(inside.sum(), abs=W)  # only the rim may differ
+            # The float32 warp applies the float64 rule exactly here; allow float32 rounding at the rim.
+            assert np.sum(got != inside) <= 3
             out_i = out[0, 0, i].numpy().reshape(3, -1)
             assert np.all(out_i[:, ~got] == 0.0)
+
+    def test_float32_sample_positions_match_float64_projection(self) -> None:
+        """640x480: a source whose channels are its own pixel coordinates (bilinear sampling of a ramp is
+        exact) shows where each sample landed; the float32 warp is within 1e-3 px of the float64
+        back-projection (measured: 2e-4 px, the same as the float64 warp before it)."""
+        h, w = 480, 640
+        K640 = pinhole(520.0, h, w)
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        src = torch.from_numpy(np.stack([u, v, np.ones_like(u)]))[None, None]
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        depths = np.array([0.5, 1.3, 2.0, 7.0, 40.0])
+        out, valid = warp_to_planes(src, *_as_batch(K640, src_T_ref), torch.as_tensor(depths, dtype=torch.float32))
+        for i, d in enumerate(depths):
+            u_exp, v_exp, _ = _project(K640, src_T_ref, K640, d, h, w)
+            interior = valid[0, 0, i].numpy().ravel() & (u_exp >= 0) & (u_exp <= w - 1) & (v_exp >= 0) & (v_exp <= h - 1)
+            assert interior.mean() > 0.6
+            np.testing.assert_allclose(out[0, 0, i, 0].numpy().ravel()[interior], u_exp[interior], rtol=0, atol=1e-3)
+            np.testing.assert_allclose(out[0, 0, i, 1].numpy().ravel()[interior], v_exp[interior], rtol=0, atol=1e-3)
 
     def test_source_behind_is_invalid(self) -> None:
         src = torch.rand(1, 1, 3, 20, 30)
