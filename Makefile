@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test soak bench eval eval-data eval-weights clean-venv
+.PHONY: setup demo test soak bench bench-gpu eval eval-data eval-weights clean-venv
 
 setup: $(STAMP)
 
@@ -31,6 +31,11 @@ soak: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/maskmvs bench $(BENCH_ARGS)
+
+# The GPU check of issue 13: the default profile, then the paper-size model (width 1.0) at 320x240.
+bench-gpu: $(STAMP)
+	$(BIN)/maskmvs bench --device cuda --size 128x160 --json bench-gpu-default.json --overwrite $(BENCH_ARGS)
+	$(BIN)/maskmvs bench --device cuda --width 1.0 --size 240x320 --no-messages --json bench-gpu-paper.json --overwrite $(BENCH_ARGS)
 
 clean-venv:
 	rm -rf $(VENV)

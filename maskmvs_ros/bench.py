@@ -8,8 +8,8 @@ rendered synthetic sequence (:mod:`maskmvs_ros.synthetic`) at camera size.
 
 The baseline runs the same frames, interleaved frame by frame with the
 configuration under test so that load changes hit both alike: today's
-path before issue 13, i.e. fp32 eager networks with BatchNorm, padding to
-64, and the float64 per-pixel warp kept here (:func:`legacy_warp_to_planes`)
+path before issue 13, i.e. fp32 eager networks with BatchNorm, MaskNet
+padding to 64, and the float64 per-pixel warp kept here (:func:`legacy_warp_to_planes`)
 for this comparison only. The stage breakdown times the estimator's own
 stages (upload, warp, MaskNet, DispNet) on the last frame's inputs; the
 roofline compares the networks' achieved GFLOP/s with dense fp32 and bf16
@@ -112,7 +112,7 @@ class _LegacyMaskMVS(MaskMVSMethod):
     def __init__(self, model: MaskMVSModel, device: torch.device) -> None:
         self.precision, self.device, self.source_model = Precision.FP32, device, model
         self.model = copy.deepcopy(model).eval().to(device)
-        self.model.masknet.pad_multiple = self.model.dispnet.pad_multiple = 64
+        self.model.masknet.pad_multiple = 64
 
 
 def baseline_estimator(estimator: DepthEstimator) -> DepthEstimator:

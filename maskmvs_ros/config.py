@@ -53,6 +53,9 @@ class ModelConfig:
             zero-mean unit-variance per image.
         min_depth_m / max_depth_m: clamp range of the output depth (m).
         plane_set: provenance of the planes (``histogram``, ``inverse``, ``paper``).
+        masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
+            32 is all its five stride-2 stages need, but weights trained with 64
+            (every weights file before this key existed) lose accuracy without it.
     """
 
     planes_m: list[float] = field(default_factory=lambda: list(PAPER_HIST16_M))
@@ -64,6 +67,7 @@ class ModelConfig:
     min_depth_m: float = 0.1
     max_depth_m: float = 100.0
     plane_set: str = "paper"
+    masknet_pad_multiple: int = 64
 
     def validate(self) -> ModelConfig:
         """Raise :class:`ConfigError` on a bad value; return self."""
@@ -81,6 +85,9 @@ class ModelConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or not 16 <= v <= 4096:
                 raise ConfigError(f"model.{name}: must be an integer in [16, 4096] px, got {v!r}")
+        m = self.masknet_pad_multiple
+        if isinstance(m, bool) or not isinstance(m, int) or m < 32 or m % 32:
+            raise ConfigError(f"model.masknet_pad_multiple: must be a positive multiple of 32 px, got {m!r}")
         if self.normalisation != "per_image":
             raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
         if not 0 < self.min_depth_m < self.max_depth_m:

@@ -44,7 +44,7 @@ class MaskMVSModel(nn.Module):
         super().__init__()
         self.config = config.validate()
         D = config.num_planes
-        self.masknet = MaskNet(D, config.masknet_width)
+        self.masknet = MaskNet(D, config.masknet_width, config.masknet_pad_multiple)
         self.dispnet = DispNet(D, config.dispnet_width)
 
     def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor | list[torch.Tensor]:

@@ -30,19 +30,23 @@ class MaskNet(nn.Module):
 
     ``forward(ref_b3hw, warped_bd3hw)`` takes the normalised reference image
     and the neighbour warped through all D planes. Any H, W works: inputs are
-    padded to a multiple of ``pad_multiple`` (32: the five stride-2 stages)
-    and outputs cropped back; ``memory_format`` is the layout the padded input
-    takes (channels_last for bf16 inference). In eval mode it
+    padded to a multiple of ``pad_multiple`` (at least :attr:`MIN_PAD_MULTIPLE`,
+    32, what the five stride-2 stages need; weights keep the value they were
+    trained with) and outputs cropped back; ``memory_format`` is the layout the
+    padded input takes (channels_last for bf16 inference). In eval mode it
     returns the finest masks (B, D, H, W); in training mode a list of masks
     from finest to coarsest.
     """
 
-    pad_multiple = 2 ** len(_ENC)
+    MIN_PAD_MULTIPLE = 2 ** len(_ENC)
     memory_format = torch.contiguous_format
 
-    def __init__(self, num_planes: int = 16, width: float = 1.0) -> None:
+    def __init__(self, num_planes: int = 16, width: float = 1.0, pad_multiple: int = MIN_PAD_MULTIPLE) -> None:
         super().__init__()
+        if pad_multiple % self.MIN_PAD_MULTIPLE:
+            raise ValueError(f"pad_multiple: must be a multiple of {self.MIN_PAD_MULTIPLE} px, got {pad_multiple}")
         self.num_planes = num_planes
+        self.pad_multiple = pad_multiple
         enc = [scaled(c, width) for c in _ENC]
         dec = [scaled(c, width) for c in _DEC]
         c_in = 3 * (1 + num_planes)

@@ -7,6 +7,7 @@ import torch
 import torch.nn as nn
 
 from maskmvs_ros.config import ModelConfig
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.methods import MaskMVSMethod
 from maskmvs_ros.methods.maskmvs import inference_model
 from maskmvs_ros.model import MaskMVSModel
@@ -35,7 +36,21 @@ def _inputs(h: int, w: int, n: int = 2, d: int = 6) -> tuple[torch.Tensor, torch
 
 
 def test_padding_multiples_follow_the_stride_2_stages() -> None:
-    assert MaskNet.pad_multiple == 32 and DispNet.pad_multiple == 64
+    assert MaskNet.MIN_PAD_MULTIPLE == 32 and DispNet.pad_multiple == 64
+    assert MaskNet(4, 0.1).pad_multiple == 32
+    with pytest.raises(ValueError, match="multiple of 32"):
+        MaskNet(4, 0.1, pad_multiple=48)
+
+
+def test_weights_keep_the_padding_they_were_trained_with() -> None:
+    """Weights files before ``masknet_pad_multiple`` existed were trained with 64 (measured on TUM
+    cabinet: L1-rel 0.187 with 64, 0.218 with 32 at 160x128)."""
+    from maskmvs_ros.config import from_dict
+
+    assert from_dict(ModelConfig, {}).masknet_pad_multiple == 64
+    assert MaskMVSModel(ModelConfig(masknet_pad_multiple=32)).masknet.pad_multiple == 32
+    with pytest.raises(ConfigError, match="masknet_pad_multiple: must be a positive multiple of 32 px, got 40"):
+        ModelConfig(masknet_pad_multiple=40).validate()
 
 
 @pytest.mark.parametrize(("h", "w"), [(64, 96), (37, 53)])
