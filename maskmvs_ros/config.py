@@ -19,6 +19,7 @@ import numpy as np
 
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+from maskmvs_ros.precision import Precision
 from maskmvs_ros.yamlio import load_yaml
 
 __all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]
@@ -52,6 +53,9 @@ class ModelConfig:
             zero-mean unit-variance per image.
         min_depth_m / max_depth_m: clamp range of the output depth (m).
         plane_set: provenance of the planes (``histogram``, ``inverse``, ``paper``).
+        masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
+            32 is all its five stride-2 stages need, but weights trained with 64
+            (every weights file before this key existed) lose accuracy without it.
     """
 
     planes_m: list[float] = field(default_factory=lambda: list(PAPER_HIST16_M))
@@ -63,6 +67,7 @@ class ModelConfig:
     min_depth_m: float = 0.1
     max_depth_m: float = 100.0
     plane_set: str = "paper"
+    masknet_pad_multiple: int = 64
 
     def validate(self) -> ModelConfig:
         """Raise :class:`ConfigError` on a bad value; return self."""
@@ -80,6 +85,9 @@ class ModelConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or not 16 <= v <= 4096:
                 raise ConfigError(f"model.{name}: must be an integer in [16, 4096] px, got {v!r}")
+        m = self.masknet_pad_multiple
+        if isinstance(m, bool) or not isinstance(m, int) or m < 32 or m % 32:
+            raise ConfigError(f"model.masknet_pad_multiple: must be a positive multiple of 32 px, got {m!r}")
         if self.normalisation != "per_image":
             raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
         if not 0 < self.min_depth_m < self.max_depth_m:
@@ -114,6 +122,11 @@ class EstimatorConfig:
         num_planes: plane count for ``planesweep`` (``maskmvs`` uses its weights' count).
         cost / window: plane-sweep photometric cost and window size (px, odd).
         threads: torch CPU threads (0 = torch default).
+        precision: network precision for ``maskmvs``, ``auto | fp32 | bf16 | fp16``
+            (:mod:`maskmvs_ros.precision`; ``auto``: bf16 on a CPU with bf16
+            matrix units, fp16 on CUDA, fp32 otherwise).
+        compile: ``torch.compile`` the networks for the fixed network size
+            (on CUDA with CUDA graphs); the first frames pay the compilation.
     """
 
     method: Method = Method.MASKMVS
@@ -128,10 +141,13 @@ class EstimatorConfig:
     cost: PhotoCost = PhotoCost.ZNCC
     window: int = 7
     threads: int = 0
+    precision: Precision = Precision.AUTO
+    compile: bool = False
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
         self.method = _enum(Method, self.method, "method")
+        self.precision = _enum(Precision, self.precision, "precision")
         self.cost = _enum(PhotoCost, self.cost, "cost")
         for name in ("weights", "device", "planes"):
             if not isinstance(getattr(self, name), str):
@@ -147,6 +163,8 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be 0 (default) or an integer in [16, 4096] px, got {v!r}")
         if not isinstance(self.window, int) or self.window < 1 or self.window % 2 == 0 or self.window > 31:
             raise ConfigError(f"window: must be an odd integer in [1, 31] px, got {self.window!r}")
+        if not isinstance(self.compile, bool):
+            raise ConfigError(f"compile: expected true or false, got {self.compile!r}")
         if not isinstance(self.threads, int) or self.threads < 0:
             raise ConfigError(f"threads: must be an integer >= 0, got {self.threads!r}")
         if not isinstance(self.num_planes, int) or not 2 <= self.num_planes <= 256:

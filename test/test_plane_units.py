@@ -68,17 +68,21 @@ def _maskmvs(**kw: object) -> DepthEstimator:
 
 
 def test_maskmvs_scales_with_its_planes() -> None:
-    """A scene scaled by s, swept with planes scaled by s, gives the same images, warps and masks: depth x s."""
+    """A scene scaled by s, swept with planes scaled by s, gives the same images, warps and masks: depth x s.
+
+    fp32, so that the comparison is not limited by bf16 rounding (about 0.4 %).
+    """
     ref, nbrs = _textured_views(1.0)
-    base = _maskmvs(planes="inverse", plane_min_depth_m=0.5, plane_max_depth_m=10.0).estimate(ref, nbrs)
-    auto = _maskmvs().estimate(ref, nbrs)
+    base = _maskmvs(planes="inverse", plane_min_depth_m=0.5, plane_max_depth_m=10.0, precision="fp32").estimate(ref, nbrs)
+    auto = _maskmvs(precision="fp32").estimate(ref, nbrs)
     np.testing.assert_array_equal(auto.depth_hw, base.depth_hw)  # the shipped weights' planes are 0.5-10 m
     s = 0.2
     ref_s, nbrs_s = _textured_views(s)
-    near = _maskmvs(planes="inverse", plane_min_depth_m=0.5 * s, plane_max_depth_m=10.0 * s).estimate(ref_s, nbrs_s)
+    near = _maskmvs(planes="inverse", plane_min_depth_m=0.5 * s, plane_max_depth_m=10.0 * s,
+                    precision="fp32").estimate(ref_s, nbrs_s)
     np.testing.assert_allclose(near.depth_hw, s * base.depth_hw, rtol=2e-3)
     # the fixed room planes cannot represent the near scene
-    fixed = _maskmvs().estimate(ref_s, nbrs_s)
+    fixed = _maskmvs(precision="fp32").estimate(ref_s, nbrs_s)
     assert np.median(np.abs(fixed.depth_hw / near.depth_hw - 1)) > 0.5
 
 
