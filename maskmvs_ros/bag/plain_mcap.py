@@ -6,7 +6,10 @@ Such files (Foxglove tools, ``mcap.writer.Writer``) need not carry the
 :func:`rosbags.typesys.get_types_from_msg` / ``get_types_from_idl``, and CDR
 message payloads are decoded with that typestore, so messages come out as
 the same kind of rosbags dataclasses as from a rosbag2 bag. Schema names of
-the form ``pkg/Type`` are read as ``pkg/msg/Type``.
+the form ``pkg/Type`` are read as ``pkg/msg/Type``. Chunks are read one by
+one (:mod:`maskmvs_ros.bag.mcap_chunks`): an undecodable message or chunk is
+recorded in ``bad_messages`` and skipped, and a file without a summary is
+read up to its last complete record.
 """
 
 from __future__ import annotations
@@ -17,9 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Schema
 from rosbags.serde import SerdeError
 from rosbags.typesys import (
     Stores,
@@ -29,7 +30,8 @@ from rosbags.typesys import (
     get_typestore,
 )
 
-from maskmvs_ros.bag.source import BagMessage, BagSource
+from maskmvs_ros.bag.mcap_chunks import ChunkedMcap
+from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource
 from maskmvs_ros.errors import BagError
 
 __all__ = ["PlainMcapSource"]
@@ -65,22 +67,17 @@ class PlainMcapSource(BagSource):
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self.bad_messages = []
         try:
             self._stream: IO[bytes] = path.open("rb")
         except OSError as err:
             raise BagError(f"cannot open mcap file {str(path)!r}: {err.strerror}") from err
         try:
-            self._reader = make_reader(self._stream)
-            summary = self._reader.get_summary()
-            if summary is not None:
-                schemas, channels = summary.schemas, summary.channels
-                stats = summary.statistics
-                counts = dict(stats.channel_message_counts) if stats is not None else None
-            else:
-                schemas, channels, counts = self._scan()
-        except _MCAP_ERRORS as err:
+            self._mcap = ChunkedMcap(self._stream, str(path))
+        except BagError:
             self._stream.close()
-            raise BagError(f"mcap file {str(path)!r} is corrupt or truncated: {err}") from err
+            raise
+        schemas, channels, counts = self._mcap.schemas, self._mcap.channels, self._mcap.counts
 
         self._channels: dict[int, Channel] = dict(channels)
         self._schemas: dict[int, Schema] = dict(schemas)
@@ -104,24 +101,8 @@ class PlainMcapSource(BagSource):
                     f"mcap file {str(path)!r}: topic {channel.topic!r} carries both "
                     f"{previous!r} and {msgtype!r}"
                 )
-            count = counts.get(channel_id, 0) if counts is not None else 0
+            count = counts.get(channel_id, 0)
             self._counts[channel.topic] = self._counts.get(channel.topic, 0) + count
-
-    def _scan(self) -> tuple[dict[int, Schema], dict[int, Channel], dict[int, int]]:
-        """Schemas, channels and counts of an mcap without a summary section."""
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        counts: dict[int, int] = {}
-        self._stream.seek(0)
-        for record in StreamReader(self._stream).records:
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Message):
-                counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-        self._stream.seek(0)
-        return schemas, channels, counts
 
     def topics(self) -> dict[str, str]:
         return dict(self._topics)
@@ -150,15 +131,32 @@ class PlainMcapSource(BagSource):
         if not topics:
             return
         self._check_decodable(topics)
+        wanted = {cid for cid, channel in self._channels.items() if channel.topic in topics}
+        reported = 0
         try:
-            for schema, channel, message in self._reader.iter_messages(
-                topics=topics, log_time_order=True
-            ):
+            for channel, message in self._mcap.messages(wanted):
+                reported = self._report_lost(reported)
+                schema = self._schemas.get(channel.schema_id)
                 msgtype = _msgtype_name(schema.name) if schema is not None else ""
-                msg = self.typestore.deserialize_cdr(message.data, msgtype)
+                try:
+                    msg = self.typestore.deserialize_cdr(message.data, msgtype)
+                except (*_MCAP_ERRORS, SerdeError, TypeError, AssertionError) as err:
+                    self.bad_messages.append(BadBagMessage(
+                        channel.topic, int(message.log_time),
+                        f"cannot decode {len(message.data)} bytes as {msgtype}: {type(err).__name__}: {err}"))
+                    continue
                 yield BagMessage(channel.topic, msgtype, int(message.log_time), msg)
-        except (*_MCAP_ERRORS, SerdeError) as err:
-            raise BagError(f"mcap file {str(self.path)!r} is corrupt or truncated: {err}") from err
+        finally:
+            self._report_lost(reported)
+
+    def _report_lost(self, reported: int) -> int:
+        """Move chunks lost since the last call into ``bad_messages``; returns the new count."""
+        for lost in self._mcap.lost[reported:]:
+            self.bad_messages.append(BadBagMessage(
+                ",".join(lost.topics) or "*", lost.start_ns,
+                f"chunk at byte {lost.offset} (log time {lost.start_ns}..{lost.end_ns} ns) is unreadable: "
+                f"{lost.reason}"))
+        return len(self._mcap.lost)
 
     def close(self) -> None:
         self._stream.close()

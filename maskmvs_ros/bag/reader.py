@@ -7,7 +7,9 @@ Accepted inputs:
 * a plain ``.mcap`` written outside ROS (Foxglove tools, the ``mcap``
   library) with ros2msg / ros2idl schemas and CDR messages.
 
-rosbag2 folders and ``.db3`` files are read by rosbags'
+A rosbag2 folder whose storage is one ``.mcap`` file is read like a
+standalone ``.mcap`` (chunk by chunk, see below). Other rosbag2 folders and
+``.db3`` files are read by rosbags'
 :class:`~rosbags.highlevel.AnyReader`, which builds its types from the
 definitions stored in the bag (falling back to ROS 2 Jazzy types for old
 bags that store none). A standalone ``.mcap`` file, whether rosbag2's own or
@@ -26,6 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import apsw
+import yaml
 from mcap.exceptions import McapError
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
@@ -33,7 +36,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
 from maskmvs_ros.bag.plain_mcap import PlainMcapSource
-from maskmvs_ros.bag.source import BagMessage, BagSource
+from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
 from maskmvs_ros.errors import BagError
 
 __all__ = ["open_bag", "RosbagsSource", "MCAP_MAGIC", "SQLITE_MAGIC"]
@@ -68,6 +71,7 @@ class RosbagsSource(BagSource):
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self.bad_messages = []
         self._reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
         try:
             self._reader.open()
@@ -93,12 +97,20 @@ class RosbagsSource(BagSource):
         connections = [c for c in self._reader.connections if c.topic in wanted]
         if not connections:
             return
+        last: int | None = None
         try:
             for connection, log_time_ns, raw in self._reader.messages(connections=connections):
-                msg = self._reader.deserialize(raw, connection.msgtype)
-                yield BagMessage(connection.topic, connection.msgtype, int(log_time_ns), msg)
+                try:
+                    msg = self._reader.deserialize(raw, connection.msgtype)
+                except (*_LOW_LEVEL_ERRORS, TypeError) as err:
+                    self.bad_messages.append(BadBagMessage(
+                        connection.topic, int(log_time_ns),
+                        f"cannot decode {len(raw)} bytes as {connection.msgtype}: {type(err).__name__}: {err}"))
+                    continue
+                last = int(log_time_ns)
+                yield BagMessage(connection.topic, connection.msgtype, last, msg)
         except _LOW_LEVEL_ERRORS as err:
-            raise _corrupt(self.path, err) from err
+            raise ReadStopped(str(_corrupt(self.path, err)), last) from err
 
     def close(self) -> None:
         if self._reader.stack is not None:
@@ -111,6 +123,17 @@ def _magic(path: Path) -> bytes:
             return stream.read(16)
     except OSError as err:
         raise BagError(f"cannot read bag file {str(path)!r}: {err.strerror}") from err
+
+
+def _single_mcap(folder: Path) -> Path | None:
+    """The one storage file of an mcap-storage rosbag2 folder, or None (then rosbags reads it)."""
+    try:
+        info = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        files = [folder / name for name in info["relative_file_paths"]]
+        mcap = info["storage_identifier"] == "mcap"
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    return files[0] if mcap and len(files) == 1 and files[0].is_file() else None
 
 
 def open_bag(path: str | Path) -> BagSource:
@@ -129,7 +152,8 @@ def open_bag(path: str | Path) -> BagSource:
                 f"{str(path)!r} is not a rosbag2 folder: it has no metadata.yaml "
                 f"(contents: {inside}); if a recording was cut off, run `ros2 bag reindex` on it"
             )
-        return RosbagsSource(path)
+        single = _single_mcap(path)
+        return PlainMcapSource(single) if single is not None else RosbagsSource(path)
     magic = _magic(path)
     if magic.startswith(MCAP_MAGIC):
         return PlainMcapSource(path)

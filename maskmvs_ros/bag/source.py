@@ -1,7 +1,12 @@
 """The read side of a bag: :class:`BagSource`, shared by every storage backend.
 
 A source lists its topics with their message types and yields decoded
-messages (rosbags dataclasses) in log-time order. Backends live in
+messages (rosbags dataclasses) in log-time order. A message that cannot be
+decoded (bad CDR, zero length, another type's bytes) and a chunk that cannot
+be read are not errors: each is appended to :attr:`BagSource.bad_messages`
+as a :class:`BadBagMessage` and reading goes on. Only a container that
+cannot be read any further raises :class:`ReadStopped` (a
+:class:`~maskmvs_ros.errors.BagError`), after every message before that point. Backends live in
 :mod:`maskmvs_ros.bag.reader` (rosbag2 folders and files, via rosbags) and
 :mod:`maskmvs_ros.bag.plain_mcap` (mcap files written outside ROS).
 """
@@ -16,7 +21,7 @@ from typing import Any, NamedTuple
 
 from maskmvs_ros.errors import BagError
 
-__all__ = ["BagMessage", "BagSource", "describe_topics"]
+__all__ = ["BagMessage", "BadBagMessage", "BagSource", "ReadStopped", "describe_topics"]
 
 
 class BagMessage(NamedTuple):
@@ -26,6 +31,29 @@ class BagMessage(NamedTuple):
     msgtype: str
     log_time_ns: int
     msg: Any
+
+
+class ReadStopped(BagError):
+    """The container cannot be read past this point; every message before it was yielded.
+
+    Attributes:
+        last_log_time_ns: log time of the last message read (None: none).
+    """
+
+    def __init__(self, message: str, last_log_time_ns: int | None = None) -> None:
+        super().__init__(message)
+        self.last_log_time_ns = last_log_time_ns
+
+
+class BadBagMessage(NamedTuple):
+    """A message (or a whole chunk, ``topic`` listing its topics) skipped while reading.
+
+    ``log_time_ns`` is the message's log time (a chunk's first), ``reason`` says what was wrong.
+    """
+
+    topic: str
+    log_time_ns: int
+    reason: str
 
 
 def describe_topics(topics: dict[str, str]) -> str:
@@ -41,10 +69,12 @@ class BagSource(abc.ABC):
     Attributes:
         path: the path the bag was opened from.
         typestore: the rosbags typestore the messages were decoded with.
+        bad_messages: messages and chunks skipped so far, in reading order.
     """
 
     path: Path
     typestore: Any
+    bad_messages: list[BadBagMessage]
 
     @abc.abstractmethod
     def topics(self) -> dict[str, str]:

@@ -16,6 +16,8 @@ With ``--gt-depth-topic`` the depth is evaluated against ground truth
 (exact stamps): a table is printed, ``--metrics FILE`` writes JSON, and
 ``--preview DIR`` writes PNG strips, a contact sheet and an error-vs-depth
 plot. Ctrl-C stops after the current frame, keeps what was done (exit 130).
+A message that cannot be decoded is skipped and listed; an input that
+cannot be read any further keeps every frame before that point (exit 2).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ __all__ = ["register", "run", "default_params_path", "params_from_args", "add_pa
            "check_outputs", "replay", "DEFAULT_PREVIEW_MAX"]
 
 DEFAULT_PREVIEW_MAX = 24
+_SHOW_BAD = 5  # undecodable messages named on stderr (the metrics JSON lists all)
 _POSE_TYPES = PARAMS_BY_NAME["pose_type"].choices
 
 
@@ -196,6 +199,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"params: {params_path or 'built-in defaults'}; {result.description}")
         print(format_table(report))
         print(f"wrote {result.frames_out} depth frames to {args.out}")
+    for bad in result.undecodable[:_SHOW_BAD]:
+        print(f"maskmvs replay: skipped a message on {bad.topic} at log time {bad.log_time_ns} ns: {bad.reason}",
+              file=sys.stderr)
+    if len(result.undecodable) > _SHOW_BAD:
+        print(f"maskmvs replay: skipped {len(result.undecodable) - _SHOW_BAD} more undecodable messages "
+              f"(all listed in --metrics)", file=sys.stderr)
+    if result.stopped is not None:
+        print(f"maskmvs replay: error: {result.stopped}; kept {result.frames_out} depth frames of "
+              f"{result.frames_in} input frames in {args.out}", file=sys.stderr)
+        return 2
     if result.interrupted:
         print(f"maskmvs replay: interrupted after {result.frames_in} input frames; kept {result.frames_out} depth "
               f"frames in {args.out} (marked interrupted)", file=sys.stderr)

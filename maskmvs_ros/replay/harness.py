@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
-from maskmvs_ros.bag.source import BagSource
+from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
 from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
 from maskmvs_ros.params import NodeParams
 from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
@@ -69,6 +69,7 @@ class BadMessage(enum.Enum):
     POSE = "pose"
     TF = "tf"
     GT_DEPTH = "gt_depth"
+    UNDECODABLE = "undecodable"  # CDR that cannot be deserialised, or an unreadable chunk (any topic)
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,13 @@ class FrameOutcome:
 
 @dataclass
 class ReplayResult:
-    """Counts and settings of one replay run."""
+    """Counts and settings of one replay run.
+
+    ``undecodable`` lists the messages (and chunks) of the input that could
+    not be decoded and were skipped; ``stopped`` says why and where reading
+    ended early when the container could not be read any further (the
+    output then holds every frame before that point).
+    """
 
     input_path: Path
     output_path: Path
@@ -142,6 +149,8 @@ class ReplayResult:
     drops: dict[DropReason, int] = field(default_factory=dict)
     drop_details: dict[str, int] = field(default_factory=dict)
     bad_messages: dict[BadMessage, int] = field(default_factory=dict)
+    undecodable: list[BadBagMessage] = field(default_factory=list)
+    stopped: str | None = None
     interrupted: bool = False
     method: str = ""
     weights: str | None = None
@@ -316,7 +325,7 @@ class ReplayHarness:
         wait_ns = int(o.max_wait_s * 1e9)
         now = 0
         seen = dict.fromkeys(topics, 0)
-        for m in bag.messages(topics):
+        for m in self._readable(bag, topics):
             now = m.log_time_ns
             seen[m.topic] += 1
             if o.copy_inputs:
@@ -337,7 +346,8 @@ class ReplayHarness:
             if stop.is_set():
                 break
         else:
-            self._check_seen(bag, seen)
+            if result.stopped is None:
+                self._check_seen(bag, seen)
             while self._waiting and not stop.is_set():
                 self._process(self._waiting.popleft(), now)
             if not stop.is_set():
@@ -347,6 +357,19 @@ class ReplayHarness:
             self._slot = None
         self._ended = True
         self._emit()
+
+    def _readable(self, bag: BagSource, topics: list[str]) -> Iterable[BagMessage]:
+        """The bag's messages up to where its container cannot be read (``result.stopped``)."""
+        result = self._result
+        messages = bag.messages(topics)
+        try:
+            yield from messages
+        except ReadStopped as err:
+            result.stopped = str(err)
+        finally:
+            result.undecodable = list(bag.bad_messages)
+            if result.undecodable:
+                result.bad_messages[BadMessage.UNDECODABLE] = len(result.undecodable)
 
     def _check_seen(self, bag: BagSource, seen: dict[str, int]) -> None:
         """Message counts of a bag whose index states none are only known at the end."""

@@ -216,6 +216,9 @@ def build_report(result: ReplayResult, metrics: MetricsCollector | None = None,
         "dropped": {reason.value: n for reason, n in sorted(result.drops.items(), key=lambda kv: kv[0].value)},
         "dropped_detail": dict(sorted(result.drop_details.items())),
         "bad_messages": {kind.value: n for kind, n in sorted(result.bad_messages.items(), key=lambda kv: kv[0].value)},
+        "undecodable_messages": [{"topic": b.topic, "log_time_ns": b.log_time_ns, "reason": b.reason}
+                                 for b in result.undecodable],
+        "stopped": result.stopped,
         **average_metrics([r.metrics for r in rows]),
     }
     if metrics is not None:

@@ -162,14 +162,24 @@ def test_garbage_after_mcap_magic_is_corrupt(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("fraction", [0.1, 0.5, 0.98])
-def test_truncated_mcap_bag_is_corrupt(tmp_path: Path, sequence_bag: Path, fraction: float) -> None:
+def test_truncated_mcap_bag_keeps_every_complete_chunk(tmp_path: Path, sequence_bag: Path, fraction: float) -> None:
+    """A cut-off mcap reads up to its last complete chunk, then BagError; a cut summary loses nothing."""
     storage = sequence_bag / "seq.mcap"
+    with open_bag(sequence_bag) as bag:
+        full = [(m.topic, m.log_time_ns) for m in bag.messages()]
     data = storage.read_bytes()
     storage.write_bytes(data[: int(len(data) * fraction)])
     for path in (sequence_bag, storage):
-        with pytest.raises(BagError, match="corrupt or truncated"):
+        got: list[tuple[str, int]] = []
+        try:
             with open_bag(path) as bag:
-                list(bag.messages())
+                got.extend((m.topic, m.log_time_ns) for m in bag.messages())
+        except BagError as err:
+            assert "corrupt or truncated" in str(err)
+            assert got != full
+        assert got == full[: len(got)]
+    if fraction == 0.98:  # only the summary is cut: every message is still there
+        assert got == full
 
 
 @pytest.mark.parametrize("fraction", [0.3, 0.9])
