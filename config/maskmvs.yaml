@@ -67,5 +67,7 @@ maskmvs_node:
     max_age: 20.0
     # a longer pause between frames resets the keyframes, s
     max_gap: 1.0
+    # larger images / camera_infos are refused before allocating, px
+    max_image_pixels: 16777216
     # period of /diagnostics, s
     diagnostics_period: 1.0

@@ -72,6 +72,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_rotation_deg", 30.0, "largest neighbour rotation, deg", 0.0, 180.0, live=True),
     ParamSpec("max_age", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),
     ParamSpec("max_gap", 1.0, "a longer pause between frames resets the keyframes, s", 0.01, 1e6),
+    ParamSpec("max_image_pixels", 4096 * 4096, "larger images / camera_infos are refused before allocating, px",
+              1, 2**31),
     ParamSpec("diagnostics_period", 1.0, "period of /diagnostics, s", 0.05, 60.0),
 )
 PARAMS_BY_NAME = {p.name: p for p in PARAMS}

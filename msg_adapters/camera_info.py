@@ -23,6 +23,7 @@ import numpy as np
 from maskmvs_ros.geometry.poses import scale_intrinsics
 from msg_adapters.errors import BadInputReason, CameraInfoAdapterError
 from msg_adapters.flavours import MessageTypes, copy_header
+from msg_adapters.image import MAX_IMAGE_PIXELS
 
 __all__ = [
     "DistortionModel",
@@ -187,7 +188,7 @@ def _distortion(model_name: str, D: np.ndarray) -> tuple[DistortionModel, np.nda
     return model, D.copy()
 
 
-def camera_info_to_intrinsics(msg: Any, rectified: bool = False) -> Intrinsics:
+def camera_info_to_intrinsics(msg: Any, rectified: bool = False, max_pixels: int = MAX_IMAGE_PIXELS) -> Intrinsics:
     """Intrinsics of the images published with ``msg`` (REP 104).
 
     Binning (0 means 1) divides focal lengths and principal point; the ROI
@@ -199,14 +200,20 @@ def camera_info_to_intrinsics(msg: Any, rectified: bool = False) -> Intrinsics:
         msg: a CameraInfo of either flavour.
         rectified: the images are already rectified (``image_rect``): take K
             from ``P[:, :3]`` and no distortion.
+        max_pixels: largest ``width * height`` accepted (checked before any
+            undistortion map is built).
 
     Raises:
-        CameraInfoAdapterError: zero size, K (or P) all zeros, non-finite or
-            non-positive focal length, bad ROI, unsupported distortion.
+        CameraInfoAdapterError: zero size, more than ``max_pixels``, K (or P)
+            all zeros, non-finite or non-positive focal length, bad ROI or
+            binning, unsupported distortion.
     """
     width, height = int(msg.width), int(msg.height)
     if width <= 0 or height <= 0:
         raise _bad(f"CameraInfo size width={width} height={height} is empty", BadInputReason.ZERO_SIZE)
+    if width * height > max_pixels:
+        raise _bad(f"CameraInfo size width={width} height={height} is {width * height} pixels, more than "
+                   f"max_image_pixels={max_pixels}", BadInputReason.TOO_LARGE)
     if rectified:
         K_33 = np.asarray(msg.p, dtype=np.float64).reshape(3, 4)[:, :3].copy()
         _check_K(K_33, "p")

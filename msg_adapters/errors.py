@@ -35,6 +35,7 @@ class BadInputReason(enum.Enum):
     NONFINITE_POSE = "nonfinite_pose"
     BAD_QUATERNION = "bad_quaternion"
     UNKNOWN_MESSAGE = "unknown_message"
+    TOO_LARGE = "too_large"  # more pixels / points than max_image_pixels (refused before allocating)
     STAMP_BACKWARDS = "stamp_backwards"  # header stamp older than the previous message's (node-side check)
 
 

@@ -53,7 +53,7 @@ from msg_adapters.camera_info import (
     check_image_matches_info,
 )
 from msg_adapters.errors import BadInputReason, CameraInfoAdapterError, PoseAdapterError
-from msg_adapters.image import image_to_rgb
+from msg_adapters.image import MAX_IMAGE_PIXELS, image_to_rgb
 from msg_adapters.pose import PoseType, matrix_from_xyz_quat, pose_to_matrix
 
 __all__ = [
@@ -112,6 +112,8 @@ class FrameDecoder:
         undistort_alpha: None keeps K for the undistorted image; else the
             ``alpha`` / ``balance`` of the new camera matrix (see
             :meth:`Intrinsics.undistorter`).
+        max_image_pixels: larger images and CameraInfos are refused
+            (``BadInputReason.TOO_LARGE``) before anything is allocated.
     """
 
     def __init__(
@@ -121,7 +123,9 @@ class FrameDecoder:
         pose_is_body_frame: bool = False,
         rectified: bool = False,
         undistort_alpha: float | None = None,
+        max_image_pixels: int = MAX_IMAGE_PIXELS,
     ) -> None:
+        self.max_image_pixels = int(max_image_pixels)
         try:
             self.pose_type = PoseType(pose_type)
         except ValueError:
@@ -147,6 +151,7 @@ class FrameDecoder:
         """A decoder for node parameters (anything with ``pose_type``,
         ``camera_extrinsic`` and ``pose_is_body_frame`` attributes, e.g. NodeParams)."""
         return cls(
+            max_image_pixels=getattr(params, "max_image_pixels", MAX_IMAGE_PIXELS),
             pose_type=params.pose_type,
             camera_extrinsic=params.camera_extrinsic,
             pose_is_body_frame=params.pose_is_body_frame,
@@ -199,7 +204,7 @@ class FrameDecoder:
         cached = self._cache.get(key)
         if cached is None:
             try:
-                raw = camera_info_to_intrinsics(msg, rectified=self.rectified)
+                raw = camera_info_to_intrinsics(msg, rectified=self.rectified, max_pixels=self.max_image_pixels)
             except CameraInfoAdapterError:
                 self.camera_info_errors += 1
                 raise
@@ -230,7 +235,7 @@ class FrameDecoder:
             raise NoCameraInfoError(
                 f"Image (frame_id={getattr(msg.header, 'frame_id', '?')!r}) arrived before any usable CameraInfo"
             )
-        rgb_hw3 = image_to_rgb(msg)
+        rgb_hw3 = image_to_rgb(msg, self.max_image_pixels)
         check_image_matches_info(msg, undistorter.intrinsics)
         rgb_hw3 = undistorter(np.ascontiguousarray(rgb_hw3))
         return rgb_hw3, undistorter.intrinsics.K_33.copy()

@@ -25,6 +25,8 @@ from msg_adapters.errors import BadInputReason, ImageAdapterError
 from msg_adapters.flavours import MessageTypes, copy_header
 
 __all__ = [
+    "MAX_IMAGE_PIXELS",
+    "check_pixel_count",
     "ENCODINGS",
     "COLOUR_ENCODINGS",
     "DEPTH_ENCODINGS",
@@ -77,6 +79,19 @@ DEPTH_ENCODINGS = frozenset({"16UC1", "mono16", "32FC1"})
 
 _HOST_BIG_ENDIAN = sys.byteorder == "big"
 
+MAX_IMAGE_PIXELS = 4096 * 4096
+"""Default largest ``height * width`` accepted (16.8 Mpx: 4K UHD and DCI 4K fit)."""
+
+
+def check_pixel_count(height: int, width: int, max_pixels: int, what: str) -> None:
+    """Raise ``ImageAdapterError(TOO_LARGE)`` when ``height * width`` exceeds ``max_pixels``."""
+    if height * width > max_pixels:
+        raise ImageAdapterError(
+            f"{what} height={height} width={width} is {height * width} pixels, more than "
+            f"max_image_pixels={max_pixels}",
+            BadInputReason.TOO_LARGE,
+        )
+
 
 def _encoding_of(encoding: str) -> _Encoding:
     try:
@@ -98,16 +113,20 @@ def _data_as_u8(data: Any) -> np.ndarray:
         return np.asarray(data, dtype=np.uint8)
 
 
-def image_view(msg: Any) -> np.ndarray:
+def image_view(msg: Any, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
     """The pixels of ``msg`` in their stored layout, as a view of ``msg.data``.
+
+    Sizes are checked (against ``max_pixels`` and the length of ``data``)
+    before anything is allocated.
 
     Returns:
         (H, W) for one channel, else (H, W, C), with the encoding's element
         type in the message's byte order (``>u2`` for big-endian 16-bit).
 
     Raises:
-        ImageAdapterError: unknown encoding, zero size, ``step`` smaller than a
-            row, or ``data`` shorter than ``step * height``.
+        ImageAdapterError: unknown encoding, zero size, more than
+            ``max_pixels``, ``step`` smaller than a row, or ``data`` shorter
+            than ``step * height``.
     """
     enc = _encoding_of(msg.encoding)
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
@@ -116,6 +135,7 @@ def image_view(msg: Any) -> np.ndarray:
             f"Image size height={height} width={width} is empty (encoding {msg.encoding!r})",
             BadInputReason.ZERO_SIZE,
         )
+    check_pixel_count(height, width, max_pixels, "Image")
     row_bytes = width * enc.bytes_per_pixel
     if step < row_bytes:
         raise ImageAdapterError(
@@ -145,14 +165,14 @@ def _native(view: np.ndarray) -> np.ndarray:
     return view if view.dtype.isnative else view.astype(view.dtype.newbyteorder("="))
 
 
-def image_to_rgb(msg: Any) -> np.ndarray:
+def image_to_rgb(msg: Any, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Colour image as uint8 RGB (H, W, 3).
 
     rgb8, bgr8, rgba8, bgra8 and 8UC3 come back as views (possibly with a
     negative channel stride; use ``np.ascontiguousarray`` before torch).
     mono8/8UC1 are replicated to three channels (a copy).
     """
-    view = image_view(msg)
+    view = image_view(msg, max_pixels)
     encoding = msg.encoding
     if encoding in _TO_RGB:
         return view[..., _TO_RGB[encoding]]
@@ -165,17 +185,18 @@ def image_to_rgb(msg: Any) -> np.ndarray:
     )
 
 
-def image_to_depth(msg: Any, metres_per_unit: float = 0.001) -> np.ndarray:
+def image_to_depth(msg: Any, metres_per_unit: float = 0.001, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Depth image as float32 metres (H, W), NaN where invalid.
 
     Args:
         msg: Image with encoding 16UC1/mono16 (integer units, 0 invalid) or
             32FC1 (metres, non-finite invalid).
         metres_per_unit: scale of 16-bit depth; REP 118 says millimetres.
+        max_pixels: largest ``height * width`` accepted.
 
     A little-endian, finite-or-NaN 32FC1 image is returned as a view.
     """
-    view = image_view(msg)
+    view = image_view(msg, max_pixels)
     encoding = msg.encoding
     if encoding == "32FC1":
         depth_hw = _native(view)

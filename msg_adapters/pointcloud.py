@@ -20,7 +20,7 @@ import numpy as np
 
 from msg_adapters.errors import BadInputReason, ImageAdapterError
 from msg_adapters.flavours import MessageTypes, copy_header
-from msg_adapters.image import _data_as_u8
+from msg_adapters.image import MAX_IMAGE_PIXELS, _data_as_u8, check_pixel_count
 
 __all__ = ["XYZ_FIELDS", "depth_to_points", "depth_to_pointcloud", "pointcloud_to_xyz"]
 
@@ -73,8 +73,13 @@ def depth_to_pointcloud(depth_hw: np.ndarray, K_33: np.ndarray, header: Any, typ
     )
 
 
-def pointcloud_to_xyz(msg: Any) -> np.ndarray:
-    """(H, W, 3) float32 metres of an XYZ PointCloud2 (float32 x, y, z fields, any point_step)."""
+def pointcloud_to_xyz(msg: Any, max_points: int = MAX_IMAGE_PIXELS) -> np.ndarray:
+    """(H, W, 3) float32 metres of an XYZ PointCloud2 (float32 x, y, z fields, any point_step).
+
+    ``height * width`` above ``max_points``, a ``point_step`` too small for the
+    fields, or ``data`` shorter than the layout says is refused before the
+    output is allocated.
+    """
     offsets = {f.name: int(f.offset) for f in msg.fields if int(f.datatype) == _FLOAT32}
     missing = [name for name, _ in XYZ_FIELDS if name not in offsets]
     if missing:
@@ -82,6 +87,13 @@ def pointcloud_to_xyz(msg: Any) -> np.ndarray:
             f"PointCloud2.fields lack float32 {missing} (have {[f.name for f in msg.fields]})", BadInputReason.BAD_ARRAY
         )
     h, w, step = int(msg.height), int(msg.width), int(msg.point_step)
+    if h <= 0 or w <= 0:
+        raise ImageAdapterError(f"PointCloud2 size height={h} width={w} is empty", BadInputReason.ZERO_SIZE)
+    check_pixel_count(h, w, max_points, "PointCloud2")
+    if step < max(offsets[name] for name, _ in XYZ_FIELDS) + 4:
+        raise ImageAdapterError(
+            f"PointCloud2.point_step={step} is smaller than its xyz fields (offsets {offsets})", BadInputReason.BAD_STEP
+        )
     buf_u8 = _data_as_u8(msg.data)
     if buf_u8.size < int(msg.row_step) * h or int(msg.row_step) < step * w:
         raise ImageAdapterError(

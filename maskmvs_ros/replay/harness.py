@@ -488,7 +488,7 @@ class ReplayHarness:
         msg = self._gt.pop(outcome.stamp_ns, None)
         if msg is not None:
             try:
-                outcome.gt_depth_hw = image_to_depth(msg).copy()
+                outcome.gt_depth_hw = image_to_depth(msg, max_pixels=self.params.max_image_pixels).copy()
             except AdapterError:
                 bad = self._result.bad_messages
                 bad[BadMessage.GT_DEPTH] = bad.get(BadMessage.GT_DEPTH, 0) + 1
