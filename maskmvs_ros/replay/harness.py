@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
-from maskmvs_ros.bag.source import BagSource
-from maskmvs_ros.errors import BagError, ConfigError
+from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
+from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
 from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.params import NodeParams
 from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
@@ -73,6 +73,7 @@ class BadMessage(enum.Enum):
     POSE = "pose"
     TF = "tf"
     GT_DEPTH = "gt_depth"
+    UNDECODABLE = "undecodable"  # CDR that cannot be deserialised, or an unreadable chunk (any topic)
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,13 @@ class FrameOutcome:
 
 @dataclass
 class ReplayResult:
-    """Counts and settings of one replay run."""
+    """Counts and settings of one replay run.
+
+    ``undecodable`` lists the messages (and chunks) of the input that could
+    not be decoded and were skipped; ``stopped`` says why and where reading
+    ended early when the container could not be read any further (the
+    output then holds every frame before that point).
+    """
 
     input_path: Path
     output_path: Path
@@ -146,6 +153,8 @@ class ReplayResult:
     drops: dict[DropReason, int] = field(default_factory=dict)
     drop_details: dict[str, int] = field(default_factory=dict)
     bad_messages: dict[BadMessage, int] = field(default_factory=dict)
+    undecodable: list[BadBagMessage] = field(default_factory=list)
+    stopped: str | None = None
     interrupted: bool = False
     method: str = ""
     weights: str | None = None
@@ -320,7 +329,7 @@ class ReplayHarness:
         self._stop = stop
         now = 0
         seen = dict.fromkeys(topics, 0)
-        for m in bag.messages(topics):
+        for m in self._readable(bag, topics):
             now = m.log_time_ns
             seen[m.topic] += 1
             if o.copy_inputs:
@@ -337,7 +346,8 @@ class ReplayHarness:
             if stop.is_set():
                 break
         else:
-            self._check_seen(bag, seen)
+            if result.stopped is None:
+                self._check_seen(bag, seen)
             self._take(self._ingest.flush(), now)
             if not stop.is_set():
                 self._advance(None)
@@ -346,6 +356,19 @@ class ReplayHarness:
             self._slot = None
         self._ended = True
         self._emit()
+
+    def _readable(self, bag: BagSource, topics: list[str]) -> Iterable[BagMessage]:
+        """The bag's messages up to where its container cannot be read (``result.stopped``)."""
+        result = self._result
+        messages = bag.messages(topics)
+        try:
+            yield from messages
+        except ReadStopped as err:
+            result.stopped = str(err)
+        finally:
+            result.undecodable = list(bag.bad_messages)
+            if result.undecodable:
+                result.bad_messages[BadMessage.UNDECODABLE] = len(result.undecodable)
 
     def _check_seen(self, bag: BagSource, seen: dict[str, int]) -> None:
         """Message counts of a bag whose index states none are only known at the end."""
@@ -445,7 +468,8 @@ class ReplayHarness:
         msg = self._gt.pop(outcome.stamp_ns, None)
         if msg is not None:
             try:
-                outcome.gt_depth_hw = (compressed_depth_to_depth(msg) if is_compressed(msg) else image_to_depth(msg)).copy()
+                outcome.gt_depth_hw = (compressed_depth_to_depth(msg) if is_compressed(msg)
+                                       else image_to_depth(msg, max_pixels=self.params.max_image_pixels)).copy()
             except AdapterError:
                 bad = self._result.bad_messages
                 bad[BadMessage.GT_DEPTH] = bad.get(BadMessage.GT_DEPTH, 0) + 1
