@@ -31,7 +31,7 @@ ROSDEP_KEYS = {
     "std_msgs": "std_msgs", "sensor_msgs": "sensor_msgs", "geometry_msgs": "geometry_msgs", "nav_msgs": "nav_msgs",
     "diagnostic_msgs": "diagnostic_msgs", "tf2_msgs": "tf2_msgs", "numpy": "python3-numpy", "cv2": "python3-opencv",
     "yaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib", "psutil": "python3-psutil",
-    "torch": "python3-pytorch-pip", "rosbags": None, "apsw": None, "mcap": None, "safetensors": None,
+    "torch": "python3-pytorch-pip", "rosbags": None, "apsw": None, "mcap": None, "safetensors": None, "ray": None,
     "launch": "launch", "launch_ros": "launch_ros", "ament_index_python": "ament_index_python",
 }
 

@@ -109,16 +109,22 @@ class ChunkedMcap:
         except _ERRORS as err:
             self.stop = (offset, f"{type(err).__name__}: {err}")
 
+    def _open_chunk(self, offset: int, chunk: Chunk) -> list | None:
+        """The records of a chunk, or None (recorded in ``lost``) when its CRC or compression fails."""
+        try:
+            return breakup_chunk(chunk, validate_crc=True)
+        except _ERRORS as err:
+            self.lost.append(LostChunk(offset, chunk.message_start_time, chunk.message_end_time, (),
+                                       f"{type(err).__name__}: {err}"))
+            return None
+
     def _scan(self) -> _Index:
         index = _Index()
         for offset, record in self._records():
             records = [record]
             if isinstance(record, Chunk):
-                try:
-                    records = breakup_chunk(record, validate_crc=True)
-                except _ERRORS as err:
-                    self.lost.append(LostChunk(offset, record.message_start_time, record.message_end_time, (),
-                                               f"{type(err).__name__}: {err}"))
+                records = self._open_chunk(offset, record)
+                if records is None:
                     continue
             for r in records:
                 if isinstance(r, Schema):
@@ -160,11 +166,8 @@ class ChunkedMcap:
         last: int | None = None
         for offset, record in self._records():
             if isinstance(record, Chunk):
-                try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except _ERRORS as err:
-                    self.lost.append(LostChunk(offset, record.message_start_time, record.message_end_time, (),
-                                               f"{type(err).__name__}: {err}"))
+                inner = self._open_chunk(offset, record)
+                if inner is None:
                     continue
                 batch = sorted((r for r in inner if isinstance(r, Message) and r.channel_id in channel_ids),
                                key=lambda m: m.log_time)
