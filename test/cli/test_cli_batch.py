@@ -72,13 +72,13 @@ def fleet(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def long_bags(tmp_path_factory) -> tuple[Path, Path]:
-    """a.mcap (6 frames) and b/ (10 frames), 320x240, and ``maskmvs replay`` of each with the MaskMVS network
+    """a.mcap (6 frames) and b/ (16 frames), 320x240, and ``maskmvs replay`` of each with the MaskMVS network
     (seconds per bag here: long enough to kill a worker or interrupt the batch mid-bag)."""
     root = tmp_path_factory.mktemp("long")
     _bag(root / "tmp" / "a", 320, 240, 6, 5)
     (root / "in").mkdir()
     shutil.move(root / "tmp" / "a" / "a.mcap", root / "in" / "a.mcap")
-    _bag(root / "in" / "b", 320, 240, 10, 6)
+    _bag(root / "in" / "b", 320, 240, 16, 6)
     for name, bag in (("a", root / "in" / "a.mcap"), ("b", root / "in" / "b")):
         assert main(["replay", str(bag), "--out", str(root / "ref" / name), *REAL, "--set", "threads=1",
                      "--quiet"]) == 0
@@ -115,6 +115,13 @@ def _ray_processes(pid: int) -> dict[psutil.Process, str]:
         if title.startswith("ray::"):
             found[child] = title
     return found
+
+
+def _listening(process: psutil.Process) -> list:
+    try:
+        return [c for c in process.net_connections("inet") if c.status == psutil.CONN_LISTEN]
+    except psutil.Error:
+        return []
 
 
 # -- inputs, names, arguments (no Ray) ------------------------------------------------------
@@ -234,19 +241,19 @@ def test_a_killed_worker_is_retried_on_another_worker(long_bags, tmp_path) -> No
     inputs, ref = long_bags
     out = tmp_path / "out"
     proc = _batch_process(str(inputs), "--out", str(out), "--workers", "2", *REAL, "--quiet")
-    killed, running_since, listening = None, {}, set()
+    killed, listening = None, set()
     deadline = time.monotonic() + 200
-    while proc.poll() is None and time.monotonic() < deadline:
+    while killed is None and proc.poll() is None and time.monotonic() < deadline:
         for p, title in _ray_processes(proc.pid).items():
             try:
                 if killed is None and title.startswith("ray::BagWorker.run"):
-                    if time.monotonic() - running_since.setdefault(p.pid, time.monotonic()) > 0.5:
-                        listening |= {c.laddr.ip for q in _ray_processes(proc.pid)
-                                      for c in q.net_connections("inet") if c.status == psutil.CONN_LISTEN}
-                        p.kill()  # mid-bag: half a second into its replay
-                        killed = p.pid
+                    p.kill()  # mid-bag: as soon as its replay has started (a fast machine replays a bag in ~1 s)
+                    killed = p.pid
             except psutil.Error:
                 continue
+        time.sleep(0.02)
+    while killed is not None and proc.poll() is None and not listening:
+        listening = {c.laddr.ip for q in _ray_processes(proc.pid) for c in _listening(q)}
         time.sleep(0.05)
     stdout, stderr = proc.communicate(timeout=30)
     assert killed is not None, "no worker was caught mid-bag"
