@@ -209,9 +209,7 @@ class DepthEstimator:
             # One device-to-host copy: depth, inverse depth, confidence, masks.
             host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()
         planes_used = self.planes_m.copy()
-        if self.adaptive is not None:
-            self.planes_m = self.adaptive.update(host_chw[0]).copy()
-            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
+        self._advance_planes(host_chw[0])
         return DepthResult(
             depth_hw=host_chw[0],
             inv_depth_hw=host_chw[1],
@@ -220,6 +218,23 @@ class DepthEstimator:
             K_33=r.K_33.copy(),
             planes_m=planes_used,
         )
+
+    def restore(self, result: DepthResult) -> None:
+        """Make the state change :meth:`estimate` made when it returned ``result`` (a resumed replay).
+
+        Raises:
+            EstimatorError: ``result`` was estimated on other planes than the current ones.
+        """
+        if not np.array_equal(result.planes_m, self.planes_m):
+            raise EstimatorError(f"restore: the result's planes {result.planes_m.tolist()} m differ from the "
+                                 f"current planes {self.planes_m.tolist()} m")
+        self._advance_planes(result.depth_hw)
+
+    def _advance_planes(self, depth_hw: np.ndarray) -> None:
+        """Adaptive planes follow each estimate's depth (m)."""
+        if self.adaptive is not None:
+            self.planes_m = self.adaptive.update(depth_hw).copy()
+            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
 
     def inputs(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> tuple[torch.Tensor, ...]:
         """Device tensors for views at network resolution: ``ref_b3hw``, ``src_bn3hw`` (normalised),

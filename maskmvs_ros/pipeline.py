@@ -160,10 +160,22 @@ class DepthPipeline:
 
     def run(self, job: Job) -> DepthOutput:
         """Estimate depth for a prepared job and shape it for publishing."""
+        self._sync_planes()
+        return self._publishable(job, self.estimator.estimate(job.ref, job.neighbours))
+
+    def restore(self, job: Job, result: DepthResult) -> DepthOutput:
+        """What :meth:`run` returned for ``job`` when its estimate was ``result``, with the same state
+        changes (planes, median depth) but no inference: a resumed replay's journaled frames."""
+        self._sync_planes()
+        self.estimator.restore(result)
+        return self._publishable(job, result)
+
+    def _sync_planes(self) -> None:
         if self.keyframes.resets != self._planes_reset_at:
             self._planes_reset_at = self.keyframes.resets
             self.estimator.reset_planes()
-        result = self.estimator.estimate(job.ref, job.neighbours)
+
+    def _publishable(self, job: Job, result: DepthResult) -> DepthOutput:
         p = self.params
         dense = result.depth_hw
         conf = result.confidence_hw

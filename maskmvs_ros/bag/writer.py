@@ -6,7 +6,16 @@ a hidden sibling folder ``OUT.partial-XXXX/OUT`` and renamed to ``OUT`` only
 when :meth:`BagWriter.close` commits, so a crash never leaves a half bag at
 ``OUT``. The mcap file inside is therefore always named ``OUT.mcap``. (Only
 a killed process, SIGKILL or power loss, can leave an ``OUT.partial-XXXX``
-folder behind; it is never mistaken for the bag.)
+folder behind; it is never mistaken for the bag.) A caller may name its own
+partial folder (``partial_dir``, replay's ``OUT.partial``).
+
+Durability: when an mcap chunk (about 1 MiB; the first one holds the schemas
+and channels) is complete, the file is ended there with a summary-less
+footer and fsynced; the next chunk overwrites that footer. A writer killed
+between chunks leaves a valid mcap of every chunk so far (``mcap``'s
+``make_reader`` reads it linearly); one killed while writing a chunk leaves
+that chunk cut off, and a linear reader (``mcap``'s ``StreamReader``,
+:func:`maskmvs_ros.bag.open_bag`) still reads every chunk before it.
 
 Every topic records its offered QoS profiles (the ``offered_qos_profiles``
 field of metadata.yaml and of the mcap channel metadata, in the Jazzy
@@ -73,6 +82,12 @@ INTERRUPTED_KEY = "maskmvs.interrupted"
 """custom_data key set to ``"true"`` in a bag committed after Ctrl-C."""
 
 
+# DataEnd (crc 0), Footer without summary (summary_start 0, crc 0), closing magic: the end of a
+# summary-less mcap that every reader (``mcap.reader.make_reader`` included) reads linearly.
+_MCAP_TRAILER = (b"\x0f" + struct.pack("<QI", 4, 0) + b"\x02" + struct.pack("<QQQI", 20, 0, 0, 0)
+                 + b"\x89MCAP0\r\n")
+
+
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)
@@ -96,6 +111,9 @@ class BagWriter:
         keep_on_interrupt: commit on ``KeyboardInterrupt`` instead of discarding.
         compress: zstd-compress the mcap chunks (mcap-internal, so ``ros2 bag
             play`` and any mcap reader still read the file directly).
+        partial_dir: an existing folder to build the bag in (as
+            ``partial_dir/NAME``) instead of a new ``NAME.partial-XXXX``; it
+            is removed, with everything in it, on commit or abort.
 
     Example::
 
@@ -112,8 +130,11 @@ class BagWriter:
         typestore: Any = None,
         keep_on_interrupt: bool = True,
         compress: bool = False,
+        partial_dir: Path | None = None,
     ) -> None:
         self.path = Path(path)
+        self._given_partial = partial_dir
+        self._chunks_synced = 0
         self.compress = compress
         self.overwrite = overwrite
         self.keep_on_interrupt = keep_on_interrupt
@@ -135,7 +156,7 @@ class BagWriter:
             raise BagError(f"bag writer for {str(self.path)!r} is already open")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = Path(
+            self._partial = self._given_partial or Path(
                 tempfile.mkdtemp(prefix=f"{self.path.name}.partial-", dir=self.path.parent)
             )
             writer = Writer(
@@ -193,6 +214,20 @@ class BagWriter:
             raise BagError(f"cannot serialise a {msgtype} message for {topic!r}: {err}") from err
         writer.write(self._connections[topic], stamp_ns, data)
         self.counts[topic] += 1
+        self._sync_chunks(writer)
+
+    def _sync_chunks(self, writer: Writer) -> None:
+        """When rosbags has just closed a chunk: end the file there (see the module docstring), fsync."""
+        storage: Any = writer.storage  # rosbags' McapWriter: .chunks (chunk indexes so far), .bio (the file)
+        if len(storage.chunks) == self._chunks_synced:
+            return
+        self._chunks_synced = len(storage.chunks)
+        bio = storage.bio
+        end = bio.tell()
+        bio.write(_MCAP_TRAILER)  # overwritten by the next chunk (or by close's summary, always longer)
+        bio.flush()
+        os.fsync(bio.fileno())
+        bio.seek(end)
 
     def close(self, *, interrupted: bool = False) -> Path:
         """Finish the bag and move it to ``path``; returns ``path``."""

@@ -136,7 +136,7 @@ def register(subparsers: Any) -> None:
 
 def _excluded(path: Path, out: Path) -> bool:
     resolved = path.resolve()
-    return resolved == out or out in resolved.parents or path.name.startswith(".") or ".partial-" in path.name
+    return resolved == out or out in resolved.parents or path.name.startswith(".") or ".partial" in path.name
 
 
 def discover_bags(inputs: Sequence[Path], out: Path) -> list[Path]:
@@ -199,7 +199,7 @@ def unique_names(bags: Sequence[Path]) -> list[str]:
 
 def _settings(params: NodeParams, options: ReplayOptions, preview: bool, preview_max: int) -> dict[str, Any]:
     """What decides a bag's outputs; --resume needs the earlier run's to match."""
-    options_dict = {k: v for k, v in asdict(options).items() if k != "overwrite"}
+    options_dict = {k: v for k, v in asdict(options).items() if k not in ("overwrite", "resume")}
     settings = {"params": params.values, "options": options_dict, "preview": preview, "preview_max": preview_max}
     return json.loads(json.dumps(settings))
 
@@ -327,7 +327,8 @@ def run(args: argparse.Namespace) -> int:
     params, params_path = params_from_args(args)
     threads = args.threads_per_worker or params.values["threads"] or 1
     params = params.replace(threads=threads)
-    options = replay_options(args, overwrite=True)  # every bag's outputs were checked here first
+    # Every bag's outputs were checked here first; a retried bag starts over (its partial is removed).
+    options = replay_options(args, overwrite=True, resume=False)
     ReplayHarness(params, options)  # refuses clashing topics now, not in every worker
     weights = params.values["weights"]
     if params.values["method"] == "maskmvs" and weights and not Path(weights).is_file():

@@ -125,7 +125,7 @@ class BagWorker:
 def _remove_leftovers(task: BagTask) -> None:
     """What a killed earlier attempt left: partial bag folders, temporary metrics files, a half preview."""
     parent = task.output.parent
-    leftovers = list(parent.glob(glob.escape(task.output.name) + ".partial-*"))
+    leftovers = list(parent.glob(glob.escape(task.output.name) + ".partial*"))
     if task.metrics is not None:
         leftovers += task.metrics.parent.glob(glob.escape(task.metrics.name) + ".*.partial")
     if task.preview is not None and task.preview.is_dir():

@@ -17,6 +17,10 @@ With ``--gt-depth-topic`` the depth is evaluated against ground truth
 (exact stamps): a table is printed, ``--metrics FILE`` writes JSON, and
 ``--preview DIR`` writes PNG strips, a contact sheet and an error-vs-depth
 plot. Ctrl-C stops after the current frame, keeps what was done (exit 130).
+The bag is built in ``OUT.partial``, which journals every inferred frame: a
+killed replay (SIGKILL, power cut) is continued with ``--resume`` and gives
+the same bytes as an uninterrupted run; without ``--resume`` a run refuses
+the left-over folder (``--overwrite`` discards it).
 A message that cannot be decoded is skipped and listed; an input that
 cannot be read any further keeps every frame before that point (exit 2).
 """
@@ -119,6 +123,7 @@ def replay_options(args: argparse.Namespace, **changes: Any) -> ReplayOptions:
         pose_from_tf=args.pose_from_tf, gt_depth_topic=args.gt_depth_topic,
         output_namespace=args.output_namespace, copy_inputs=getattr(args, "copy_inputs", False),
         realtime=getattr(args, "realtime", False), overwrite=getattr(args, "overwrite", False),
+        resume=getattr(args, "resume", False),
     )
     return ReplayOptions(**{**values, **changes})
 
@@ -146,7 +151,10 @@ def register(subparsers: Any) -> None:
                      help=f"most frames in the preview (strips and contact sheet; default {DEFAULT_PREVIEW_MAX})")
     out.add_argument("--gt-min-depth", type=float, default=0.5, help="evaluated GT range, m (default 0.5)")
     out.add_argument("--gt-max-depth", type=float, default=50.0, help="evaluated GT range, m (default 50)")
-    out.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    out.add_argument("--overwrite", action="store_true",
+                     help="replace existing outputs (and discard a killed replay's OUT.partial)")
+    out.add_argument("--resume", action="store_true",
+                     help="continue the replay a kill left in OUT.partial (same bytes as one uninterrupted run)")
     out.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     parser.set_defaults(func=run)
 
@@ -202,6 +210,8 @@ def replay(harness: ReplayHarness, input_path: Path, out: Path, *, metrics_path:
 def run(args: argparse.Namespace) -> int:
     """Replay; 0 on success, 130 when interrupted. User errors raise MaskMVSError (exit 2)."""
     params, params_path = params_from_args(args)
+    if args.resume and args.overwrite:
+        raise ConfigError("--resume and --overwrite exclude each other (--overwrite discards what --resume keeps)")
     check_outputs(args.input, args.out, args.metrics, args.preview, args.overwrite)
     options = replay_options(args)
     if args.preview_every < 0:
@@ -212,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
         preview_every=args.preview_every, preview_max=args.preview_max,
         gt_range=(args.gt_min_depth, args.gt_max_depth), quiet=args.quiet,
     )
+    if result.resumed:
+        print(f"maskmvs replay: resumed: {result.resumed} frames came from the killed run's journal",
+              file=sys.stderr)
     if not args.quiet:
         print(f"params: {params_path or 'built-in defaults'}; {result.description}")
         print(format_table(report))

@@ -22,6 +22,11 @@ worker busy for that long in bag time; a frame that becomes ready while it is
 busy takes the one pending slot, and the frame it replaces is dropped as
 ``DropReason.BUSY``.
 
+The output is built in ``OUT.partial`` (:mod:`maskmvs_ros.replay.resume`):
+each inferred frame's estimate is journaled there, so a killed replay can be
+continued with ``resume`` (deterministic mode only) and ends with the same
+bytes as an uninterrupted run.
+
 Per-frame results go, in image order, to observers (callables taking a
 :class:`FrameOutcome`), once their ground truth (exact header stamp) is known:
 the metrics and preview collectors of :mod:`maskmvs_ros.replay.report` and
@@ -49,6 +54,7 @@ from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
 from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.params import NodeParams
 from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.replay.resume import PartialReplay, input_identity
 from maskmvs_ros.tf_buffer import TF_MSGTYPE
 from msg_adapters.compressed import compressed_depth_to_depth, is_compressed
 from msg_adapters.errors import AdapterError, BadInputReason
@@ -87,6 +93,7 @@ class ReplayOptions:
         gt_depth_topic: ground-truth depth images (16UC1 mm or 32FC1 m),
             associated with images by exact header stamp.
         copy_inputs: also write every input topic read, unchanged.
+        resume: continue the journal a killed run left in ``OUT.partial``.
 
     The wait for a later pose is the ``pose_wait`` parameter (bag time here).
     """
@@ -100,6 +107,7 @@ class ReplayOptions:
     copy_inputs: bool = False
     realtime: bool = False
     overwrite: bool = False
+    resume: bool = False
     tf_topic: str = "/tf"
     tf_static_topic: str = "/tf_static"
 
@@ -143,7 +151,8 @@ class ReplayResult:
     ``undecodable`` lists the messages (and chunks) of the input that could
     not be decoded and were skipped; ``stopped`` says why and where reading
     ended early when the container could not be read any further (the
-    output then holds every frame before that point).
+    output then holds every frame before that point). ``resumed`` counts the
+    frames taken from a killed run's journal instead of inferred.
     """
 
     input_path: Path
@@ -164,6 +173,7 @@ class ReplayResult:
     description: str = ""
     inference_s: list[float] = field(default_factory=list)
     wall_s: float = 0.0
+    resumed: int = 0
 
 
 _BAD_STREAMS = {Stream.CAMERA_INFO: BadMessage.CAMERA_INFO, Stream.POSE: BadMessage.POSE, Stream.TF: BadMessage.TF}
@@ -200,6 +210,8 @@ class ReplayHarness:
         named = [t for t in topics if t]
         if len(set(named)) != len(named):
             raise ConfigError(f"replay topics must differ, got {named}")
+        if o.resume and o.realtime:
+            raise ConfigError("--resume needs the deterministic mode; --realtime depends on wall-clock timing")
 
     @property
     def pipeline(self) -> DepthPipeline:
@@ -269,6 +281,7 @@ class ReplayHarness:
         start = time.perf_counter()
         o = self.options
         result = ReplayResult(Path(input_path), Path(output_path))
+        self._partial: PartialReplay | None = None
         self._observers = list(observers)
         stop = threading.Event()
         previous = None
@@ -285,7 +298,6 @@ class ReplayHarness:
                 if progress is not None:
                     progress.total = bag.message_counts().get(o.image_topic) or None
                     progress.refresh()
-                writer = BagWriter(output_path, overwrite=o.overwrite, keep_on_interrupt=True)
                 pipeline = self.pipeline
                 est = pipeline.estimator
                 result.method, result.description = est.name, est.describe()
@@ -293,16 +305,32 @@ class ReplayHarness:
                 result.planes_m = [float(d) for d in est.planes_m]
                 result.network_hw = (est.height, est.width)
                 result.params = dict(self.params.values)
+                self._partial = self._open_partial(Path(input_path), Path(output_path))
+                writer = BagWriter(output_path, overwrite=o.overwrite, keep_on_interrupt=True,
+                                   partial_dir=self._partial.folder)
                 with writer:
                     self._loop(bag, topics, writer, result, stop)
                     if stop.is_set():
                         result.interrupted = True
                         writer.close(interrupted=True)
         finally:
+            if self._partial is not None:
+                self._partial.close()
             if previous is not None and signal.getsignal(signal.SIGINT) is not previous:
                 signal.signal(signal.SIGINT, previous)
             result.wall_s = time.perf_counter() - start
         return result
+
+    def _open_partial(self, input_path: Path, output_path: Path) -> PartialReplay:
+        """Lock ``OUT.partial`` (an existing output was refused before); a stale one per ``resume``/``overwrite``."""
+        o, est = self.options, self.pipeline.estimator
+        options = {k: v for k, v in dataclasses.asdict(o).items() if k not in ("overwrite", "resume")}
+        weights = input_identity(est.weights_path) if est.weights_path else None
+        header = {"input": input_identity(input_path), "weights": weights, "params": self.params.values,
+                  "options": options}
+        partial = PartialReplay(output_path, header, resume=o.resume, overwrite=o.overwrite)
+        partial.open()
+        return partial
 
     def _loop(self, bag: BagSource, topics: list[str], writer: BagWriter, result: ReplayResult,
               stop: threading.Event) -> None:
@@ -447,9 +475,17 @@ class ReplayHarness:
     def _run(self, job: Job) -> int:
         """Infer, publish into the bag; returns the inference wall time in ns."""
         outcome, msg = job.token
-        t0 = self.clock()
-        out = self.pipeline.run(job)
-        elapsed_s = self.clock() - t0
+        partial = self._partial
+        stored = partial.load(outcome.index, outcome.stamp_ns) if partial is not None else None
+        if stored is not None:
+            out, elapsed_s = self.pipeline.restore(job, stored[0]), stored[1]
+            self._result.resumed += 1
+        else:
+            t0 = self.clock()
+            out = self.pipeline.run(job)
+            elapsed_s = self.clock() - t0
+            if partial is not None and not self.options.realtime:
+                partial.save(outcome.index, outcome.stamp_ns, out.result, elapsed_s)
         outcome.output, outcome.inference_s = out, elapsed_s
         self._result.frames_out += 1
         self._result.inference_s.append(elapsed_s)
