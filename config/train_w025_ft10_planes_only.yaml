@@ -33,7 +33,7 @@ checkpoint_every: 25
 eval_every: 250
 log_every: 10
 val_tuples: 64
-threads: 2
+threads: 1                # one thread: with 2 cores shared, 2 OpenMP threads waited on each other (7-14 s/step against 1.1 s idle)
 precision: bf16
 data:
   - kind: 7scenes
