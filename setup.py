@@ -14,7 +14,7 @@ PACKAGE = "maskmvs_ros"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters", "msg_adapters.*"]),
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters"]),
     package_data={f"{PACKAGE}.weights": ["*.safetensors"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -1,7 +1,7 @@
 # Parameters of maskmvs_node (also read by `maskmvs replay --params` and `maskmvs demo`).
 # Standard ROS 2 layout; pass with: --ros-args --params-file config/maskmvs.yaml
 # `/**:` applies to the node under any name and namespace (launch/maskmvs.launch.py).
-# Every parameter is documented in maskmvs_ros/params.py (type, range, live-changeable).
+# Every parameter is documented in maskmvs_ros/stream/params.py (type, range, live-changeable).
 /**:
   ros__parameters:
     # depth method: maskmvs (networks) or planesweep (classical, no weights)

@@ -2,7 +2,7 @@
 
 Run it with ``maskmvs_node --ros-args --params-file config/maskmvs.yaml`` (or
 ``ros2 run maskmvs_ros maskmvs_node ...``). Every parameter is in
-:data:`maskmvs_ros.params.PARAMS`; the live ones (``min_confidence``, the
+:data:`maskmvs_ros.stream.params.PARAMS`; the live ones (``min_confidence``, the
 keyframe distances) can be changed with ``ros2 param set``.
 
 Topics (relative names, remap as usual):
@@ -13,7 +13,7 @@ Topics (relative names, remap as usual):
   (PoseStamped, PoseWithCovarianceStamped or Odometry, by ``pose_type``; see
   ``camera_extrinsic``/``pose_is_body_frame``) or, with ``pose_source: tf``, ``/tf`` +
   ``/tf_static`` looked up from ``world_frame`` to the image's ``frame_id`` at its stamp.
-- out (:class:`maskmvs_ros.ingest.Output`): ``depth/image_rect`` (32FC1 metres, NaN invalid or
+- out (:class:`maskmvs_ros.msgs.ingest.Output`): ``depth/image_rect`` (32FC1 metres, NaN invalid or
   below ``min_confidence``) with ``depth/camera_info`` (K/P of the published size, no
   distortion), ``confidence/image_rect`` (32FC1, 0..1) with ``confidence/camera_info``,
   ``depth/points`` (PointCloud2 XYZ, optical frame, with ``publish_points``) and
@@ -33,13 +33,13 @@ shared-memory segment, for every process) removes the losses and the late
 small messages behind them.
 
 Threads: callbacks run in a single-threaded executor and never wait for
-inference. They feed :class:`maskmvs_ros.ingest.Ingest`, the rules replay runs
+inference. They feed :class:`maskmvs_ros.msgs.ingest.Ingest`, the rules replay runs
 too: an image waits until its camera_info and a pose at or after its stamp
 have arrived (so its pose is interpolated), for at most ``pose_wait`` s of wall
 time; stamps that go back are refused, a jump back by more than ``max_gap`` is a
 clock reset. Ready frames are decoded, rectified and prepared
 (:meth:`DepthPipeline.prepare`) and handed to one worker thread through a
-:class:`maskmvs_ros.worker.LatestSlot`. A newer frame replaces a waiting one,
+:class:`maskmvs_ros.stream.worker.LatestSlot`. A newer frame replaces a waiting one,
 which counts as dropped (busy), so the camera can outrun the model without a
 backlog. Malformed messages are counted by kind, warned about (throttled) and
 skipped. SIGINT and SIGTERM shut down cleanly (exit 0); a bad parameter or an
@@ -70,13 +70,13 @@ from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_de
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
-from maskmvs_ros.diagnostics import HealthLevel, NodeStats
+from maskmvs_ros.stream.diagnostics import HealthLevel, NodeStats
 from maskmvs_ros.errors import ConfigError, MaskMVSError
-from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
-from maskmvs_ros.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
-from maskmvs_ros.pipeline import DepthPipeline, DropReason, Job
-from maskmvs_ros.worker import LatestSlot, trim_heap, tune_malloc
-from msg_adapters import AdapterError, BadInputReason, FrameDecoder, PoseType, rclpy_types
+from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
+from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
+from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
+from maskmvs_ros.stream.worker import LatestSlot, trim_heap, tune_malloc
+from maskmvs_ros.msgs import AdapterError, BadInputReason, FrameDecoder, PoseType, rclpy_types
 
 __all__ = ["NODE_NAME", "MaskMVSNode", "qos_profile", "tf_message_class", "main"]
 
@@ -89,7 +89,7 @@ _TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliabil
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _POSE_MSGS = {PoseType.POSE_STAMPED: PoseStamped, PoseType.POSE_WITH_COVARIANCE: PoseWithCovarianceStamped,
-              PoseType.ODOMETRY: Odometry}  # rclpy classes of msg_adapters.POSE_MSGTYPES
+              PoseType.ODOMETRY: Odometry}  # rclpy classes of maskmvs_ros.msgs.POSE_MSGTYPES
 _LEVELS = {HealthLevel.OK: DiagnosticStatus.OK, HealthLevel.WARN: DiagnosticStatus.WARN,
            HealthLevel.ERROR: DiagnosticStatus.ERROR}
 

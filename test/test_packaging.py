@@ -131,8 +131,9 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     for script in ("maskmvs", "maskmvs_node"):  # what `ros2 run maskmvs_ros <script>` executes
         assert (inst / "lib/maskmvs_ros" / script).is_file()
     site = next(inst.glob("lib/python3*/site-packages"))
-    assert (site / "maskmvs_ros" / "estimator.py").is_file()
-    assert (site / "msg_adapters" / "image.py").is_file()
+    assert (site / "maskmvs_ros" / "core" / "estimator.py").is_file()
+    assert (site / "maskmvs_ros" / "msgs" / "image.py").is_file()
+    assert (site / "msg_adapters" / "__init__.py").is_file()
     assert (site / "maskmvs_ros" / "weights" / "maskmvs_w025.safetensors").is_file()
     # The installed copy (not the source tree) is what runs from the workspace.
     env_ws = {**os.environ, "PYTHONPATH": str(site)}

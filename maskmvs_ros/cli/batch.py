@@ -43,9 +43,9 @@ from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.cli.replay import DEFAULT_PREVIEW_MAX, add_param_arguments, add_topic_arguments, params_from_args
 from maskmvs_ros.cli.replay import replay_options
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.metrics import METRIC_KEYS
-from maskmvs_ros.params import NodeParams
-from maskmvs_ros.pipeline import DropReason
+from maskmvs_ros.core.metrics import METRIC_KEYS
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DropReason
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 
 __all__ = ["register", "run", "discover_bags", "unique_names", "format_summary", "local_ray_environment", "BagStatus",

@@ -6,7 +6,7 @@ idle actor the next bag and reports every finished bag to ``on_row`` as a
 summary row (see :data:`ROW_FIELDS`). A worker loads the depth method and
 weights once, in its constructor, and replays every bag it is given through
 :func:`maskmvs_ros.cli.replay.replay`, the function ``maskmvs replay`` runs,
-with a fresh :class:`~maskmvs_ros.pipeline.DepthPipeline` (keyframes, pose
+with a fresh :class:`~maskmvs_ros.stream.pipeline.DepthPipeline` (keyframes, pose
 buffer) per bag around its one estimator, so a bag's outputs are the bytes
 ``maskmvs replay`` writes.
 
@@ -47,10 +47,10 @@ from maskmvs_ros.cli.batch import BagStatus, BagTask
 from maskmvs_ros.cli.batch_progress import FrameProgress, ProgressSink
 from maskmvs_ros.cli.replay import replay
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.estimator import DepthEstimator
-from maskmvs_ros.metrics import METRIC_KEYS
-from maskmvs_ros.params import NodeParams, validate_params
-from maskmvs_ros.pipeline import DepthPipeline, DropReason
+from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.metrics import METRIC_KEYS
+from maskmvs_ros.stream.params import NodeParams, validate_params
+from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 
 __all__ = ["EngineConfig", "BagWorker", "run_batch", "OBJECT_STORE_BYTES", "MAX_ATTEMPTS"]

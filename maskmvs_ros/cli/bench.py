@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--repeats", type=int, default=5, help="repeats of each stage timing (median)")
     p.add_argument("--peak-n", type=int, default=2048, help="matrix size of the matmul peaks (default 2048)")
     p.add_argument("--no-baseline", action="store_true", help="skip the pre-issue-13 baseline run")
-    p.add_argument("--no-messages", action="store_true", help="skip the msg_adapters conversion timings")
+    p.add_argument("--no-messages", action="store_true", help="skip the maskmvs_ros.msgs conversion timings")
     p.add_argument("--json", help="also write the results as JSON")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.set_defaults(func=run)
@@ -70,13 +70,13 @@ def run(args: argparse.Namespace) -> int:
     """Render the frames, bench every profile and print the tables."""
     import torch
 
-    from maskmvs_ros.bench import bench_messages, bench_profile, matmul_peak_gflops, synthetic_messages
-    from maskmvs_ros.config import ModelConfig
-    from maskmvs_ros.device import resolve_device
-    from maskmvs_ros.model import MaskMVSModel, save_weights
-    from maskmvs_ros.params import validate_params
-    from maskmvs_ros.planes import PAPER_HIST16_M
-    from maskmvs_ros.precision import resolve_precision
+    from maskmvs_ros.cli.bench_engine import bench_messages, bench_profile, matmul_peak_gflops, synthetic_messages
+    from maskmvs_ros.core.estimator_config import ModelConfig
+    from maskmvs_ros.core.device import resolve_device
+    from maskmvs_ros.core.model import MaskMVSModel, save_weights
+    from maskmvs_ros.stream.params import validate_params
+    from maskmvs_ros.core.planes import PAPER_HIST16_M
+    from maskmvs_ros.core.precision import resolve_precision
 
     for name in ("neighbours", "frames", "repeats", "peak_n"):
         if getattr(args, name) < 1:

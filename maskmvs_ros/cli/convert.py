@@ -2,7 +2,7 @@
 
 Formats: ``tum`` (standard or indexed TUM RGB-D layout), ``7scenes`` and
 ``generic`` (images + depth + poses file + K); see
-:mod:`maskmvs_ros.datasets`. The bag holds ``/camera/image_raw``,
+:mod:`maskmvs_ros.data.datasets`. The bag holds ``/camera/image_raw``,
 ``/camera/camera_info``, ``/camera/pose`` and ``/camera/depth_gt``
 (see :func:`maskmvs_ros.bag.write_sequence_bag`).
 
@@ -22,14 +22,14 @@ from typing import Any
 from tqdm import tqdm
 
 from maskmvs_ros.bag import write_sequence_bag
-from maskmvs_ros.datasets import (
+from maskmvs_ros.data.datasets import (
     FrameSequence,
     PoseFormat,
     load_generic,
     load_sevenscenes,
     load_tum,
 )
-from maskmvs_ros.datasets.common import (
+from maskmvs_ros.data.datasets.common import (
     parse_frame_slice,
     parse_intrinsics_arg,
     read_intrinsics_file,

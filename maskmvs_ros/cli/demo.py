@@ -24,11 +24,11 @@ from tqdm import tqdm
 
 from maskmvs_ros.bag import SequenceTopics, write_sequence_bag
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.model import default_weights_path
+from maskmvs_ros.core.model import default_weights_path
 from maskmvs_ros.cli.replay import DEFAULT_PREVIEW_MAX, add_param_arguments, params_from_args, replay
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.replay.report import format_table
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
 __all__ = ["register", "run", "choose_method", "DEMO_OUTPUTS"]
 

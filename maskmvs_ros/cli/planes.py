@@ -48,7 +48,7 @@ def read_depth_file(path: Path, scale: float, invalid: list[float]) -> np.ndarra
 
 def run(args: argparse.Namespace) -> int:
     """Accumulate the histogram and write the plane set."""
-    from maskmvs_ros.planes import DepthHistogram, histogram_planes, save_planes
+    from maskmvs_ros.core.planes import DepthHistogram, histogram_planes, save_planes
 
     root = Path(args.depth_dir)
     if not root.is_dir():

@@ -33,7 +33,7 @@ import yaml
 from tqdm import tqdm
 
 from maskmvs_ros.errors import BagError, ConfigError
-from maskmvs_ros.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
+from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
 

@@ -1,6 +1,6 @@
 """``maskmvs synth --out BAG``: a synthetic posed RGB-D sequence to a rosbag2 (mcap) bag.
 
-Renders a procedural scene (:mod:`maskmvs_ros.synthetic`) along a camera
+Renders a procedural scene (:mod:`maskmvs_ros.data.synthetic`) along a camera
 trajectory and writes ``/camera/image_raw``, ``/camera/camera_info``,
 ``/camera/pose`` and ``/camera/depth_gt`` (exact z-depth, metres, NaN where
 no surface) with :func:`maskmvs_ros.bag.write_sequence_bag`. The same
@@ -17,8 +17,8 @@ from typing import Any
 from tqdm import tqdm
 
 from maskmvs_ros.bag import write_sequence_bag
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.synthetic.trajectories import default_tracking_loss
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.trajectories import default_tracking_loss
 
 __all__ = ["register", "run", "config_from_args"]
 

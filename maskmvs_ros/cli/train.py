@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from maskmvs_ros.training.config import load_train_config
+    from maskmvs_ros.training.train_config import load_train_config
     from maskmvs_ros.training.trainer import Trainer
 
     cfg = load_train_config(args.config)
@@ -72,8 +72,8 @@ def _export(args: argparse.Namespace) -> int:
 
     import torch
 
-    from maskmvs_ros.config import ModelConfig
-    from maskmvs_ros.model import MaskMVSModel, save_weights
+    from maskmvs_ros.core.estimator_config import ModelConfig
+    from maskmvs_ros.core.model import MaskMVSModel, save_weights
 
     ckpt = Path(args.run_dir).expanduser() / "checkpoint.pt"
     if not ckpt.is_file():

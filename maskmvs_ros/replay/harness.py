@@ -2,13 +2,13 @@
 
 :class:`ReplayHarness` reads the image, camera_info and pose (or ``/tf`` +
 ``/tf_static``) topics, plus optional ground-truth depth, in log-time order
-and feeds them through the code the node runs: :class:`maskmvs_ros.ingest.Ingest`
+and feeds them through the code the node runs: :class:`maskmvs_ros.msgs.ingest.Ingest`
 (the wait rule, stamp order and clock resets, bad-input counting, decoding with
-:class:`msg_adapters.frames.FrameDecoder`) and :class:`maskmvs_ros.pipeline.DepthPipeline`
+:class:`maskmvs_ros.msgs.frames.FrameDecoder`) and :class:`maskmvs_ros.stream.pipeline.DepthPipeline`
 (pose association, keyframe buffer, estimator), on bag log time: an image waits
 until its CameraInfo and a pose at or after its stamp have been logged, for at
 most ``pose_wait`` s of bag time, or until the bag ends. It writes the node's
-outputs (:class:`maskmvs_ros.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
+outputs (:class:`maskmvs_ros.msgs.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
 invalid, ``depth/camera_info``, ``confidence/image_rect`` in [0, 1],
 ``confidence/camera_info``) under the output namespace, each with the input
 image's header and log time. Images may be ``sensor_msgs/Image`` or
@@ -46,16 +46,16 @@ import numpy as np
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
 from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
 from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
-from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
-from maskmvs_ros.params import NodeParams
-from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.tf_buffer import TF_MSGTYPE
-from msg_adapters.compressed import compressed_depth_to_depth, is_compressed
-from msg_adapters.errors import AdapterError, BadInputReason
-from msg_adapters.flavours import rosbags_types, stamp_ns
-from msg_adapters.frames import POSE_MSGTYPES, FrameDecoder
-from msg_adapters.image import image_to_depth
-from msg_adapters.pose import PoseType
+from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.msgs.compressed import compressed_depth_to_depth, is_compressed
+from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
+from maskmvs_ros.msgs.flavours import rosbags_types, stamp_ns
+from maskmvs_ros.msgs.frames import POSE_MSGTYPES, FrameDecoder
+from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.pose import PoseType
 
 __all__ = ["ReplayOptions", "FrameOutcome", "ReplayResult", "ReplayHarness", "BadMessage", "output_topics"]
 

@@ -3,7 +3,7 @@
 :class:`MetricsCollector` is a replay observer. For every published frame
 with ground truth it evaluates the *dense* network depth at the published
 resolution (``DepthOutput.dense_depth_hw``) against the ground truth reduced
-to that resolution by nearest neighbour, with :func:`maskmvs_ros.metrics.compute_metrics`
+to that resolution by nearest neighbour, with :func:`maskmvs_ros.core.metrics.compute_metrics`
 over GT inside ``[min_depth, max_depth]`` m. ``coverage`` is the share of
 valid-GT pixels that the *published* (confidence-filtered) depth keeps.
 
@@ -32,7 +32,7 @@ import numpy as np
 
 from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.metrics import METRIC_KEYS, DepthMetrics, average_metrics, compute_metrics, valid_gt_mask
+from maskmvs_ros.core.metrics import METRIC_KEYS, DepthMetrics, average_metrics, compute_metrics, valid_gt_mask
 from maskmvs_ros.replay.harness import FrameOutcome, ReplayResult
 
 __all__ = [

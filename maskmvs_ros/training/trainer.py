@@ -25,16 +25,16 @@ import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm import tqdm
 
-from maskmvs_ros.config import ModelConfig, resolve_planes
-from maskmvs_ros.datasets.common import parse_frame_slice
+from maskmvs_ros.core.estimator_config import ModelConfig, resolve_planes
+from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.geometry.warp import warp_to_planes
-from maskmvs_ros.metrics import average_metrics, compute_metrics
-from maskmvs_ros.model import MaskMVSModel, load_weights, neighbour_averaged_masks
-from maskmvs_ros.plane_units import reference_to_inverse_depth
-from maskmvs_ros.planes import DepthHistogram, histogram_planes
-from maskmvs_ros.training.config import DataSource, TrainConfig
-from maskmvs_ros.training.data import Batch, FrameStore, TupleSampler
+from maskmvs_ros.core.geometry.warp import warp_to_planes
+from maskmvs_ros.core.metrics import average_metrics, compute_metrics
+from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks
+from maskmvs_ros.core.plane_units import reference_to_inverse_depth
+from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
+from maskmvs_ros.training.train_config import DataSource, TrainConfig
+from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
 
 __all__ = ["Trainer", "build_stores", "repo_path"]
@@ -48,12 +48,12 @@ def repo_path(path: str) -> Path:
 def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]:
     size = (height, width)
     if src.kind != "synthetic":
-        from maskmvs_ros.datasets import load_generic, load_sevenscenes, load_tum
+        from maskmvs_ros.data.datasets import load_generic, load_sevenscenes, load_tum
 
         load = {"7scenes": load_sevenscenes, "tum": load_tum, "generic": load_generic}[src.kind]
         frames = load(repo_path(src.path), frames=parse_frame_slice(src.frames), size=size)
         return [FrameStore(frames, height, width, f"{src.kind}:{src.path}")]
-    from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+    from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
     stores = []
     for k in range(src.sequences):

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
-from msg_adapters.camera_info import camera_info_to_intrinsics
-from msg_adapters.image import image_to_depth, image_to_rgb
-from msg_adapters.pose import pose_to_matrix
+from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
+from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
+from maskmvs_ros.msgs.pose import pose_to_matrix
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 

@@ -28,7 +28,7 @@ from rosbags.typesys import Stores, get_typestore
 from maskmvs_ros.bag import write_sequence_bag
 from maskmvs_ros.cli.batch import discover_bags, unique_names
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
 MASKMVS = Path(sys.executable).parent / "maskmvs"
 FAST = ["--method", "planesweep", "--set", "network_height=32", "--set", "network_width=40", "--set", "num_planes=12",

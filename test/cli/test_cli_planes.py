@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.planes import load_planes
+from maskmvs_ros.core.planes import load_planes
 
 
 def _depth_folder(tmp_path: Path) -> tuple[Path, np.ndarray]:

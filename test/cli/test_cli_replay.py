@@ -16,8 +16,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.bag import INTERRUPTED_KEY, open_bag, write_sequence_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.pipeline import DepthPipeline
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.stream.pipeline import DepthPipeline
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from maskmvs_ros.types import SequenceFrame
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -86,10 +86,10 @@ def _one_error_line(capsys) -> str:
 
 def _bag_with(path: Path, frames, *, drop_topic: str | None = None, empty_topic: str | None = None) -> Path:
     """A sqlite3 sequence bag, with one topic left out or declared without messages."""
-    from msg_adapters.camera_info import camera_info_from_K
-    from msg_adapters.flavours import make_header, rosbags_types
-    from msg_adapters.image import image_from_numpy
-    from msg_adapters.pose import pose_stamped_from_matrix
+    from maskmvs_ros.msgs.camera_info import camera_info_from_K
+    from maskmvs_ros.msgs.flavours import make_header, rosbags_types
+    from maskmvs_ros.msgs.image import image_from_numpy
+    from maskmvs_ros.msgs.pose import pose_stamped_from_matrix
 
     types = rosbags_types(TS)
     topics = {"/camera/image_raw": "sensor_msgs/msg/Image", "/camera/camera_info": "sensor_msgs/msg/CameraInfo",

@@ -31,11 +31,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from maskmvs_ros.types import SequenceFrame
-from msg_adapters import camera_info_from_K, image_from_numpy, image_to_depth, make_header, pose_stamped_from_matrix
-from msg_adapters import rclpy_types, stamp_ns
-from msg_adapters.pointcloud import pointcloud_to_xyz
+from maskmvs_ros.msgs import camera_info_from_K, image_from_numpy, image_to_depth, make_header, pose_stamped_from_matrix
+from maskmvs_ros.msgs import rclpy_types, stamp_ns
+from maskmvs_ros.msgs.pointcloud import pointcloud_to_xyz
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "maskmvs.yaml"

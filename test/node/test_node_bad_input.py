@@ -10,8 +10,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import Image
 
-from maskmvs_ros.metrics import compute_metrics
-from msg_adapters import camera_info_from_K, image_from_numpy, make_header, pose_stamped_from_matrix, rclpy_types
+from maskmvs_ros.core.metrics import compute_metrics
+from maskmvs_ros.msgs import camera_info_from_K, image_from_numpy, make_header, pose_stamped_from_matrix, rclpy_types
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 T = rclpy_types()

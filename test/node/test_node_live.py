@@ -8,8 +8,8 @@ import signal
 import numpy as np
 import pytest
 
-from maskmvs_ros.geometry.poses import scale_intrinsics
-from maskmvs_ros.metrics import compute_metrics
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.core.metrics import compute_metrics
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 

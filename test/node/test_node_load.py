@@ -23,7 +23,7 @@ import numpy as np
 import psutil
 import pytest
 
-from maskmvs_ros.geometry.poses import scale_intrinsics
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 RATE_HZ = 30.0

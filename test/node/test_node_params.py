@@ -11,7 +11,7 @@ import yaml
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import Parameter
 
-from maskmvs_ros.params import PARAMS
+from maskmvs_ros.stream.params import PARAMS
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 

@@ -18,9 +18,9 @@ import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from conftest import REPO, node_env
-from maskmvs_ros.geometry.poses import scale_intrinsics
-from maskmvs_ros.pipeline import pairs_with
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.stream.pipeline import pairs_with
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from stream_publisher import save_frames
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)

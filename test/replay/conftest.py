@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from maskmvs_ros.bag import write_sequence_bag
-from maskmvs_ros.params import NodeParams, validate_params
+from maskmvs_ros.stream.params import NodeParams, validate_params
 from maskmvs_ros.types import SequenceFrame
 from replay_helpers import FAST, sequence
 

@@ -11,9 +11,9 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from maskmvs_ros.types import SequenceFrame
-from msg_adapters.image import image_to_depth
+from maskmvs_ros.msgs.image import image_to_depth
 
 H, W = 64, 80
 NET_H, NET_W = 32, 40  # exactly half: nearest-neighbour GT reduction is gt[::2, ::2]
@@ -64,11 +64,11 @@ def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "
     With ``pose_delay_ns`` each pose is stamped and logged that much after its image. ``compressed`` writes
     the image as JPEG (q90) and the ground truth as ``16UC1; compressedDepth png`` CompressedImages.
     """
-    from msg_adapters.camera_info import camera_info_from_K
-    from msg_adapters.compressed import compressed_depth_from_depth, compressed_from_rgb
-    from msg_adapters.flavours import make_header, rosbags_types
-    from msg_adapters.image import depth_to_image, image_from_numpy
-    from msg_adapters.pose import pose_stamped_from_matrix
+    from maskmvs_ros.msgs.camera_info import camera_info_from_K
+    from maskmvs_ros.msgs.compressed import compressed_depth_from_depth, compressed_from_rgb
+    from maskmvs_ros.msgs.flavours import make_header, rosbags_types
+    from maskmvs_ros.msgs.image import depth_to_image, image_from_numpy
+    from maskmvs_ros.msgs.pose import pose_stamped_from_matrix
 
     types = types or rosbags_types(TS)
     out = []

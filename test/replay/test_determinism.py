@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from maskmvs_ros.bag import write_sequence_bag
-from maskmvs_ros.model import default_weights_path
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.core.model import default_weights_path
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
 
 @pytest.fixture(scope="module")

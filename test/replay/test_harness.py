@@ -12,12 +12,12 @@ import pytest
 import yaml
 
 from maskmvs_ros.bag import INTERRUPTED_KEY, open_bag
-from maskmvs_ros.geometry.poses import scale_intrinsics
-from maskmvs_ros.pipeline import DepthPipeline, DropReason, Job
-from maskmvs_ros.pose_buffer import PoseRefusal
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
+from maskmvs_ros.stream.pose_buffer import PoseRefusal
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
-from msg_adapters.flavours import stamp_ns
-from msg_adapters.frames import FrameDecoder
+from maskmvs_ros.msgs.flavours import stamp_ns
+from maskmvs_ros.msgs.frames import FrameDecoder
 from replay_helpers import (
     NET_H, NET_W, depth_by_stamp, frame_messages, read_mcap, read_rosbags, write_plain_mcap, write_rosbag2,
 )
@@ -216,7 +216,7 @@ def test_replay_equals_the_live_node_over_dds(seq_bag, params, tmp_path) -> None
     from rclpy.serialization import deserialize_message
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import CameraInfo, Image
-    from msg_adapters.image import image_to_depth as to_depth
+    from maskmvs_ros.msgs.image import image_to_depth as to_depth
     from replay_helpers import FAST, TS
 
     _replay(params, seq_bag, tmp_path / "replayed")

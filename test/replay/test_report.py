@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.metrics import METRIC_KEYS
+from maskmvs_ros.core.metrics import METRIC_KEYS
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.replay.report import MetricsCollector, build_report, evaluate_frame, format_table, write_json
 from replay_helpers import depth_by_stamp, read_mcap, read_rosbags
@@ -36,7 +36,7 @@ def _hand_metrics(d: np.ndarray, g: np.ndarray, published: np.ndarray, lo: float
 @pytest.fixture(scope="module")
 def evaluated(seq_bag, tmp_path_factory):
     """Replay with min_confidence 0 (published = dense) and 0.4 (published filtered), with reports."""
-    from maskmvs_ros.params import validate_params
+    from maskmvs_ros.stream.params import validate_params
     from replay_helpers import FAST
 
     runs = {}

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from maskmvs_ros.errors import BagError
-from maskmvs_ros.pipeline import DropReason
-from maskmvs_ros.pose_buffer import PoseRefusal, interpolate_pose
+from maskmvs_ros.stream.pipeline import DropReason
+from maskmvs_ros.stream.pose_buffer import PoseRefusal, interpolate_pose
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
-from maskmvs_ros.tf_buffer import TF_MSGTYPE, TfBuffer, TfRefusal
-from msg_adapters.flavours import make_header, rosbags_types
-from msg_adapters.pose import BODY_T_OPTICAL, matrix_from_xyz_quat, transform_stamped_from_matrix
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE, TfBuffer, TfRefusal
+from maskmvs_ros.msgs.flavours import make_header, rosbags_types
+from maskmvs_ros.msgs.pose import BODY_T_OPTICAL, matrix_from_xyz_quat, transform_stamped_from_matrix
 from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
 
 MS = 1_000_000

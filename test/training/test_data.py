@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.geometry.poses import relative_pose
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.training.data import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple, _scale_tuple
+from maskmvs_ros.core.geometry.poses import relative_pose
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.training.samples import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple, _scale_tuple
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from maskmvs_ros.model import default_weights_path, read_weights_metadata
-from maskmvs_ros.training.config import load_train_config
+from maskmvs_ros.core.model import default_weights_path, read_weights_metadata
+from maskmvs_ros.training.train_config import load_train_config
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((REPO / "config").glob("train_*.yaml"))

@@ -14,12 +14,12 @@ import torch
 import yaml
 
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.config import EstimatorConfig
-from maskmvs_ros.estimator import DepthEstimator
-from maskmvs_ros.config import resolve_planes
-from maskmvs_ros.geometry.warp import warp_to_planes
-from maskmvs_ros.model import load_weights, read_weights_metadata
-from maskmvs_ros.training.config import DataSource, load_train_config
+from maskmvs_ros.core.estimator_config import EstimatorConfig
+from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator_config import resolve_planes
+from maskmvs_ros.core.geometry.warp import warp_to_planes
+from maskmvs_ros.core.model import load_weights, read_weights_metadata
+from maskmvs_ros.training.train_config import DataSource, load_train_config
 from maskmvs_ros.training.trainer import Trainer, build_stores
 
 TINY = {

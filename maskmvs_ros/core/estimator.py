@@ -1,0 +1,250 @@
+"""The one depth estimator that the node, replay, demo, training eval and bench all call.
+
+``DepthEstimator.estimate(ref, neighbours)`` takes a reference
+:class:`~maskmvs_ros.types.PosedImage` and neighbour PosedImages (any size,
+each with its own pixel intrinsics and camera-to-world pose in metres),
+resizes them to the network resolution (scaling K to match), uploads the
+uint8 images and the geometry once (pinned, non-blocking on CUDA), normalises
+them per image on the device, warps every neighbour through every plane in
+one batched ``grid_sample`` and runs the selected method under
+``torch.inference_mode`` at the configured precision. It returns metric depth
+at network resolution with the matching K, brought back in one
+device-to-host copy; the loop has no other host synchronisation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, resolve_planes
+from maskmvs_ros.core.device import resolve_device
+from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
+from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
+from maskmvs_ros.core.geometry.warp import warp_to_planes
+from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
+from maskmvs_ros.core.model import default_weights_path, load_weights
+from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
+from maskmvs_ros.core.precision import Precision, resolve_precision
+from maskmvs_ros.types import PosedImage
+
+__all__ = ["DepthEstimator", "DepthResult", "normalise_image", "normalise_images", "resize_view"]
+
+
+@dataclass(frozen=True)
+class DepthResult:
+    """Estimator output at network resolution (H, W).
+
+    Attributes:
+        depth_hw: float32 metric depth (m), dense and finite.
+        inv_depth_hw: float32 inverse depth (1/m).
+        masks_dhw: float32 P(depth <= d_i) per plane.
+        confidence_hw: float32 in [0, 1].
+        K_33: intrinsics (px) of the output resolution.
+        planes_m: plane depths (m).
+    """
+
+    depth_hw: np.ndarray
+    inv_depth_hw: np.ndarray
+    masks_dhw: np.ndarray
+    confidence_hw: np.ndarray
+    K_33: np.ndarray
+    planes_m: np.ndarray
+
+
+def resize_view(view: PosedImage, height: int, width: int) -> PosedImage:
+    """Resize a view's image to ``height x width`` px and scale its K to match."""
+    img = np.asarray(view.image_hw3)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise EstimatorError(f"image_hw3: expected uint8 (H, W, 3), got {img.dtype} {img.shape}")
+    h, w = img.shape[:2]
+    if (h, w) == (height, width):
+        return view
+    interp = cv2.INTER_AREA if h > height else cv2.INTER_LINEAR
+    out = cv2.resize(img, (width, height), interpolation=interp)
+    K = scale_intrinsics(view.K_33, (h, w), (height, width))
+    return PosedImage(out, K, view.world_T_cam, view.stamp_ns)
+
+
+def normalise_images(images_bhw3: torch.Tensor) -> torch.Tensor:
+    """uint8 RGB (B, H, W, 3) -> float32 (B, 3, H, W), zero mean and unit std per image and channel."""
+    x = images_bhw3.permute(0, 3, 1, 2).to(torch.float32) / 255.0
+    mean = x.mean(dim=(2, 3), keepdim=True)
+    std = x.std(dim=(2, 3), keepdim=True).clamp_min(1e-2)
+    return (x - mean) / std
+
+
+def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
+    """uint8 RGB (H, W, 3) -> float32 (3, H, W), zero mean and unit std per channel."""
+    return normalise_images(torch.from_numpy(np.ascontiguousarray(image_hw3))[None])[0]
+
+
+_MAX_PP_OFFSET = 0.2
+"""Largest principal-point offset from the image centre, as a share of width / height."""
+
+
+def _check_view(view: PosedImage, name: str) -> None:
+    img = np.asarray(view.image_hw3)
+    if img.ndim != 3 or img.shape[2] != 3 or img.size == 0:
+        raise EstimatorError(f"{name}.image_hw3: expected a non-empty (H, W, 3) image, got shape {img.shape}")
+    try:
+        K = check_intrinsics(view.K_33, f"{name}.K_33")
+        check_pose(view.world_T_cam, f"{name}.world_T_cam")
+    except GeometryError as err:
+        raise EstimatorError(str(err)) from err
+    h, w = img.shape[:2]
+    cx, cy = K[0, 2], K[1, 2]
+    # Real principal points sit near the image centre; one far off it (e.g. the K
+    # of a 640x480 camera sent with a 320x240 image) means K and image disagree.
+    if abs(cx - (w - 1) / 2) > _MAX_PP_OFFSET * w or abs(cy - (h - 1) / 2) > _MAX_PP_OFFSET * h:
+        raise EstimatorError(
+            f"{name}: K principal point ({cx:.1f}, {cy:.1f}) px is more than {_MAX_PP_OFFSET:.0%} of the size "
+            f"away from the centre of the {w}x{h} image; K does not belong to this image size"
+        )
+
+
+class DepthEstimator:
+    """Metric depth from a reference view and posed neighbours.
+
+    Build it with :meth:`from_config`; it holds the method, the planes, the
+    network resolution, the device and the precision, loaded once.
+    ``warp`` is the plane-sweep warp (:func:`warp_to_planes`).
+    """
+
+    def __init__(self, method: DepthMethod, planes_m: np.ndarray, height: int, width: int, device: torch.device,
+                 model_config: ModelConfig | None = None, weights_path: Path | None = None,
+                 precision: Precision = Precision.FP32, adaptive: bool = False) -> None:
+        self.method = method
+        self.precision = precision
+        self.warp = warp_to_planes
+        self.planes_m = np.asarray(planes_m, dtype=np.float64)
+        self.adaptive = AdaptivePlanes(self.planes_m) if adaptive else None
+        self.height = int(height)
+        self.width = int(width)
+        self.device = device
+        self.model_config = model_config
+        self.weights_path = weights_path
+        self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=device)
+        self.min_depth_m = model_config.min_depth_m if model_config else 0.1
+        self.max_depth_m = model_config.max_depth_m if model_config else 100.0
+
+    @classmethod
+    def from_config(cls, config: EstimatorConfig) -> DepthEstimator:
+        """Load the method (and weights) on the configured device."""
+        config.validate()
+        device = resolve_device(config.device)
+        if config.threads:
+            torch.set_num_threads(config.threads)
+        adaptive = config.planes == "adaptive"
+        # OpenCV (resizing, undistortion) runs in the calling thread, so that it
+        # never competes with torch's threads for the cores.
+        cv2.setNumThreads(1)
+        if config.method is Method.PLANESWEEP:
+            planes = _planes(config, config.num_planes)
+            h, w = config.height or 240, config.width or 320
+            return cls(PlaneSweepMethod(config.cost, config.window), planes, h, w, device, adaptive=adaptive)
+        precision = resolve_precision(config.precision, device)
+        path = Path(config.weights) if config.weights else default_weights_path()
+        if not path.is_file():
+            raise WeightsError(
+                f"weights: {str(path)!r} does not exist"
+                + ("" if config.weights else " (no shipped weights in this install; use method: planesweep)")
+            )
+        model = load_weights(path)
+        mc = model.config
+        h, w = config.height or mc.height, config.width or mc.width
+        planes = np.asarray(mc.planes_m) if config.planes == "auto" else _planes(config, mc.num_planes)
+        if planes.size != mc.num_planes:
+            raise ConfigError(f"planes: {config.planes!r} gives {planes.size} planes; the weights {str(path)!r} "
+                              f"were trained with {mc.num_planes}")
+        method = MaskMVSMethod(model, precision, device, compile=config.compile)
+        return cls(method, planes, h, w, device, mc, path, precision, adaptive=adaptive)
+
+    @property
+    def name(self) -> str:
+        """The method name (``maskmvs`` or ``planesweep``)."""
+        return self.method.name
+
+    def reset_planes(self) -> None:
+        """Return adaptive planes to their initial set (tracking loss, keyframe reset)."""
+        if self.adaptive is not None:
+            self.adaptive.reset()
+            self.planes_m = self.adaptive.current_m.copy()
+            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
+
+    def describe(self) -> str:
+        """One line for start-up logs: method, weights, planes, resolution, device."""
+        planes = ", ".join(f"{d:.2f}" for d in self.planes_m) + (" (adaptive)" if self.adaptive else "")
+        weights = str(self.weights_path) if self.weights_path else "none"
+        return (
+            f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
+            f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value}"
+        )
+
+    def prepare(self, view: PosedImage) -> PosedImage:
+        """Resize a view to network resolution (the keyframe buffer stores these)."""
+        _check_view(view, "view")
+        return resize_view(view, self.height, self.width)
+
+    def estimate(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> DepthResult:
+        """Depth of ``ref`` from ``neighbours`` (at least one); see the module docstring."""
+        if len(neighbours) == 0:
+            raise EstimatorError("neighbours: need at least 1 neighbour view, got 0")
+        _check_view(ref, "ref")
+        for i, n in enumerate(neighbours):
+            _check_view(n, f"neighbours[{i}]")
+        r = resize_view(ref, self.height, self.width)
+        ns = [resize_view(n, self.height, self.width) for n in neighbours]
+        with torch.inference_mode():
+            ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
+            warped, valid = self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33)
+            out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
+            inv = out.inv_depth_b1hw[0].float()
+            depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
+            # One device-to-host copy: depth, inverse depth, confidence, masks.
+            host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()
+        planes_used = self.planes_m.copy()
+        if self.adaptive is not None:
+            self.planes_m = self.adaptive.update(host_chw[0]).copy()
+            self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
+        return DepthResult(
+            depth_hw=host_chw[0],
+            inv_depth_hw=host_chw[1],
+            masks_dhw=host_chw[3:],
+            confidence_hw=host_chw[2],
+            K_33=r.K_33.copy(),
+            planes_m=planes_used,
+        )
+
+    def inputs(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> tuple[torch.Tensor, ...]:
+        """Device tensors for views at network resolution: ``ref_b3hw``, ``src_bn3hw`` (normalised),
+        ``K_b33``, ``K_src_bn33`` (px) and ``src_T_ref_bn44`` (m).
+
+        The uint8 images and the float64 geometry (``K_ref``, every ``K_src``,
+        every ``src_T_ref``) go to the device in one copy each, from pinned
+        memory and non-blocking on CUDA; normalisation runs on the device.
+        """
+        N = len(neighbours)
+        images = torch.from_numpy(np.stack([ref.image_hw3] + [n.image_hw3 for n in neighbours]))
+        geometry = torch.from_numpy(np.concatenate(
+            [np.asarray(ref.K_33, dtype=np.float64).ravel()]
+            + [np.asarray(n.K_33, dtype=np.float64).ravel() for n in neighbours]
+            + [relative_pose(ref.world_T_cam, n.world_T_cam).ravel() for n in neighbours]
+        ))
+        if self.device.type == "cuda":
+            images = images.pin_memory().to(self.device, non_blocking=True)
+            geometry = geometry.pin_memory().to(self.device, non_blocking=True)
+        x_b3hw = normalise_images(images)
+        return (x_b3hw[:1], x_b3hw[1:].unsqueeze(0), geometry[:9].view(1, 3, 3),
+                geometry[9 : 9 + 9 * N].view(1, N, 3, 3), geometry[9 + 9 * N :].view(1, N, 4, 4))
+
+def _planes(config: EstimatorConfig, num_planes: int) -> np.ndarray:
+    """The configured plane set with ``num_planes`` planes where it is generated (m)."""
+    if config.planes in ("auto", "adaptive"):
+        return inverse_depth_planes(config.plane_min_depth_m, config.plane_max_depth_m, num_planes)
+    return resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, num_planes)

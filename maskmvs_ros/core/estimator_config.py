@@ -1,0 +1,220 @@
+"""Typed configuration: the model (stored in weights metadata) and the estimator.
+
+Configs are dataclasses filled from ``yaml.safe_load`` dictionaries (nothing
+is unpickled); unknown keys and bad values raise :class:`ConfigError` naming
+the key and the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import numbers
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+from maskmvs_ros.core.precision import Precision
+from maskmvs_ros.yamlio import load_yaml
+
+__all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]
+
+T = TypeVar("T")
+
+
+class Method(str, enum.Enum):
+    """Depth estimation method."""
+
+    MASKMVS = "maskmvs"
+    PLANESWEEP = "planesweep"
+
+
+class PhotoCost(str, enum.Enum):
+    """Photometric matching cost of the classical plane sweep."""
+
+    ZNCC = "zncc"
+    SAD = "sad"
+
+
+@dataclass
+class ModelConfig:
+    """Everything needed to rebuild a trained MaskMVS model (weights metadata).
+
+    Attributes:
+        planes_m: plane depths (m), nearest first.
+        masknet_width / dispnet_width: channel multipliers (1.0 = paper).
+        height / width: network resolution in pixels (training resolution).
+        normalisation: input normalisation; ``per_image`` = per-channel
+            zero-mean unit-variance per image.
+        min_depth_m / max_depth_m: clamp range of the output depth (m).
+        plane_set: provenance of the planes (``histogram``, ``inverse``, ``paper``).
+        masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
+            32 is all its five stride-2 stages need, but weights trained with 64
+            (every weights file before this key existed) lose accuracy without it.
+    """
+
+    planes_m: list[float] = field(default_factory=lambda: list(PAPER_HIST16_M))
+    masknet_width: float = 0.25
+    dispnet_width: float = 0.25
+    height: int = 240
+    width: int = 320
+    normalisation: str = "per_image"
+    min_depth_m: float = 0.1
+    max_depth_m: float = 100.0
+    plane_set: str = "paper"
+    masknet_pad_multiple: int = 64
+
+    def validate(self) -> ModelConfig:
+        """Raise :class:`ConfigError` on a bad value; return self."""
+        if isinstance(self.planes_m, (str, bytes)) or not hasattr(self.planes_m, "__iter__"):
+            raise ConfigError(f"model.planes_m: expected a list of depths in m, got {self.planes_m!r}")
+        # A plain list of floats, so the config stays JSON friendly and comparable.
+        self.planes_m = [float(x) for x in check_planes(self.planes_m, "model.planes_m")]
+        for name in ("masknet_width", "dispnet_width", "min_depth_m", "max_depth_m"):
+            _check_real(self, name, "model.")
+        for name in ("masknet_width", "dispnet_width"):
+            v = getattr(self, name)
+            if not 0 < v <= 4:
+                raise ConfigError(f"model.{name}: must be in (0, 4], got {v}")
+        for name in ("height", "width"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or not 16 <= v <= 4096:
+                raise ConfigError(f"model.{name}: must be an integer in [16, 4096] px, got {v!r}")
+        m = self.masknet_pad_multiple
+        if isinstance(m, bool) or not isinstance(m, int) or m < 32 or m % 32:
+            raise ConfigError(f"model.masknet_pad_multiple: must be a positive multiple of 32 px, got {m!r}")
+        if self.normalisation != "per_image":
+            raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
+        if not 0 < self.min_depth_m < self.max_depth_m:
+            raise ConfigError(f"model depth clamp: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}")
+        return self
+
+    @property
+    def num_planes(self) -> int:
+        """D, the number of planes."""
+        return len(self.planes_m)
+
+
+@dataclass
+class EstimatorConfig:
+    """How the estimator runs (shared by node, replay, demo and bench).
+
+    Attributes:
+        method: ``maskmvs`` (networks) or ``planesweep`` (classical, no weights).
+        weights: safetensors path; empty = the shipped default weights.
+        device: ``auto | cpu | cuda | cuda:N``.
+        height / width: network resolution (px); 0 = the weights' resolution
+            (``maskmvs``) or 240 x 320 (``planesweep``).
+        planes: the plane set swept: ``auto`` (the weights' own planes for
+            ``maskmvs``, ``inverse`` for ``planesweep``), ``inverse`` (uniform
+            in inverse depth over ``plane_min/max_depth_m``), ``adaptive``
+            (each frame's planes from the previous frame's depth, starting from
+            ``inverse``; see :class:`~maskmvs_ros.core.planes.AdaptivePlanes`),
+            ``paper`` or a path to a planes YAML. ``maskmvs`` reads its output
+            relative to the planes (:mod:`maskmvs_ros.core.plane_units`), so any set
+            with the weights' plane count works.
+        plane_min_depth_m / plane_max_depth_m: range (m) for ``inverse`` and ``adaptive``.
+        num_planes: plane count for ``planesweep`` (``maskmvs`` uses its weights' count).
+        cost / window: plane-sweep photometric cost and window size (px, odd).
+        threads: torch CPU threads (0 = torch default).
+        precision: network precision for ``maskmvs``, ``auto | fp32 | bf16 | fp16``
+            (:mod:`maskmvs_ros.core.precision`; ``auto``: bf16 on a CPU with bf16
+            matrix units, fp16 on CUDA, fp32 otherwise).
+        compile: ``torch.compile`` the networks for the fixed network size
+            (on CUDA with CUDA graphs); the first frames pay the compilation.
+    """
+
+    method: Method = Method.MASKMVS
+    weights: str = ""
+    device: str = "auto"
+    height: int = 0
+    width: int = 0
+    planes: str = "auto"
+    plane_min_depth_m: float = 0.5
+    plane_max_depth_m: float = 10.0
+    num_planes: int = 16
+    cost: PhotoCost = PhotoCost.ZNCC
+    window: int = 7
+    threads: int = 0
+    precision: Precision = Precision.AUTO
+    compile: bool = False
+
+    def validate(self) -> EstimatorConfig:
+        """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
+        self.method = _enum(Method, self.method, "method")
+        self.precision = _enum(Precision, self.precision, "precision")
+        self.cost = _enum(PhotoCost, self.cost, "cost")
+        for name in ("weights", "device", "planes"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(f"{name}: expected a string, got {getattr(self, name)!r}")
+        if self.planes not in PLANE_SPECS and not self.planes.endswith((".yaml", ".yml")):
+            raise ConfigError(f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, "
+                              f"got {self.planes!r}")
+        for name in ("plane_min_depth_m", "plane_max_depth_m"):
+            _check_real(self, name)
+        for name in ("height", "width"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):
+                raise ConfigError(f"{name}: must be 0 (default) or an integer in [16, 4096] px, got {v!r}")
+        if not isinstance(self.window, int) or self.window < 1 or self.window % 2 == 0 or self.window > 31:
+            raise ConfigError(f"window: must be an odd integer in [1, 31] px, got {self.window!r}")
+        if not isinstance(self.compile, bool):
+            raise ConfigError(f"compile: expected true or false, got {self.compile!r}")
+        if not isinstance(self.threads, int) or self.threads < 0:
+            raise ConfigError(f"threads: must be an integer >= 0, got {self.threads!r}")
+        if not isinstance(self.num_planes, int) or not 2 <= self.num_planes <= 256:
+            raise ConfigError(f"num_planes: must be an integer in [2, 256], got {self.num_planes!r}")
+        if not 0 < self.plane_min_depth_m < self.plane_max_depth_m:
+            raise ConfigError(
+                f"plane depth range: need 0 < plane_min_depth_m < plane_max_depth_m, "
+                f"got {self.plane_min_depth_m}, {self.plane_max_depth_m}"
+            )
+        return self
+
+
+def _check_real(obj: object, name: str, prefix: str = "") -> None:
+    """Raise :class:`ConfigError` unless ``obj.name`` is a finite real number (not a bool)."""
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+        raise ConfigError(f"{prefix}{name}: must be a finite number, got {v!r}")
+
+
+def _enum(cls: type[enum.Enum], value: Any, name: str) -> Any:
+    try:
+        return cls(value)
+    except ValueError as err:
+        choices = ", ".join(m.value for m in cls)
+        raise ConfigError(f"{name}: expected one of {choices}, got {value!r}") from err
+
+
+def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T:
+    """Build dataclass ``cls`` from a dict; unknown keys raise :class:`ConfigError`."""
+    data = dict(data or {})
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    prefix = f"{section}." if section else ""
+    if unknown:
+        raise ConfigError(f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
+    obj = cls(**data)
+    validate = getattr(obj, "validate", None)
+    return validate() if validate else obj
+
+
+PLANE_SPECS = ("auto", "inverse", "adaptive", "paper")
+"""Named plane sets of :attr:`EstimatorConfig.planes` (besides a planes YAML path)."""
+
+
+def resolve_planes(spec: str, d_min: float, d_max: float, num_planes: int) -> np.ndarray:
+    """Plane depths (m) from ``inverse``, ``paper`` or a planes-YAML path."""
+    if spec == "inverse":
+        return inverse_depth_planes(d_min, d_max, num_planes)
+    if spec == "paper":
+        return np.asarray(PAPER_HIST16_M, dtype=np.float64)
+    if spec.endswith((".yaml", ".yml")):
+        return load_planes(spec)
+    raise ConfigError(f"planes: expected 'inverse', 'paper' or a .yaml path, got {spec!r}")

@@ -1,0 +1,101 @@
+"""The MaskMVS method: MaskNet masks averaged over neighbours, then DispNet."""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+
+from maskmvs_ros.core.methods.base import MethodOutput
+from maskmvs_ros.core.model import MaskMVSModel
+from maskmvs_ros.core.networks.blocks import fold_batchnorm
+from maskmvs_ros.core.plane_units import reference_to_inverse_depth
+from maskmvs_ros.core.precision import Precision
+
+__all__ = ["MaskMVSMethod", "mask_confidence", "inference_model"]
+
+
+def mask_confidence(masks_bdhw: torch.Tensor, valid_bndhw: torch.Tensor) -> torch.Tensor:
+    """Confidence (B, 1, H, W) in [0, 1] from mask decisiveness and view coverage.
+
+    Decisiveness is ``1 - mean_i 4 m_i (1 - m_i)``: 1 when every mask is a
+    clear 0 or 1, 0 when all are 0.5. Coverage is the share of (neighbour,
+    plane) warps that land inside a neighbour image.
+    """
+    decisive = 1.0 - (4.0 * masks_bdhw * (1.0 - masks_bdhw)).mean(dim=1, keepdim=True)
+    coverage = valid_bndhw.to(masks_bdhw.dtype).mean(dim=(1, 2)).unsqueeze(1)
+    return (decisive * coverage).clamp(0.0, 1.0)
+
+
+def inference_model(model: MaskMVSModel, precision: Precision, device: torch.device) -> MaskMVSModel:
+    """An eval-mode copy of ``model`` on ``device`` for ``precision`` (fp32, bf16 or fp16).
+
+    BatchNorm is folded into the convolutions. For bf16 / fp16 the weights
+    are cast once (autocast would cast them on every call) and the model and
+    its padded inputs use channels_last, the layout oneDNN's bf16 and cuDNN's
+    fp16 convolutions are fast in.
+    """
+    m = fold_batchnorm(copy.deepcopy(model).eval()).to(device)
+    for p in m.parameters():
+        p.requires_grad_(False)
+    if precision is not Precision.FP32:
+        m = m.to(dtype=precision.dtype, memory_format=torch.channels_last)
+        m.masknet.memory_format = m.dispnet.memory_format = torch.channels_last
+    return m
+
+
+class MaskMVSMethod:
+    """Runs a :class:`MaskMVSModel` for inference at a resolved ``precision`` on ``device``.
+
+    ``compile`` wraps both networks in ``torch.compile`` for a fixed input
+    size; on CUDA with ``mode="reduce-overhead"``, which replays CUDA graphs.
+
+    DispNet's output is read in units of the weights' reference planes and
+    mapped to the planes of the sweep (:mod:`maskmvs_ros.core.plane_units`), so any
+    plane set with the weights' plane count works.
+    """
+
+    name = "maskmvs"
+
+    def __init__(self, model: MaskMVSModel, precision: Precision = Precision.FP32,
+                 device: torch.device | None = None, compile: bool = False) -> None:
+        if precision is Precision.AUTO:
+            raise ValueError("MaskMVSMethod: resolve Precision.AUTO first (maskmvs_ros.core.precision.resolve_precision)")
+        self.precision = precision
+        self.device = device or next(model.parameters()).device
+        self.source_model = model
+        """The model as given (training layout), kept for FLOP counts and the bench baseline."""
+        self.model = inference_model(model, precision, self.device)
+        self.ref_inv_d = 1.0 / torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
+        if compile:
+            mode = "reduce-overhead" if self.device.type == "cuda" else None
+            self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)
+            self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)
+
+    def _autocast(self) -> torch.autocast:
+        return torch.autocast(self.device.type, dtype=self.precision.dtype, enabled=self.precision is not Precision.FP32)
+
+    def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor:
+        """Neighbour-averaged MaskNet masks (B, D, H, W) in the method's precision."""
+        dtype = self.precision.dtype
+        with self._autocast():
+            return self.model.masks(ref_b3hw.to(dtype), warped_bnd3hw.to(dtype))
+
+    def inverse_depth(self, ref_b3hw: torch.Tensor, masks_bdhw: torch.Tensor) -> torch.Tensor:
+        """DispNet output (B, 1, H, W): inverse depth in the reference planes' units, in the method's precision."""
+        with self._autocast():
+            return self.model.dispnet(ref_b3hw.to(self.precision.dtype), masks_bdhw)
+
+    def infer(
+        self,
+        ref_b3hw: torch.Tensor,
+        warped_bnd3hw: torch.Tensor,
+        valid_bndhw: torch.Tensor,
+        planes_d: torch.Tensor,
+    ) -> MethodOutput:
+        """See :meth:`maskmvs_ros.core.methods.base.DepthMethod.infer`; outputs are float32."""
+        masks = self.masks(ref_b3hw, warped_bnd3hw)
+        h = self.inverse_depth(ref_b3hw, masks)
+        inv = reference_to_inverse_depth(h, self.ref_inv_d, 1.0 / planes_d.float())
+        masks = masks.float()
+        return MethodOutput(inv_depth_b1hw=inv, masks_bdhw=masks, confidence_b1hw=mask_confidence(masks, valid_bndhw))

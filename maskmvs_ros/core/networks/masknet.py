@@ -1,0 +1,102 @@
+"""MaskNet: reference + plane-swept neighbour volume -> D masks (paper Sec. 3.2).
+
+Mask ``i`` is P(the surface on the pixel's ray is in front of or on plane i),
+i.e. ``depth <= d_i``. The encoder has five blocks with 7x7, 5x5, 3x3, 3x3 and
+3x3 kernels, each a stride-1 then a stride-2 convolution (BN + ReLU), as in
+MVDepthNet. Four skip connections feed a decoder that predicts sigmoid masks
+at four scales (1/8, 1/4, 1/2, 1), each coarser mask feeding the next stage.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from maskmvs_ros.core.networks.blocks import conv_bn, crop_to, pad_to_multiple, scaled, upsample_to
+
+__all__ = ["MaskNet"]
+
+_ENC = (128, 256, 512, 512, 512)
+_DEC = (512, 512, 256, 128, 64)
+_KERNELS = (7, 5, 3, 3, 3)
+
+
+class MaskNet(nn.Module):
+    """MaskNet with input ``3 (1 + D)`` channels and ``D`` output masks.
+
+    Args:
+        num_planes: D, the number of depth planes.
+        width: channel multiplier; 1.0 is the paper's 128-256-512-512-512.
+
+    ``forward(ref_b3hw, warped_bd3hw)`` takes the normalised reference image
+    and the neighbour warped through all D planes. Any H, W works: inputs are
+    padded to a multiple of ``pad_multiple`` (at least :attr:`MIN_PAD_MULTIPLE`,
+    32, what the five stride-2 stages need; weights keep the value they were
+    trained with) and outputs cropped back; ``memory_format`` is the layout the
+    padded input takes (channels_last for bf16 inference). In eval mode it
+    returns the finest masks (B, D, H, W); in training mode a list of masks
+    from finest to coarsest.
+    """
+
+    MIN_PAD_MULTIPLE = 2 ** len(_ENC)
+    memory_format = torch.contiguous_format
+
+    def __init__(self, num_planes: int = 16, width: float = 1.0, pad_multiple: int = MIN_PAD_MULTIPLE) -> None:
+        super().__init__()
+        if pad_multiple % self.MIN_PAD_MULTIPLE:
+            raise ValueError(f"pad_multiple: must be a multiple of {self.MIN_PAD_MULTIPLE} px, got {pad_multiple}")
+        self.num_planes = num_planes
+        self.pad_multiple = pad_multiple
+        enc = [scaled(c, width) for c in _ENC]
+        dec = [scaled(c, width) for c in _DEC]
+        c_in = 3 * (1 + num_planes)
+        blocks = []
+        for c_out, k in zip(enc, _KERNELS):
+            blocks.append(nn.Sequential(conv_bn(c_in, c_out, k, 1), conv_bn(c_out, c_out, k, 2)))
+            c_in = c_out
+        self.encoder = nn.ModuleList(blocks)
+        D = num_planes
+        # Decoder stage s upsamples, concatenates the skip (and the coarser mask), convolves.
+        self.up4, self.iconv4 = conv_bn(enc[4], dec[0], 3), conv_bn(dec[0] + enc[3], dec[0], 3)
+        self.up3, self.iconv3 = conv_bn(dec[0], dec[1], 3), conv_bn(dec[1] + enc[2], dec[1], 3)
+        self.up2, self.iconv2 = conv_bn(dec[1], dec[2], 3), conv_bn(dec[2] + enc[1] + D, dec[2], 3)
+        self.up1, self.iconv1 = conv_bn(dec[2], dec[3], 3), conv_bn(dec[3] + enc[0] + D, dec[3], 3)
+        self.up0, self.iconv0 = conv_bn(dec[3], dec[4], 3), conv_bn(dec[4] + D, dec[4], 3)
+        self.mask3 = nn.Conv2d(dec[1], D, 3, padding=1)
+        self.mask2 = nn.Conv2d(dec[2], D, 3, padding=1)
+        self.mask1 = nn.Conv2d(dec[3], D, 3, padding=1)
+        self.mask0 = nn.Conv2d(dec[4], D, 3, padding=1)
+
+    @staticmethod
+    def _up(x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False)
+
+    def forward(self, ref_b3hw: torch.Tensor, warped_bd3hw: torch.Tensor) -> torch.Tensor | list[torch.Tensor]:
+        """Predict masks; see the class docstring for shapes."""
+        B, _, H, W = ref_b3hw.shape
+        if warped_bd3hw.shape[:2] != (B, self.num_planes) or warped_bd3hw.shape[-2:] != (H, W):
+            raise ValueError(
+                f"warped_bd3hw: expected ({B}, {self.num_planes}, 3, {H}, {W}), got {tuple(warped_bd3hw.shape)}"
+            )
+        x = torch.cat([ref_b3hw, warped_bd3hw.reshape(B, -1, H, W)], dim=1)
+        x = pad_to_multiple(x, self.pad_multiple).contiguous(memory_format=self.memory_format)
+        skips = []
+        for block in self.encoder:
+            x = block(x)
+            skips.append(x)
+        e1, e2, e3, e4, e5 = skips
+        d = self.iconv4(torch.cat([self.up4(self._up(e5)), e4], 1))
+        d = self.iconv3(torch.cat([self.up3(self._up(d)), e3], 1))
+        m3 = torch.sigmoid(self.mask3(d))
+        d = self._up(d)
+        d = self.iconv2(torch.cat([self.up2(d), e2, upsample_to(m3, d)], 1))
+        m2 = torch.sigmoid(self.mask2(d))
+        d = self._up(d)
+        d = self.iconv1(torch.cat([self.up1(d), e1, upsample_to(m2, d)], 1))
+        m1 = torch.sigmoid(self.mask1(d))
+        d = self._up(d)
+        d = self.iconv0(torch.cat([self.up0(d), upsample_to(m1, d)], 1))
+        m0 = torch.sigmoid(self.mask0(d))
+        if not self.training:
+            return crop_to(m0, H, W)
+        return [crop_to(m0, H, W)] + [crop_to(m, -(-H // 2**s), -(-W // 2**s)) for s, m in ((1, m1), (2, m2), (3, m3))]

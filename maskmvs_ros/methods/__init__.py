@@ -1,7 +1,0 @@
-"""Depth methods behind the one estimator: the MaskMVS networks and a classical plane sweep."""
-
-from maskmvs_ros.methods.base import DepthMethod, MethodOutput
-from maskmvs_ros.methods.maskmvs import MaskMVSMethod
-from maskmvs_ros.methods.planesweep import PlaneSweepMethod
-
-__all__ = ["DepthMethod", "MethodOutput", "MaskMVSMethod", "PlaneSweepMethod"]

@@ -1,0 +1,223 @@
+"""The training config file (YAML, ``yaml.safe_load``) as typed dataclasses."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from maskmvs_ros.core.estimator_config import ModelConfig, from_dict, load_yaml
+from maskmvs_ros.data.datasets.common import parse_frame_slice
+from maskmvs_ros.errors import ConfigError, DataError
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig
+
+__all__ = ["DataSource", "TrainConfig", "load_train_config"]
+
+
+def _check_scale_range(value: list[float], name: str) -> None:
+    if len(value) != 2 or not 0.0 < value[0] <= value[1]:
+        raise ConfigError(f"{name}: expected [lo, hi] with 0 < lo <= hi, got {value}")
+
+
+@dataclass
+class DataSource:
+    """One entry of the data mix.
+
+    Attributes:
+        kind: ``7scenes``, ``tum``, ``generic`` (a dataset folder) or
+            ``synthetic`` (pre-rendered generator sequences).
+        path: dataset folder (``../shared/...`` paths are relative to the repo).
+        frames: python slice ``A:B[:step]`` of frames to use.
+        weight: sampling weight of this source in the mix.
+        sequences / frames_per_sequence / profile / seed: for ``synthetic``.
+        low_texture_fraction / motion_blur: for ``synthetic``, as in
+            :class:`maskmvs_ros.data.synthetic.sequence.SyntheticConfig`.
+        trajectories: for ``synthetic``, camera motions given to the
+            sequences in turn (``handheld``, ``forward``, ``sideways``,
+            ``rotation``, ``orbit``).
+        scale_range: this source's scene-scale range ``[lo, hi]``, in place
+            of the run's ``scale_range`` (``[1, 1]`` keeps its scale).
+        texture_photos / photo_fraction: for ``synthetic``, photographs as
+            surface textures (see :mod:`maskmvs_ros.data.synthetic.photos`).
+    """
+
+    kind: str = "7scenes"
+    path: str = ""
+    frames: str = ":"
+    weight: float = 1.0
+    sequences: int = 0
+    frames_per_sequence: int = 30
+    profile: str = "indoor"
+    seed: int = 0
+    low_texture_fraction: float = 0.2
+    motion_blur: float = 0.0
+    trajectories: list[str] = field(default_factory=lambda: ["handheld", "forward", "sideways"])
+    scale_range: list[float] | None = None
+    texture_photos: list[str] = field(default_factory=list)
+    photo_fraction: float = 0.0
+
+    def validate(self) -> DataSource:
+        if self.scale_range is not None:
+            _check_scale_range(self.scale_range, "data.scale_range")
+        if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
+            raise ConfigError(f"data.kind: expected 7scenes, tum, generic or synthetic, got {self.kind!r}")
+        if self.weight <= 0:
+            raise ConfigError(f"data.weight: must be > 0, got {self.weight}")
+        if self.kind != "synthetic" and not self.path:
+            raise ConfigError(f"data.path: required for kind {self.kind!r}")
+        try:
+            parse_frame_slice(self.frames)
+        except DataError as err:
+            raise ConfigError(f"data.frames: {err}") from err
+        if not isinstance(self.trajectories, list) or not self.trajectories:
+            raise ConfigError(f"data.trajectories: a non-empty list of trajectory kinds, got {self.trajectories!r}")
+        if self.kind == "synthetic":  # the generator's own checks, before anything renders
+            for trajectory in self.trajectories:
+                try:
+                    SyntheticConfig(frames=self.frames_per_sequence, profile=self.profile, trajectory=trajectory,
+                                    low_texture_fraction=self.low_texture_fraction,
+                                    motion_blur=self.motion_blur, texture_photos=tuple(self.texture_photos),
+                                    photo_fraction=self.photo_fraction).validate()
+                except DataError as err:
+                    raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
+        if self.kind == "synthetic" and self.sequences < 1:
+            raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
+        return self
+
+
+LR_SCHEDULES = ("constant", "cosine")
+TRAIN_PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run needs (see ``config/train_*.yaml``).
+
+    Attributes:
+        model: the model to train (width, resolution, planes).
+        planes: ``histogram`` (computed from the training depths at start,
+            theta range below), ``inverse`` (``plane_min/max_depth_m``),
+            ``paper`` or a planes YAML path.
+        data / val: training mix and validation sources.
+        batch_size, neighbours: tuples per step, neighbours per tuple (1-2).
+        masknet_steps / dispnet_steps / joint_steps: iterations of the two
+            paper stages and an optional joint fine-tune.
+        dispnet_during_masknet: also train DispNet on detached current masks
+            during stage 1 (costs ~12%; gives a usable model at any time).
+        lr_masknet / lr_dispnet / lr_joint: Adam learning rates (paper 2e-4, 1e-4).
+        lr_schedule: ``constant`` (the paper) or ``cosine``: each stage's own
+            rate decays from its value to ``lr_min_ratio`` times it over that
+            stage's steps (DispNet's side training during stage 1 stays constant).
+        jitter: photometric jitter strength (0 = off).
+        flip: probability of a left-right flip of a whole tuple (K and poses
+            follow, see :func:`maskmvs_ros.training.samples._flip_tuple`).
+        scale_range: ``[lo, hi]`` scene scale factors; each tuple's depths and
+            camera positions are scaled by one drawn log-uniformly from it
+            (``[1, 1]`` = off, see :func:`maskmvs_ros.training.samples._scale_tuple`).
+        plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
+            swept with its own planes, uniform in inverse depth, far / near
+            drawn log-uniformly from the range, centred on the tuple's median
+            depth, and DispNet is trained plane-relative
+            (:mod:`maskmvs_ros.core.plane_units`); null sweeps the weights' planes.
+        checkpoint_every / eval_every / log_every: intervals in steps.
+        threads: torch CPU threads.
+        precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
+            channels_last networks (fp32 master weights, optimiser state and
+            losses); about 2-3x faster on CPUs with AMX / AVX512-BF16.
+    """
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    planes: str = "histogram"
+    theta_min: float = 0.1
+    theta_max: float = 1.0
+    plane_min_depth_m: float = 0.5
+    plane_max_depth_m: float = 10.0
+    data: list[DataSource] = field(default_factory=list)
+    val: list[DataSource] = field(default_factory=list)
+    batch_size: int = 4
+    neighbours: int = 2
+    masknet_steps: int = 4000
+    dispnet_steps: int = 1000
+    joint_steps: int = 0
+    dispnet_during_masknet: bool = True
+    lr_masknet: float = 2e-4
+    lr_dispnet: float = 1e-4
+    lr_joint: float = 2e-5
+    lr_schedule: str = "constant"
+    lr_min_ratio: float = 0.05
+    jitter: float = 1.0
+    flip: float = 0.0
+    scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    plane_ratio_range: list[float] | None = None
+    checkpoint_every: int = 100
+    eval_every: int = 250
+    log_every: int = 10
+    val_tuples: int = 16
+    seed: int = 0
+    threads: int = 2
+    precision: str = "fp32"
+
+    def validate(self) -> TrainConfig:
+        if self.neighbours not in (1, 2):
+            raise ConfigError(f"neighbours: expected 1 or 2, got {self.neighbours}")
+        for name in ("batch_size", "checkpoint_every", "eval_every", "log_every", "val_tuples"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
+        for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if self.precision not in TRAIN_PRECISIONS:
+            raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0.0 <= self.lr_min_ratio <= 1.0:
+            raise ConfigError(f"lr_min_ratio: a fraction in [0, 1], got {self.lr_min_ratio}")
+        if not 0.0 <= self.flip <= 1.0:
+            raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
+        _check_scale_range(self.scale_range, "scale_range")
+        if self.plane_ratio_range is not None and (len(self.plane_ratio_range) != 2
+                                                   or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]):
+            raise ConfigError(f"plane_ratio_range: expected [lo, hi] far/near ratios with 1 < lo <= hi, "
+                              f"got {self.plane_ratio_range}")
+        if self.jitter < 0:
+            raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
+        if not self.data:
+            raise ConfigError("data: the training mix is empty")
+        return self
+
+    @property
+    def total_steps(self) -> int:
+        return self.masknet_steps + self.dispnet_steps + self.joint_steps
+
+    def stage_at(self, step: int) -> tuple[str, int, int, float]:
+        """(name, first step, length, learning rate) of the stage of 0-based ``step``.
+
+        Stages are ``masknet``, ``dispnet`` and ``joint``; every step past the
+        DispNet stage counts as ``joint``.
+        """
+        m, d = self.masknet_steps, self.dispnet_steps
+        if step < m:
+            return "masknet", 0, m, self.lr_masknet
+        if step < m + d:
+            return "dispnet", m, d, self.lr_dispnet
+        return "joint", m + d, self.joint_steps, self.lr_joint
+
+    def lr_at(self, step: int) -> float:
+        """Learning rate of ``step`` (0-based) under ``lr_schedule``."""
+        _, start, length, lr = self.stage_at(step)
+        if self.lr_schedule == "constant" or length <= 1:
+            return lr
+        progress = (step - start) / (length - 1)
+        return lr * (self.lr_min_ratio + (1.0 - self.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
+
+def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """Load a training YAML, apply ``overrides`` (top-level keys), validate."""
+    raw = load_yaml(path)
+    raw.update(overrides or {})
+    model = from_dict(ModelConfig, raw.pop("model", {}), "model")
+    data = [from_dict(DataSource, d, "data") for d in raw.pop("data", [])]
+    val = [from_dict(DataSource, d, "val") for d in raw.pop("val", [])]
+    cfg = from_dict(TrainConfig, {**raw, "model": model, "data": data, "val": val})
+    return cfg

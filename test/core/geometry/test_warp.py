@@ -1,0 +1,260 @@
+"""Plane homographies and batched plane warping against an analytic textured plane.
+
+The renderer here is exact: every pixel of a camera is back-projected onto
+the world plane ``z = d`` (metres) and coloured by a smooth procedural
+texture of the plane coordinates, so two renders share the same surface
+colour and the only error left in a warp is bilinear sampling. It is also
+used by ``test/core/test_estimator.py``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from maskmvs_ros.core.geometry.poses import invert_pose, relative_pose
+from maskmvs_ros.core.geometry.warp import plane_homographies, warp_to_planes
+
+Texture = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+# (amplitude in grey levels, wave vector in rad/m, phase per RGB channel).
+_SMOOTH_WAVES = (
+    (38.0, (9.0, 3.0), (0.3, 1.9, 4.1)),
+    (30.0, (-4.0, 11.0), (2.2, 0.7, 5.3)),
+    (22.0, (13.0, -7.0), (1.1, 3.7, 0.2)),
+)
+# Finer texture for matching tests: wavelengths of about 5-12 px at 2-3 m.
+_FINE_WAVES = (
+    (34.0, (31.0, 12.0), (0.3, 1.9, 4.1)),
+    (28.0, (-17.0, 41.0), (2.2, 0.7, 5.3)),
+    (24.0, (47.0, -23.0), (1.1, 3.7, 0.2)),
+    (18.0, (-29.0, -53.0), (4.4, 2.6, 1.4)),
+)
+
+
+def waves_texture(waves=_SMOOTH_WAVES) -> Texture:
+    """RGB texture ``(x_m, y_m) -> (..., 3)`` floats in [0, 255]: 127.5 + sum of sinusoids."""
+
+    def texture(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        out = np.full(x_m.shape + (3,), 127.5)
+        for amp, (kx, ky), phases in waves:
+            arg = kx * x_m + ky * y_m
+            for c, phi in enumerate(phases):
+                out[..., c] += amp * np.sin(arg + phi)
+        return out
+
+    return texture
+
+
+SMOOTH_TEXTURE = waves_texture(_SMOOTH_WAVES)
+FINE_TEXTURE = waves_texture(_FINE_WAVES)
+
+
+def pinhole(f_px: float, height: int, width: int) -> np.ndarray:
+    """Intrinsics (px) with the principal point at the image centre."""
+    return np.array([[f_px, 0.0, (width - 1) / 2], [0.0, f_px, (height - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+def pose(rvec_rad=(0.0, 0.0, 0.0), t_m=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """``world_T_cam`` from a Rodrigues vector (rad) and a translation (m)."""
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec_rad, dtype=np.float64))[0]
+    T[:3, 3] = t_m
+    return T
+
+
+def render_plane(
+    K_33: np.ndarray,
+    world_T_cam: np.ndarray,
+    height: int,
+    width: int,
+    plane_z_m: float,
+    texture: Texture = SMOOTH_TEXTURE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Render the world plane ``z = plane_z_m`` into one camera.
+
+    Returns the float64 RGB image (H, W, 3) in [0, 255] and the camera's
+    z-depth (H, W) in metres (NaN where the ray misses the plane).
+    """
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    rays_cam = np.linalg.inv(K_33) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])  # z = 1
+    R, c = world_T_cam[:3, :3], world_T_cam[:3, 3]
+    rays_world = R @ rays_cam
+    lam = (plane_z_m - c[2]) / rays_world[2]  # ray parameter = camera z-depth (ray z is 1)
+    hit = c[:, None] + lam * rays_world
+    image = texture(hit[0], hit[1]).reshape(height, width, 3)
+    depth = np.where(lam > 0, lam, np.nan).reshape(height, width)
+    return image, depth
+
+
+# Shared scene: reference camera looks along world +z, the plane is fronto-parallel to it.
+H, W, F = 90, 120, 100.0
+K = pinhole(F, H, W)
+D_TRUE = 2.0
+WORLD_T_REF = pose(t_m=(0.0, 0.0, 0.0))
+WORLD_T_SRC = pose(rvec_rad=(0.02, -0.03, 0.01), t_m=(0.12, -0.04, 0.05))
+
+
+def _as_batch(K_33: np.ndarray, src_T_ref_44: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    return (
+        torch.as_tensor(K_33, dtype=torch.float64)[None],
+        torch.as_tensor(src_T_ref_44, dtype=torch.float64)[None, None],
+    )
+
+
+def _project(K_src: np.ndarray, src_T_ref: np.ndarray, K_ref: np.ndarray, depth_m: float, height: int, width: int):
+    """Explicit back-projection of every reference pixel to depth ``depth_m`` and re-projection (px, z)."""
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    X_ref = depth_m * (np.linalg.inv(K_ref) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)]))
+    X_src = src_T_ref[:3, :3] @ X_ref + src_T_ref[:3, 3:4]
+    p = K_src @ X_src
+    return p[0] / p[2], p[1] / p[2], X_src[2]
+
+
+class TestPlaneHomographies:
+    def test_matches_back_projection_and_reprojection(self) -> None:
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        K_src = pinhole(110.0, H, W)
+        K_src[0, 2] += 3.0
+        depths = np.array([0.7, 2.0, 9.0])
+        K_b33, T_bn44 = _as_batch(K, src_T_ref)
+        Hm = plane_homographies(K_b33, T_bn44, torch.as_tensor(depths), torch.as_tensor(K_src)[None, None])
+        assert Hm.shape == (1, 1, 3, 3, 3)
+        v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+        pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+        for i, d in enumerate(depths):
+            q = Hm[0, 0, i].numpy() @ pix
+            u_exp, v_exp, _ = _project(K_src, src_T_ref, K, d, H, W)
+            np.testing.assert_allclose(q[0] / q[2], u_exp, atol=1e-9)
+            np.testing.assert_allclose(q[1] / q[2], v_exp, atol=1e-9)
+
+    def test_paper_formula_with_shared_K(self) -> None:
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        K_b33, T_bn44 = _as_batch(K, src_T_ref)
+        Hm = plane_homographies(K_b33, T_bn44, torch.tensor([1.5], dtype=torch.float64))[0, 0, 0].numpy()
+        R, t = src_T_ref[:3, :3], src_T_ref[:3, 3:4]
+        expected = K @ (R + t @ np.array([[0.0, 0.0, 1.0 / 1.5]])) @ np.linalg.inv(K)
+        np.testing.assert_allclose(Hm, expected, atol=1e-12)
+
+    def test_identity_pose_gives_identity(self) -> None:
+        K_b33, T_bn44 = _as_batch(K, np.eye(4))
+        Hm = plane_homographies(K_b33, T_bn44, torch.tensor([0.5, 3.0, 40.0], dtype=torch.float64))
+        np.testing.assert_allclose(Hm[0, 0].numpy(), np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def warped():
+    """Reference render, plane depths (m), and the source warped through them."""
+    ref, ref_depth = render_plane(K, WORLD_T_REF, H, W, D_TRUE)
+    src, _ = render_plane(K, WORLD_T_SRC, H, W, D_TRUE)
+    np.testing.assert_allclose(ref_depth, D_TRUE)  # the plane is fronto-parallel to the reference
+    depths = np.array([D_TRUE / 1.6, D_TRUE / 1.2, D_TRUE, D_TRUE * 1.3, D_TRUE * 2.0])
+    src_t = torch.as_tensor(src, dtype=torch.float32).permute(2, 0, 1)[None, None]
+    K_b33, T_bn44 = _as_batch(K, relative_pose(WORLD_T_REF, WORLD_T_SRC))
+    out, valid = warp_to_planes(src_t, K_b33, T_bn44, torch.as_tensor(depths, dtype=torch.float32))
+    return ref, depths, out, valid
+
+
+class TestWarpToPlanes:
+    def test_shapes_and_dtypes(self, warped) -> None:
+        _, depths, out, valid = warped
+        assert out.shape == (1, 1, len(depths), 3, H, W)
+        assert out.dtype == torch.float32
+        assert valid.shape == (1, 1, len(depths), H, W)
+        assert valid.dtype == torch.bool
+
+    def test_true_plane_reproduces_reference(self, warped) -> None:
+        ref, depths, out, valid = warped
+        i = int(np.argmin(np.abs(depths - D_TRUE)))
+        m = valid[0, 0, i].numpy()
+        assert m.mean() > 0.6, "the views should overlap on most of the image"
+        diff = np.abs(out[0, 0, i].permute(1, 2, 0).numpy() - ref)[m]
+        # Measured with the float32 warp: mean 0.18, p99 0.99, max 5.2 grey levels.
+        assert diff.mean() < 0.25, f"mean abs diff {diff.mean():.3f} grey levels through the true plane"
+        # Valid rim pixels (the source's outer half pixel) extrapolate the edge: a few grey levels at most.
+        assert np.percentile(diff, 99) < 1.5 and diff.max() < 7.0
+
+    def test_other_planes_do_not(self, warped) -> None:
+        """Even the planes next to the true one (about 1 px of parallax away) differ clearly."""
+        ref, depths, out, valid = warped
+        for i, d in enumerate(depths):
+            if d == D_TRUE:
+                continue
+            m = valid[0, 0, i].numpy()
+            diff = np.abs(out[0, 0, i].permute(1, 2, 0).numpy() - ref)[m]
+            assert diff.mean() > 5.0, f"plane {d:.2f} m: mean abs diff only {diff.mean():.2f} grey levels"
+
+    def test_valid_marks_pixels_inside_the_source(self, warped) -> None:
+        _, depths, out, valid = warped
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        for i, d in enumerate(depths):
+            u, v, z = _project(K, src_T_ref, K, d, H, W)
+            inside = (z > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
+            far_out = (u < -1) | (u > W) | (v < -1) | (v > H)
+            got = valid[0, 0, i].numpy().ravel()
+            assert far_out.any(), "the test pose should leave part of the reference out of view"
+            assert not got[far_out].any()
+            clear_in = (u > 0) & (u < W - 1) & (v > 0) & (v < H - 1)
+            assert got[clear_in].all()
+            # The float32 warp applies the float64 rule exactly here; allow float32 rounding at the rim.
+            assert np.sum(got != inside) <= 3
+            out_i = out[0, 0, i].numpy().reshape(3, -1)
+            assert np.all(out_i[:, ~got] == 0.0)
+
+    def test_float32_sample_positions_match_float64_projection(self) -> None:
+        """640x480: a source whose channels are its own pixel coordinates (bilinear sampling of a ramp is
+        exact) shows where each sample landed; the float32 warp is within 1e-3 px of the float64
+        back-projection (measured: 2e-4 px, the same as the float64 warp before it)."""
+        h, w = 480, 640
+        K640 = pinhole(520.0, h, w)
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        src = torch.from_numpy(np.stack([u, v, np.ones_like(u)]))[None, None]
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        depths = np.array([0.5, 1.3, 2.0, 7.0, 40.0])
+        out, valid = warp_to_planes(src, *_as_batch(K640, src_T_ref), torch.as_tensor(depths, dtype=torch.float32))
+        for i, d in enumerate(depths):
+            u_exp, v_exp, _ = _project(K640, src_T_ref, K640, d, h, w)
+            interior = valid[0, 0, i].numpy().ravel() & (u_exp >= 0) & (u_exp <= w - 1) & (v_exp >= 0) & (v_exp <= h - 1)
+            assert interior.mean() > 0.6
+            np.testing.assert_allclose(out[0, 0, i, 0].numpy().ravel()[interior], u_exp[interior], rtol=0, atol=1e-3)
+            np.testing.assert_allclose(out[0, 0, i, 1].numpy().ravel()[interior], v_exp[interior], rtol=0, atol=1e-3)
+
+    def test_source_behind_is_invalid(self) -> None:
+        src = torch.rand(1, 1, 3, 20, 30)
+        K20 = pinhole(25.0, 20, 30)
+        facing_away = pose(rvec_rad=(0.0, np.pi, 0.0), t_m=(0.0, 0.0, 0.0))
+        K_b33, T_bn44 = _as_batch(K20, relative_pose(np.eye(4), facing_away))
+        out, valid = warp_to_planes(src, K_b33, T_bn44, torch.tensor([1.0, 4.0]))
+        assert not valid.any()
+        assert torch.all(out == 0)
+
+    def test_batch_and_neighbours_are_independent(self) -> None:
+        """Each (b, n) warp equals the same warp done alone."""
+        gen = torch.Generator().manual_seed(0)
+        src = torch.rand(2, 3, 3, 18, 24, generator=gen)
+        K18 = pinhole(20.0, 18, 24)
+        K_b33 = torch.as_tensor(np.stack([K18, K18 * np.array([[1.1], [1.1], [1.0]])]))
+        poses = np.stack(
+            [
+                np.stack([invert_pose(pose((0.0, 0.01 * k, 0.0), (0.05 * (k + 1), 0.02 * b, 0.0))) for k in range(3)])
+                for b in range(2)
+            ]
+        )
+        T = torch.as_tensor(poses)
+        depths = torch.tensor([0.8, 1.5, 3.0])
+        out, valid = warp_to_planes(src, K_b33, T, depths)
+        for b in range(2):
+            for n in range(3):
+                o1, v1 = warp_to_planes(src[b : b + 1, n : n + 1], K_b33[b : b + 1], T[b : b + 1, n : n + 1], depths)
+                torch.testing.assert_close(out[b, n], o1[0, 0])
+                assert torch.equal(valid[b, n], v1[0, 0])
+
+    def test_rejects_wrong_rank(self) -> None:
+        with pytest.raises(ValueError, match="src_bn3hw"):
+            warp_to_planes(
+                torch.zeros(1, 3, 8, 8), torch.eye(3)[None], torch.eye(4)[None, None], torch.tensor([1.0, 2.0])
+            )

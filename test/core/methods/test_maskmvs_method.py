@@ -1,0 +1,92 @@
+"""The MaskMVS inference model: BatchNorm folding, padding, precision and layout."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn as nn
+
+from maskmvs_ros.core.estimator_config import ModelConfig
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.core.methods import MaskMVSMethod
+from maskmvs_ros.core.methods.maskmvs import inference_model
+from maskmvs_ros.core.model import MaskMVSModel
+from maskmvs_ros.core.networks import DispNet, MaskNet
+from maskmvs_ros.core.precision import Precision, cpu_bf16_units
+
+CPU = torch.device("cpu")
+
+
+@pytest.fixture(scope="module")
+def model() -> MaskMVSModel:
+    """A width-0.25 model whose BatchNorms have non-trivial statistics and affine parameters."""
+    torch.manual_seed(0)
+    m = MaskMVSModel(ModelConfig(planes_m=[0.6, 1.0, 1.7, 3.0, 5.0, 9.0], height=96, width=128))
+    for bn in (x for x in m.modules() if isinstance(x, nn.BatchNorm2d)):
+        bn.running_mean.uniform_(-0.5, 0.5)
+        bn.running_var.uniform_(0.5, 2.0)
+        bn.weight.data.uniform_(0.5, 1.5)
+        bn.bias.data.uniform_(-0.2, 0.2)
+    return m.eval()
+
+
+def _inputs(h: int, w: int, n: int = 2, d: int = 6) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(1)
+    return torch.randn(1, 3, h, w, generator=g), torch.randn(1, n, d, 3, h, w, generator=g)
+
+
+def test_padding_multiples_follow_the_stride_2_stages() -> None:
+    assert MaskNet.MIN_PAD_MULTIPLE == 32 and DispNet.pad_multiple == 64
+    assert MaskNet(4, 0.1).pad_multiple == 32
+    with pytest.raises(ValueError, match="multiple of 32"):
+        MaskNet(4, 0.1, pad_multiple=48)
+
+
+def test_weights_keep_the_padding_they_were_trained_with() -> None:
+    """Weights files before ``masknet_pad_multiple`` existed were trained with 64 (measured on TUM
+    cabinet: L1-rel 0.187 with 64, 0.218 with 32 at 160x128)."""
+    from maskmvs_ros.core.estimator_config import from_dict
+
+    assert from_dict(ModelConfig, {}).masknet_pad_multiple == 64
+    assert MaskMVSModel(ModelConfig(masknet_pad_multiple=32)).masknet.pad_multiple == 32
+    with pytest.raises(ConfigError, match="masknet_pad_multiple: must be a positive multiple of 32 px, got 40"):
+        ModelConfig(masknet_pad_multiple=40).validate()
+
+
+@pytest.mark.parametrize(("h", "w"), [(64, 96), (37, 53)])
+def test_folded_fp32_model_matches_the_training_model(model: MaskMVSModel, h: int, w: int) -> None:
+    folded = inference_model(model, Precision.FP32, CPU)
+    assert not any(isinstance(x, nn.BatchNorm2d) for x in folded.modules())
+    assert any(isinstance(x, nn.BatchNorm2d) for x in model.modules()), "the source model is left as it was"
+    ref, warped = _inputs(h, w)
+    with torch.inference_mode():
+        masks, inv = model(ref, warped)
+        masks_f, inv_f = folded(ref, warped)
+    torch.testing.assert_close(masks_f, masks, atol=2e-5, rtol=0)
+    torch.testing.assert_close(inv_f, inv, atol=2e-5, rtol=1e-4)
+
+
+def test_bf16_model_is_bf16_and_channels_last(model: MaskMVSModel) -> None:
+    m = inference_model(model, Precision.BF16, CPU)
+    convs = [x for x in m.modules() if isinstance(x, (nn.Conv2d, nn.ConvTranspose2d))]
+    assert all(c.weight.dtype == torch.bfloat16 for c in convs)
+    assert all(c.weight.is_contiguous(memory_format=torch.channels_last) for c in convs)
+    assert m.masknet.memory_format is torch.channels_last and m.dispnet.memory_format is torch.channels_last
+
+
+@pytest.mark.skipif(cpu_bf16_units() is None, reason="needs a CPU with bf16 units")
+def test_bf16_method_outputs_float32_close_to_fp32(model: MaskMVSModel) -> None:
+    ref, warped = _inputs(64, 80)
+    valid = torch.ones(1, 2, 6, 64, 80, dtype=torch.bool)
+    planes = torch.tensor(model.config.planes_m)
+    with torch.inference_mode():
+        a = MaskMVSMethod(model, Precision.FP32, CPU).infer(ref, warped, valid, planes)
+        b = MaskMVSMethod(model, Precision.BF16, CPU).infer(ref, warped, valid, planes)
+    assert b.inv_depth_b1hw.dtype == torch.float32 and b.masks_bdhw.dtype == torch.float32
+    assert (b.masks_bdhw - a.masks_bdhw).abs().mean() < 0.01
+    assert ((b.inv_depth_b1hw - a.inv_depth_b1hw).abs() / a.inv_depth_b1hw.clamp_min(1e-3)).mean() < 0.02
+
+
+def test_auto_must_be_resolved_first(model: MaskMVSModel) -> None:
+    with pytest.raises(ValueError, match="resolve Precision.AUTO"):
+        MaskMVSMethod(model, Precision.AUTO, CPU)

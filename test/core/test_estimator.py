@@ -1,0 +1,189 @@
+"""The one depth estimator: input checks, resizing, and depth of an analytic textured plane."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from geometry.test_warp import FINE_TEXTURE, pinhole, pose, render_plane
+from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
+from maskmvs_ros.errors import EstimatorError, WeightsError
+from maskmvs_ros.core.estimator import DepthEstimator, normalise_image, resize_view
+from maskmvs_ros.core.model import MaskMVSModel, save_weights
+from maskmvs_ros.core.planes import inverse_depth_planes
+from maskmvs_ros.types import PosedImage
+
+H, W = 96, 128
+K = pinhole(100.0, H, W)
+D_TRUE = 2.3  # m, between two of the inverse-depth planes below
+PLANE_ARGS = {"plane_min_depth_m": 0.5, "plane_max_depth_m": 10.0, "num_planes": 16}
+INV_SPACING = (1 / 0.5 - 1 / 10.0) / 15  # 1/m between neighbouring planes
+
+
+def _view(world_T_cam: np.ndarray, h: int = H, w: int = W, f: float = 100.0, stamp_ns: int = 0) -> PosedImage:
+    K_33 = pinhole(f, h, w)
+    image, _ = render_plane(K_33, world_T_cam, h, w, D_TRUE, FINE_TEXTURE)
+    return PosedImage(np.clip(np.round(image), 0, 255).astype(np.uint8), K_33, world_T_cam, stamp_ns)
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[PosedImage, list[PosedImage]]:
+    """Reference facing the plane z = 2.3 m; two neighbours with about 10 cm baselines."""
+    ref = _view(pose())
+    neighbours = [
+        _view(pose((0.01, -0.02, 0.0), (0.10, 0.02, 0.0))),
+        _view(pose((-0.01, 0.015, 0.01), (-0.08, -0.06, 0.03))),
+    ]
+    return ref, neighbours
+
+
+def _planesweep(cost: PhotoCost = PhotoCost.ZNCC, **kw) -> DepthEstimator:
+    cfg = EstimatorConfig(method=Method.PLANESWEEP, device="cpu", height=H, width=W, cost=cost, **PLANE_ARGS, **kw)
+    return DepthEstimator.from_config(cfg)
+
+
+class TestPlaneSweepOnAnalyticPlane:
+    @pytest.mark.parametrize("cost", [PhotoCost.ZNCC, PhotoCost.SAD])
+    def test_recovers_plane_depth(self, scene, cost: PhotoCost) -> None:
+        ref, neighbours = scene
+        est = _planesweep(cost)
+        out = est.estimate(ref, neighbours)
+        assert out.depth_hw.shape == (H, W) and out.depth_hw.dtype == np.float32
+        err_inv = np.abs(1.0 / out.depth_hw - 1.0 / D_TRUE)
+        share = float(np.mean(err_inv <= INV_SPACING))
+        assert share >= 0.95, f"{cost.value}: only {share:.1%} of pixels within one plane spacing"
+        # Sub-plane refinement should do better than the plane grid on most pixels.
+        assert float(np.median(err_inv)) < INV_SPACING / 3
+        assert np.all(np.isfinite(out.depth_hw))
+        np.testing.assert_allclose(out.planes_m, inverse_depth_planes(0.5, 10.0, 16))
+        assert out.masks_dhw.shape == (16, H, W) and out.confidence_hw.shape == (H, W)
+        assert np.all((out.confidence_hw >= 0) & (out.confidence_hw <= 1))
+
+    def test_masks_switch_at_the_true_depth(self, scene) -> None:
+        ref, neighbours = scene
+        out = _planesweep().estimate(ref, neighbours)
+        planes = out.planes_m
+        inner = (slice(10, -10), slice(10, -10))
+        near = out.masks_dhw[planes < D_TRUE * 0.8][(slice(None),) + inner]
+        far = out.masks_dhw[planes > D_TRUE * 1.25][(slice(None),) + inner]
+        assert np.median(near) < 0.1 and np.median(far) > 0.9
+
+    def test_input_resolution_is_resized_and_K_scaled(self, scene) -> None:
+        """Views rendered at twice the network resolution give the same depth and the network's K."""
+        ref2 = _view(pose(), 2 * H, 2 * W, f=200.0)
+        nb2 = [_view(n.world_T_cam, 2 * H, 2 * W, f=200.0) for n in scene[1]]
+        out = _planesweep().estimate(ref2, nb2)
+        assert out.depth_hw.shape == (H, W)
+        np.testing.assert_allclose(out.K_33, K, atol=1e-9)
+        assert np.mean(np.abs(1.0 / out.depth_hw - 1.0 / D_TRUE) <= INV_SPACING) >= 0.95
+
+    def test_describe(self) -> None:
+        text = _planesweep().describe()
+        assert "method=planesweep" in text and "resolution=128x96" in text and "planes[16]" in text
+
+
+@pytest.fixture(scope="module")
+def est() -> DepthEstimator:
+    """A plane-sweep estimator at 128x96 px."""
+    return _planesweep()
+
+
+class TestBadCalls:
+    def test_zero_neighbours(self, est, scene) -> None:
+        with pytest.raises(EstimatorError, match="neighbours: need at least 1 neighbour view, got 0"):
+            est.estimate(scene[0], [])
+
+    @pytest.mark.parametrize("where", ["ref", "neighbours[1]"])
+    def test_non_finite_pose(self, est, scene, where: str) -> None:
+        ref, neighbours = scene
+        bad_pose = neighbours[1].world_T_cam.copy()
+        bad_pose[0, 3] = np.nan
+        if where == "ref":
+            ref = dataclasses.replace(ref, world_T_cam=bad_pose)
+        else:
+            neighbours = [neighbours[0], dataclasses.replace(neighbours[1], world_T_cam=bad_pose)]
+        with pytest.raises(EstimatorError, match=re.escape(f"{where}.world_T_cam: pose is not finite")):
+            est.estimate(ref, neighbours)
+
+    def test_image_K_size_mismatch(self, est, scene) -> None:
+        """K of a 640x480 camera with an image downsampled to 320x240."""
+        ref, neighbours = scene
+        small = dataclasses.replace(
+            ref, image_hw3=np.zeros((240, 320, 3), np.uint8), K_33=pinhole(500.0, 480, 640)
+        )
+        with pytest.raises(EstimatorError, match=r"^ref: K principal point \(319.5, 239.5\) px .* 320x240 image"):
+            est.estimate(small, neighbours)
+        big = dataclasses.replace(
+            neighbours[0], image_hw3=np.zeros((480, 640, 3), np.uint8), K_33=pinhole(250.0, 240, 320)
+        )
+        with pytest.raises(EstimatorError, match=r"^neighbours\[0\]: K principal point"):
+            est.estimate(ref, [big])
+
+    @pytest.mark.parametrize(
+        ("image", "match"),
+        [
+            (np.zeros((H, W), np.uint8), r"ref.image_hw3: expected a non-empty \(H, W, 3\) image, got shape \(96, 128\)"),
+            (np.zeros((H, W, 4), np.uint8), r"got shape \(96, 128, 4\)"),
+            (np.zeros((H, W, 3), np.float32), "image_hw3: expected uint8"),
+        ],
+    )
+    def test_bad_image(self, est, scene, image: np.ndarray, match: str) -> None:
+        with pytest.raises(EstimatorError, match=match):
+            est.estimate(dataclasses.replace(scene[0], image_hw3=image), scene[1])
+
+    def test_bad_K(self, est, scene) -> None:
+        K_bad = K.copy()
+        K_bad[1, 1] = 0.0
+        with pytest.raises(EstimatorError, match=r"^neighbours\[0\].K_33: focal lengths must be positive"):
+            est.estimate(scene[0], [dataclasses.replace(scene[1][0], K_33=K_bad)])
+
+    def test_missing_weights(self, tmp_path: Path) -> None:
+        with pytest.raises(WeightsError, match="does not exist"):
+            DepthEstimator.from_config(EstimatorConfig(weights=str(tmp_path / "none.safetensors"), device="cpu"))
+
+
+class TestMaskMVSMethod:
+    def test_runs_from_a_weights_file(self, scene, tmp_path: Path) -> None:
+        """Untrained weights: the call path, shapes and the depth clamp, not accuracy."""
+        torch.manual_seed(0)
+        cfg = ModelConfig(planes_m=[0.8, 1.5, 3.0, 6.0], masknet_width=0.125, dispnet_width=0.125, height=48, width=64,
+                          min_depth_m=0.2, max_depth_m=20.0)
+        p = save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
+        est = DepthEstimator.from_config(EstimatorConfig(weights=str(p), device="cpu"))
+        assert (est.height, est.width) == (48, 64) and est.name == "maskmvs"
+        out = est.estimate(scene[0], scene[1])
+        assert out.depth_hw.shape == (48, 64) and out.masks_dhw.shape == (4, 48, 64)
+        assert np.all(np.isfinite(out.depth_hw))
+        assert np.all((out.depth_hw >= 0.2) & (out.depth_hw <= 20.0))
+        assert np.all((out.masks_dhw >= 0) & (out.masks_dhw <= 1))
+        np.testing.assert_allclose(out.K_33, pinhole(50.0, 48, 64), atol=1e-9)
+
+
+class TestHelpers:
+    def test_normalise_image(self) -> None:
+        rng = np.random.default_rng(0)
+        img = rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)
+        x = normalise_image(img)
+        assert x.shape == (3, 20, 30) and x.dtype == torch.float32
+        torch.testing.assert_close(x.mean(dim=(1, 2)), torch.zeros(3), atol=1e-5, rtol=0)
+        torch.testing.assert_close(x.std(dim=(1, 2)), torch.ones(3), atol=1e-5, rtol=0)
+        # A per-image gain and offset does not change the normalised image.
+        half = img // 2
+        for changed in (half + 40, half * 2):
+            same = normalise_image(changed.astype(np.uint8))
+            torch.testing.assert_close(same, normalise_image(half), atol=1e-5, rtol=0)
+
+    def test_flat_image_does_not_divide_by_zero(self) -> None:
+        assert torch.all(normalise_image(np.full((8, 8, 3), 77, np.uint8)) == 0)
+
+    def test_resize_view(self) -> None:
+        view = PosedImage(np.zeros((480, 640, 3), np.uint8), pinhole(500.0, 480, 640), np.eye(4), 5)
+        small = resize_view(view, 240, 320)
+        assert small.image_hw3.shape == (240, 320, 3) and small.stamp_ns == 5
+        np.testing.assert_allclose(small.K_33, pinhole(250.0, 240, 320))
+        assert resize_view(view, 480, 640) is view
