@@ -1,25 +1,30 @@
-# maskmvs_ros: `make demo` runs the main job, `make test` runs the tests.
-# Each target creates or reuses .venv and installs the pinned requirements
-# (requirements.txt) idempotently: a stamp file records what was installed.
+# maskmvs_ros: `make demo` runs the main job, `make test` runs the tests, `make lint` runs ruff and mypy.
+# Each target creates or reuses .venv and installs the pinned requirements idempotently (requirements.txt;
+# setup, test and lint add the dev tools of requirements-dev.txt): a stamp file records what was installed.
 
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
+DEV_STAMP := $(VENV)/.stamp-dev
 TF2_STAMP := $(VENV)/.stamp-tf2-msgs
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 PYTEST_ARGS ?=
 
-.PHONY: setup tf2-msgs demo test soak bench bench-gpu eval eval-data eval-weights eval-synth eval-synth-data clean-venv
+.PHONY: setup tf2-msgs demo test lint soak bench bench-gpu eval eval-data eval-weights eval-synth eval-synth-data clean-venv
 
-setup: $(STAMP) $(TF2_STAMP)
+setup: $(STAMP) $(DEV_STAMP) $(TF2_STAMP)
 
 $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
+
+$(DEV_STAMP): $(STAMP) requirements-dev.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	@touch $(DEV_STAMP)
 
 # tf2_msgs/msg/TFMessage built from interfaces/tf2_msgs into .venv (the node's pose_source: tf; ~30 s once).
 tf2-msgs: $(TF2_STAMP)
@@ -31,10 +36,16 @@ $(TF2_STAMP): $(STAMP) interfaces/tf2_msgs/CMakeLists.txt interfaces/tf2_msgs/pa
 demo: $(STAMP)
 	$(BIN)/maskmvs demo $(DEMO_ARGS)
 
-test: $(STAMP) $(TF2_STAMP)
+test: $(STAMP) $(DEV_STAMP) $(TF2_STAMP)
 	$(BIN)/python -m pytest -m "not soak" $(PYTEST_ARGS)
 
-soak: $(STAMP) $(TF2_STAMP)
+# ruff (lint, then the format check) and mypy, with the settings of pyproject.toml.
+lint: $(DEV_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+soak: $(STAMP) $(DEV_STAMP) $(TF2_STAMP)
 	$(BIN)/python -m pytest -m soak -s $(PYTEST_ARGS)
 
 bench: $(STAMP)

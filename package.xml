@@ -26,13 +26,13 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-psutil</exec_depend>
   <exec_depend>python3-pytorch-pip</exec_depend>
   <!-- No rosdep key: rosbags, apsw (rosbags' SQLite reader), mcap, safetensors and ray (maskmvs batch) are pip installs (README,
        "Install in a ROS workspace"), with the pins of requirements.txt:
        pip install rosbags==0.11.9 apsw==3.55.0.0 mcap==1.6.0 safetensors==0.8.0 ray==2.61.0 -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-psutil</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -24,7 +24,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "psutil", "ray"],
+    install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "ray"],
     zip_safe=False,
     python_requires=">=3.10",
     description="Live multi-view metric depth (MaskMVS) for ROS 2",

@@ -90,12 +90,18 @@ def test_launch_file_passes_the_names_the_node_and_setup_use() -> None:
     assert {"config", "maskmvs.yaml"} <= {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
 
 
-def test_every_requirement_is_pinned_exactly() -> None:
-    lines = [ln.split("#")[0].strip() for ln in (REPO / "requirements.txt").read_text().splitlines()]
+def _pins(name: str) -> set[str]:
+    lines = [ln.split("#")[0].strip() for ln in (REPO / name).read_text().splitlines()]
     reqs = [ln for ln in lines if ln]
     assert reqs and all("==" in r for r in reqs), reqs
-    names = {r.split("==")[0].split("[")[0].lower() for r in reqs}
+    return {r.split("==")[0].split("[")[0].lower() for r in reqs}
+
+
+def test_every_requirement_is_pinned_exactly() -> None:
+    names, dev = _pins("requirements.txt"), _pins("requirements-dev.txt")
     assert {"torch", "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "rosbags", "mcap", "safetensors"} <= names
+    assert {"pytest", "pytest-timeout", "psutil", "colcon-common-extensions", "ruff", "mypy"} <= dev
+    assert not names & dev, f"pinned twice: {sorted(names & dev)}"
 
 
 def test_pip_console_scripts_exist_and_run() -> None:
@@ -110,7 +116,7 @@ def test_pip_console_scripts_exist_and_run() -> None:
 def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     colcon = BIN / "colcon"
     if not colcon.is_file():
-        pytest.fail("colcon is not installed in the venv (requirements.txt pins colcon-common-extensions)")
+        pytest.fail("colcon is not installed in the venv (requirements-dev.txt pins colcon-common-extensions)")
     ws = tmp_path / "ws"
     ws.mkdir()
     (ws / "src").mkdir()
