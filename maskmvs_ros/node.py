@@ -83,15 +83,29 @@ __all__ = ["NODE_NAME", "MaskMVSNode", "qos_profile", "tf_message_class", "main"
 NODE_NAME = "maskmvs_node"
 WARN_PERIOD_S = 5.0
 _INFO_OUTPUTS = (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
-_TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)  # tf2_ros' listener
-_TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_TF_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)  # tf2_ros' listener
+_TF_STATIC_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
-_POSE_MSGS = {PoseType.POSE_STAMPED: PoseStamped, PoseType.POSE_WITH_COVARIANCE: PoseWithCovarianceStamped,
-              PoseType.ODOMETRY: Odometry}  # rclpy classes of maskmvs_ros.msgs.POSE_MSGTYPES
-_LEVELS = {HealthLevel.OK: DiagnosticStatus.OK, HealthLevel.WARN: DiagnosticStatus.WARN,
-           HealthLevel.ERROR: DiagnosticStatus.ERROR}
+_POSE_MSGS = {
+    PoseType.POSE_STAMPED: PoseStamped,
+    PoseType.POSE_WITH_COVARIANCE: PoseWithCovarianceStamped,
+    PoseType.ODOMETRY: Odometry,
+}  # rclpy classes of maskmvs_ros.msgs.POSE_MSGTYPES
+_LEVELS = {
+    HealthLevel.OK: DiagnosticStatus.OK,
+    HealthLevel.WARN: DiagnosticStatus.WARN,
+    HealthLevel.ERROR: DiagnosticStatus.ERROR,
+}
 
 
 def qos_profile(name: str) -> QoSProfile:
@@ -99,8 +113,12 @@ def qos_profile(name: str) -> QoSProfile:
     if name == "sensor_data":
         return qos_profile_sensor_data
     if name == "reliable":
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=5,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
     if name == "system_default":
         return qos_profile_system_default
     raise ConfigError(f"qos: expected sensor_data, reliable or system_default, got {name!r}")
@@ -111,16 +129,26 @@ def tf_message_class() -> type:
     try:
         from tf2_msgs.msg import TFMessage
     except ImportError as err:
-        raise ConfigError("parameter pose_source: 'tf' needs the tf2_msgs Python package, which is not importable "
-                          f"({err}); a ROS install has it, in a pip install run `make tf2-msgs`") from err
+        raise ConfigError(
+            "parameter pose_source: 'tf' needs the tf2_msgs Python package, which is not importable "
+            f"({err}); a ROS install has it, in a pip install run `make tf2-msgs`"
+        ) from err
     return TFMessage
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
     d = spec.default
-    kind = (ParameterType.PARAMETER_BOOL if isinstance(d, bool) else ParameterType.PARAMETER_INTEGER
-            if isinstance(d, int) else ParameterType.PARAMETER_DOUBLE if isinstance(d, float)
-            else ParameterType.PARAMETER_DOUBLE_ARRAY if isinstance(d, list) else ParameterType.PARAMETER_STRING)
+    kind = (
+        ParameterType.PARAMETER_BOOL
+        if isinstance(d, bool)
+        else ParameterType.PARAMETER_INTEGER
+        if isinstance(d, int)
+        else ParameterType.PARAMETER_DOUBLE
+        if isinstance(d, float)
+        else ParameterType.PARAMETER_DOUBLE_ARRAY
+        if isinstance(d, list)
+        else ParameterType.PARAMETER_STRING
+    )
     desc = ParameterDescriptor(name=spec.name, type=kind, description=spec.description, read_only=not spec.live)
     if spec.choices:
         desc.additional_constraints = f"one of: {', '.join(spec.choices)}"
@@ -162,7 +190,8 @@ class MaskMVSNode(Node):
         self.get_logger().info(
             f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
             f"output_qos={p.output_qos} image_transport={p.image_transport} pose_source={p.pose_source} "
-            f"pose_wait={p.pose_wait} s publish_points={p.publish_points}")
+            f"pose_wait={p.pose_wait} s publish_points={p.publish_points}"
+        )
         self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
         tf_world = p.world_frame if p.pose_source == "tf" else None
         self._ingest = Ingest(p, self._pipeline, self._decoder, self, tf_world=tf_world)
@@ -171,28 +200,38 @@ class MaskMVSNode(Node):
 
         qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
-        self._pubs = {o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
-                      for o in Output if o is not Output.POINTS}
+        self._pubs = {
+            o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
+            for o in Output
+            if o is not Output.POINTS
+        }
         if p.publish_points:
             self._pubs[Output.POINTS] = self.create_publisher(PointCloud2, Output.POINTS.value, qout)
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # poses and camera_info first: when messages of all three are ready, the executor serves them in this order
         if tf_world is None:
-            self._sub_pose = self.create_subscription(_POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin,
-                                                      event_callbacks=events)
+            self._sub_pose = self.create_subscription(
+                _POSE_MSGS[self._decoder.pose_type], "pose", self._on_pose, qin, event_callbacks=events
+            )
             self._pose_topics = self._sub_pose.topic_name
         else:
             tf_msg = tf_message_class()
             self._sub_tf = self.create_subscription(tf_msg, "/tf", lambda m: self._on_tf(m, False), _TF_QOS)
-            self._sub_tf_static = self.create_subscription(tf_msg, "/tf_static", lambda m: self._on_tf(m, True),
-                                                           _TF_STATIC_QOS)
+            self._sub_tf_static = self.create_subscription(
+                tf_msg, "/tf_static", lambda m: self._on_tf(m, True), _TF_STATIC_QOS
+            )
             self._pose_topics = f"/tf ({p.world_frame} -> image frame_id)"
-        self._sub_info = self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, qin,
-                                                  event_callbacks=events)
+        self._sub_info = self.create_subscription(
+            CameraInfo, "camera_info", self._on_camera_info, qin, event_callbacks=events
+        )
         compressed = p.image_transport == "compressed"
-        self._sub_image = self.create_subscription(CompressedImage if compressed else Image,
-                                                   "image/compressed" if compressed else "image", self._on_image, qin,
-                                                   event_callbacks=events)
+        self._sub_image = self.create_subscription(
+            CompressedImage if compressed else Image,
+            "image/compressed" if compressed else "image",
+            self._on_image,
+            qin,
+            event_callbacks=events,
+        )
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(p.diagnostics_period, self._on_diagnostics_timer)
@@ -205,11 +244,16 @@ class MaskMVSNode(Node):
     def _declare_parameters(self) -> NodeParams:
         """Declare PARAMS with descriptors; refuse unknown or bad overrides with a ConfigError."""
         overrides = self._parameter_overrides
-        unknown = sorted(n for n in overrides if n not in PARAMS_BY_NAME and not self.has_parameter(n)
-                         and not n.startswith("qos_overrides."))
+        unknown = sorted(
+            n
+            for n in overrides
+            if n not in PARAMS_BY_NAME and not self.has_parameter(n) and not n.startswith("qos_overrides.")
+        )
         if unknown:
-            raise ConfigError(f"parameter {unknown[0]}: unknown parameter of {NODE_NAME} "
-                              f"(value {_plain(overrides[unknown[0]].value)!r}; the known ones are in config/maskmvs.yaml)")
+            raise ConfigError(
+                f"parameter {unknown[0]}: unknown parameter of {NODE_NAME} "
+                f"(value {_plain(overrides[unknown[0]].value)!r}; the known ones are in config/maskmvs.yaml)"
+            )
         values = {}
         for spec in PARAMS:
             if spec.name in overrides:  # coerce (e.g. 0 -> 0.0) and range-check with our own messages
@@ -266,19 +310,26 @@ class MaskMVSNode(Node):
 
     def clock_reset(self, stream: Stream, back_s: float) -> None:
         """IngestListener: stamps jumped back (bag loop or restart)."""
-        self.get_logger().warn(f"{stream.value} stamp jumped back {back_s:.3f} s: clock reset "
-                               "(bag loop or restart); pose and keyframe buffers cleared")
+        self.get_logger().warn(
+            f"{stream.value} stamp jumped back {back_s:.3f} s: clock reset "
+            "(bag loop or restart); pose and keyframe buffers cleared"
+        )
 
     def _on_incompatible_qos(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
-        self._warn("incompatible_qos", f"a publisher's QoS does not match input_qos={self._params.input_qos} "
-                                       f"(policy id {info.last_policy_kind}); it is not received. A best-effort "
-                                       "publisher needs input_qos:=sensor_data")
+        self._warn(
+            "incompatible_qos",
+            f"a publisher's QoS does not match input_qos={self._params.input_qos} "
+            f"(policy id {info.last_policy_kind}); it is not received. A best-effort "
+            "publisher needs input_qos:=sensor_data",
+        )
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if self._ingest.on_camera_info(msg):
             raw, K = self._decoder.raw_intrinsics, self._decoder.intrinsics.K_33
-            self.get_logger().info(f"camera_info: {raw.width}x{raw.height} px fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
-                                   f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} distortion={raw.model.value or 'none'}")
+            self.get_logger().info(
+                f"camera_info: {raw.width}x{raw.height} px fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
+                f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} distortion={raw.model.value or 'none'}"
+            )
         self._prepare(self._ingest.poll(time.monotonic_ns()))
 
     def _on_pose(self, msg: Any) -> None:
@@ -302,8 +353,11 @@ class MaskMVSNode(Node):
                 continue
             self._stats.record_drop(out.reason, out.detail)
             if out.reason is DropReason.NO_POSE:
-                self._warn(out.detail, f"no pose for image at {frame.stamp_ns} ns ({out.detail.value}) on "
-                                       f"{self._pose_topics} after waiting up to {self._params.pose_wait} s")
+                self._warn(
+                    out.detail,
+                    f"no pose for image at {frame.stamp_ns} ns ({out.detail.value}) on "
+                    f"{self._pose_topics} after waiting up to {self._params.pose_wait} s",
+                )
             elif out.reason is DropReason.NO_CAMERA_INFO:
                 self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
 
@@ -337,21 +391,39 @@ class MaskMVSNode(Node):
 
     # -- diagnostics ------------------------------------------------------------------------------
     def _on_diagnostics_timer(self) -> None:
-        waiting = [name for name, missing in (("camera_info", not self._decoder.has_camera_info),
-                                              ("pose", not self._ingest.has_pose)) if missing]
+        waiting = [
+            name
+            for name, missing in (
+                ("camera_info", not self._decoder.has_camera_info),
+                ("pose", not self._ingest.has_pose),
+            )
+            if missing
+        ]
         if waiting:
-            self._warn("waiting", f"waiting for {' and '.join(waiting)} (topics {self._sub_info.topic_name}, "
-                                  f"{self._pose_topics})")
+            self._warn(
+                "waiting",
+                f"waiting for {' and '.join(waiting)} (topics {self._sub_info.topic_name}, {self._pose_topics})",
+            )
         est, kf = self._pipeline.estimator, self._pipeline.keyframes
-        extra = [("keyframes", len(kf)), ("keyframe_resets", kf.resets),
-                 ("tracking_losses", self._pipeline.poses.tracking_losses), ("clock_resets", self._ingest.clock_resets),
-                 ("waiting_for_pose", self._ingest.waiting), ("method", est.name), ("device", est.device),
-                 ("network_resolution", f"{est.width}x{est.height}"),
-                 ("output_resolution", self._params.output_resolution)]
+        extra = [
+            ("keyframes", len(kf)),
+            ("keyframe_resets", kf.resets),
+            ("tracking_losses", self._pipeline.poses.tracking_losses),
+            ("clock_resets", self._ingest.clock_resets),
+            ("waiting_for_pose", self._ingest.waiting),
+            ("method", est.name),
+            ("device", est.device),
+            ("network_resolution", f"{est.width}x{est.height}"),
+            ("output_resolution", self._params.output_resolution),
+        ]
         snap = self._stats.snapshot(time.monotonic(), extra, " and ".join(waiting))
-        status = DiagnosticStatus(level=_LEVELS[snap.level], name=f"{self.get_name()}: depth", message=snap.message,
-                                  hardware_id=str(est.device), values=[KeyValue(key=k, value=v)
-                                                                      for k, v in snap.key_values()])
+        status = DiagnosticStatus(
+            level=_LEVELS[snap.level],
+            name=f"{self.get_name()}: depth",
+            message=snap.message,
+            hardware_id=str(est.device),
+            values=[KeyValue(key=k, value=v) for k, v in snap.key_values()],
+        )
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(msg)

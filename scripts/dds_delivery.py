@@ -86,8 +86,19 @@ def measure(args: argparse.Namespace) -> int:
 
     node.create_subscription(Image, "dds_test/image", on_image, qos(args.qos))
     node.create_subscription(PoseStamped, "dds_test/pose", on_pose, qos(args.qos))
-    cmd = [sys.executable, __file__, "--publish", "--size", args.size, "--rate", str(args.rate), "--qos", args.qos,
-           "--frames", str(args.frames)] + (["--pose-first"] if args.pose_first else [])
+    cmd = [
+        sys.executable,
+        __file__,
+        "--publish",
+        "--size",
+        args.size,
+        "--rate",
+        str(args.rate),
+        "--qos",
+        args.qos,
+        "--frames",
+        str(args.frames),
+    ] + (["--pose-first"] if args.pose_first else [])
     child = subprocess.Popen(cmd, env=env)
     while child.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -97,9 +108,11 @@ def measure(args: argparse.Namespace) -> int:
     lat, plat = np.asarray(latency_ms), np.asarray(pose_ms)
     p50 = float(np.median(lat)) if lat.size else float("nan")
     pmax = float(lat.max()) if lat.size else float("nan")
-    print(f"{args.size} {args.rate:g} Hz {args.qos} profile={os.path.basename(args.profile) if args.profile else 'default'}: "
-          f"images {lat.size}/{args.frames} (latency p50 {p50:.1f} ms, max {pmax:.1f} ms), "
-          f"poses {plat.size}/{args.frames} (max {plat.max() if plat.size else float('nan'):.1f} ms)")
+    print(
+        f"{args.size} {args.rate:g} Hz {args.qos} profile={os.path.basename(args.profile) if args.profile else 'default'}: "
+        f"images {lat.size}/{args.frames} (latency p50 {p50:.1f} ms, max {pmax:.1f} ms), "
+        f"poses {plat.size}/{args.frames} (max {plat.max() if plat.size else float('nan'):.1f} ms)"
+    )
     node.destroy_node()
     rclpy.shutdown()
     return child.returncode

@@ -27,12 +27,30 @@ def test_package_xml_is_format3_ament_python_with_exec_depends() -> None:
 
 # Third-party modules imported by the installed packages -> their rosdep key (None: a pip install, no key).
 ROSDEP_KEYS = {
-    "rclpy": "rclpy", "rcl_interfaces": "rcl_interfaces", "builtin_interfaces": "builtin_interfaces",
-    "std_msgs": "std_msgs", "sensor_msgs": "sensor_msgs", "geometry_msgs": "geometry_msgs", "nav_msgs": "nav_msgs",
-    "diagnostic_msgs": "diagnostic_msgs", "tf2_msgs": "tf2_msgs", "numpy": "python3-numpy", "cv2": "python3-opencv",
-    "yaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib", "psutil": "python3-psutil",
-    "torch": "python3-pytorch-pip", "rosbags": None, "apsw": None, "mcap": None, "safetensors": None, "ray": None,
-    "launch": "launch", "launch_ros": "launch_ros", "ament_index_python": "ament_index_python",
+    "rclpy": "rclpy",
+    "rcl_interfaces": "rcl_interfaces",
+    "builtin_interfaces": "builtin_interfaces",
+    "std_msgs": "std_msgs",
+    "sensor_msgs": "sensor_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "nav_msgs": "nav_msgs",
+    "diagnostic_msgs": "diagnostic_msgs",
+    "tf2_msgs": "tf2_msgs",
+    "numpy": "python3-numpy",
+    "cv2": "python3-opencv",
+    "yaml": "python3-yaml",
+    "tqdm": "python3-tqdm",
+    "matplotlib": "python3-matplotlib",
+    "psutil": "python3-psutil",
+    "torch": "python3-pytorch-pip",
+    "rosbags": None,
+    "apsw": None,
+    "mcap": None,
+    "safetensors": None,
+    "ray": None,
+    "launch": "launch",
+    "launch_ros": "launch_ros",
+    "ament_index_python": "ament_index_python",
 }
 
 
@@ -59,7 +77,9 @@ def test_package_xml_declares_every_run_dependency_or_documents_the_pip_install(
     package_xml, readme = (REPO / "package.xml").read_text(), (REPO / "README.md").read_text()
     pins = {r.split("==")[0].lower(): r for r in (REPO / "requirements.txt").read_text().split() if "==" in r}
     for module in sorted(m for m in third_party if ROSDEP_KEYS[m] is None):
-        assert pins[module] in package_xml and pins[module] in readme, f"{module}: document `pip install {pins[module]}`"
+        assert pins[module] in package_xml and pins[module] in readme, (
+            f"{module}: document `pip install {pins[module]}`"
+        )
 
 
 def test_params_file_applies_under_any_name_and_namespace() -> None:
@@ -124,7 +144,11 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     env = {**os.environ, "COLCON_HOME": str(tmp_path / "colcon_home")}
     res = subprocess.run(
         [str(colcon), "--log-base", "log", "build", "--build-base", "build", "--install-base", "install"],
-        cwd=ws, capture_output=True, text=True, timeout=280, env=env,
+        cwd=ws,
+        capture_output=True,
+        text=True,
+        timeout=280,
+        env=env,
     )
     assert res.returncode == 0, res.stdout + res.stderr
     inst = ws / "install" / "maskmvs_ros"
@@ -145,10 +169,20 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     env_ws = {**os.environ, "PYTHONPATH": str(site)}
     probe = subprocess.run(
         [sys.executable, "-c", "import maskmvs_ros, msg_adapters; print(maskmvs_ros.__file__)"],
-        cwd=tmp_path, capture_output=True, text=True, env=env_ws, timeout=60,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env_ws,
+        timeout=60,
     )
     assert probe.returncode == 0, probe.stderr
     assert Path(probe.stdout.strip()).resolve().is_relative_to(site.resolve())
-    run = subprocess.run([str(inst / "lib/maskmvs_ros/maskmvs"), "--help"], cwd=tmp_path, capture_output=True,
-                         text=True, env=env_ws, timeout=120)
+    run = subprocess.run(
+        [str(inst / "lib/maskmvs_ros/maskmvs"), "--help"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env_ws,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr

@@ -80,7 +80,12 @@ class ChunkedMcap:
         index = self._from_summary()
         if index is None:
             index = self._scan()
-        self.schemas, self.channels, self.counts, self._chunks = index.schemas, index.channels, index.counts, index.chunks
+        self.schemas, self.channels, self.counts, self._chunks = (
+            index.schemas,
+            index.channels,
+            index.counts,
+            index.chunks,
+        )
 
     # -- opening --------------------------------------------------------------------
 
@@ -114,8 +119,9 @@ class ChunkedMcap:
         try:
             return breakup_chunk(chunk, validate_crc=True)
         except _ERRORS as err:
-            self.lost.append(LostChunk(offset, chunk.message_start_time, chunk.message_end_time, (),
-                                       f"{type(err).__name__}: {err}"))
+            self.lost.append(
+                LostChunk(offset, chunk.message_start_time, chunk.message_end_time, (), f"{type(err).__name__}: {err}")
+            )
             return None
 
     def _scan(self) -> _Index:
@@ -169,8 +175,10 @@ class ChunkedMcap:
                 inner = self._open_chunk(offset, record)
                 if inner is None:
                     continue
-                batch = sorted((r for r in inner if isinstance(r, Message) and r.channel_id in channel_ids),
-                               key=lambda m: m.log_time)
+                batch = sorted(
+                    (r for r in inner if isinstance(r, Message) and r.channel_id in channel_ids),
+                    key=lambda m: m.log_time,
+                )
             else:
                 batch = [record] if isinstance(record, Message) and record.channel_id in channel_ids else []
             for message in batch:
@@ -180,12 +188,17 @@ class ChunkedMcap:
                     yield channel, message
         if self.stop is not None:
             offset, reason = self.stop
-            raise ReadStopped(f"mcap file {self.name!r} is corrupt or truncated: {reason} at byte {offset}; "
-                              f"everything before it was read", last)
+            raise ReadStopped(
+                f"mcap file {self.name!r} is corrupt or truncated: {reason} at byte {offset}; "
+                f"everything before it was read",
+                last,
+            )
 
     def _indexed(self, channel_ids: set[int]) -> Iterator[tuple[Channel, Message]]:
-        chunks = sorted((c for c in self._chunks or () if channel_ids & set(c.message_index_offsets)),
-                        key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        chunks = sorted(
+            (c for c in self._chunks or () if channel_ids & set(c.message_index_offsets)),
+            key=lambda c: (c.message_start_time, c.chunk_start_offset),
+        )
         queue: list[tuple[int, int, int, Message]] = []
         i = 0
         while i < len(chunks) or queue:
@@ -194,8 +207,9 @@ class ChunkedMcap:
                 i += 1
                 records = self._chunk_records(c)
                 if isinstance(records, str):
-                    self._lose(c.chunk_start_offset, c.message_start_time, c.message_end_time,
-                               c.message_index_offsets, records)
+                    self._lose(
+                        c.chunk_start_offset, c.message_start_time, c.message_end_time, c.message_index_offsets, records
+                    )
                     continue
                 for k, r in enumerate(records):
                     if isinstance(r, Message) and r.channel_id in channel_ids:
@@ -205,4 +219,3 @@ class ChunkedMcap:
                 channel = self.channels.get(message.channel_id)
                 if channel is not None:
                     yield channel, message
-

@@ -98,8 +98,7 @@ class PlainMcapSource(BagSource):
             if previous != msgtype:
                 self._stream.close()
                 raise BagError(
-                    f"mcap file {str(path)!r}: topic {channel.topic!r} carries both "
-                    f"{previous!r} and {msgtype!r}"
+                    f"mcap file {str(path)!r}: topic {channel.topic!r} carries both {previous!r} and {msgtype!r}"
                 )
             count = counts.get(channel_id, 0)
             self._counts[channel.topic] = self._counts.get(channel.topic, 0) + count
@@ -141,9 +140,13 @@ class PlainMcapSource(BagSource):
                 try:
                     msg = self.typestore.deserialize_cdr(message.data, msgtype)
                 except (*_MCAP_ERRORS, SerdeError, TypeError, AssertionError) as err:
-                    self.bad_messages.append(BadBagMessage(
-                        channel.topic, int(message.log_time),
-                        f"cannot decode {len(message.data)} bytes as {msgtype}: {type(err).__name__}: {err}"))
+                    self.bad_messages.append(
+                        BadBagMessage(
+                            channel.topic,
+                            int(message.log_time),
+                            f"cannot decode {len(message.data)} bytes as {msgtype}: {type(err).__name__}: {err}",
+                        )
+                    )
                     continue
                 yield BagMessage(channel.topic, msgtype, int(message.log_time), msg)
         finally:
@@ -152,10 +155,14 @@ class PlainMcapSource(BagSource):
     def _report_lost(self, reported: int) -> int:
         """Move chunks lost since the last call into ``bad_messages``; returns the new count."""
         for lost in self._mcap.lost[reported:]:
-            self.bad_messages.append(BadBagMessage(
-                ",".join(lost.topics) or "*", lost.start_ns,
-                f"chunk at byte {lost.offset} (log time {lost.start_ns}..{lost.end_ns} ns) is unreadable: "
-                f"{lost.reason}"))
+            self.bad_messages.append(
+                BadBagMessage(
+                    ",".join(lost.topics) or "*",
+                    lost.start_ns,
+                    f"chunk at byte {lost.offset} (log time {lost.start_ns}..{lost.end_ns} ns) is unreadable: "
+                    f"{lost.reason}",
+                )
+            )
         return len(self._mcap.lost)
 
     def close(self) -> None:

@@ -103,9 +103,13 @@ class RosbagsSource(BagSource):
                 try:
                     msg = self._reader.deserialize(raw, connection.msgtype)
                 except (*_LOW_LEVEL_ERRORS, TypeError) as err:
-                    self.bad_messages.append(BadBagMessage(
-                        connection.topic, int(log_time_ns),
-                        f"cannot decode {len(raw)} bytes as {connection.msgtype}: {type(err).__name__}: {err}"))
+                    self.bad_messages.append(
+                        BadBagMessage(
+                            connection.topic,
+                            int(log_time_ns),
+                            f"cannot decode {len(raw)} bytes as {connection.msgtype}: {type(err).__name__}: {err}",
+                        )
+                    )
                     continue
                 last = int(log_time_ns)
                 yield BagMessage(connection.topic, connection.msgtype, last, msg)
@@ -161,6 +165,5 @@ def open_bag(path: str | Path) -> BagSource:
         return RosbagsSource(path)
     kind = "an empty file" if not magic else f"a file starting with {magic[:8]!r}"
     raise BagError(
-        f"{str(path)!r} is not a bag: expected a rosbag2 folder, a .db3 (SQLite) or an .mcap "
-        f"file, got {kind}"
+        f"{str(path)!r} is not a bag: expected a rosbag2 folder, a .db3 (SQLite) or an .mcap file, got {kind}"
     )

@@ -65,20 +65,13 @@ def _check_frame(index: int, frame: SequenceFrame) -> None:
     where = f"frame {index} (stamp_ns={frame.stamp_ns!r})"
     image = np.asarray(frame.image_hw3)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise DataError(
-            f"{where}: image_hw3 must be uint8 (H, W, 3), got {image.dtype} {image.shape}"
-        )
+        raise DataError(f"{where}: image_hw3 must be uint8 (H, W, 3), got {image.dtype} {image.shape}")
     if np.shape(frame.K_33) != (3, 3):
         raise DataError(f"{where}: K_33 must be (3, 3), got shape {np.shape(frame.K_33)}")
     if np.shape(frame.world_T_cam) != (4, 4):
-        raise DataError(
-            f"{where}: world_T_cam must be (4, 4), got shape {np.shape(frame.world_T_cam)}"
-        )
+        raise DataError(f"{where}: world_T_cam must be (4, 4), got shape {np.shape(frame.world_T_cam)}")
     if frame.depth_hw is not None and np.shape(frame.depth_hw) != image.shape[:2]:
-        raise DataError(
-            f"{where}: depth_hw shape {np.shape(frame.depth_hw)} "
-            f"differs from image {image.shape[:2]}"
-        )
+        raise DataError(f"{where}: depth_hw shape {np.shape(frame.depth_hw)} differs from image {image.shape[:2]}")
     if not isinstance(frame.stamp_ns, (int, np.integer)) or frame.stamp_ns < 0:
         raise DataError(f"{where}: stamp_ns must be an int >= 0 ns")
 

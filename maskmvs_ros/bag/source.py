@@ -102,10 +102,7 @@ class BagSource(abc.ABC):
         wanted = sorted(available) if topics is None else list(dict.fromkeys(topics))
         for topic in wanted:
             if topic not in available:
-                raise BagError(
-                    f"bag {str(self.path)!r} has no topic {topic!r}; "
-                    f"it has: {describe_topics(available)}"
-                )
+                raise BagError(f"bag {str(self.path)!r} has no topic {topic!r}; it has: {describe_topics(available)}")
         return self._iter(wanted)
 
     def require_topic(self, topic: str, msgtype: str | Collection[str]) -> str:

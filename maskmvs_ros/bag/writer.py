@@ -118,12 +118,8 @@ class BagWriter:
             raise BagError(f"bag writer for {str(self.path)!r} is already open")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = Path(
-                tempfile.mkdtemp(prefix=f"{self.path.name}.partial-", dir=self.path.parent)
-            )
-            writer = Writer(
-                self._partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
-            )
+            self._partial = Path(tempfile.mkdtemp(prefix=f"{self.path.name}.partial-", dir=self.path.parent))
+            writer = Writer(self._partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP)
             if self.compress:
                 writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             writer.open()
@@ -132,9 +128,7 @@ class BagWriter:
             raise BagError(f"cannot create bag {str(self.path)!r}: {err}") from err
         self._writer = writer
 
-    def add_topic(
-        self, topic: str, msgtype: str, qos: BagQos | Qos | Sequence[Qos] = BagQos.RELIABLE
-    ) -> None:
+    def add_topic(self, topic: str, msgtype: str, qos: BagQos | Qos | Sequence[Qos] = BagQos.RELIABLE) -> None:
         """Declare a topic of ``msgtype`` (e.g. ``sensor_msgs/msg/Image``) with its offered QoS."""
         writer = self._require_open()
         if topic in self._connections:
@@ -148,9 +142,7 @@ class BagWriter:
         else:
             profiles = list(qos)
         try:
-            connection = writer.add_connection(
-                topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles
-            )
+            connection = writer.add_connection(topic, msgtype, typestore=self.typestore, offered_qos_profiles=profiles)
         except WriterError as err:
             raise BagError(f"cannot add topic {topic!r} ({msgtype}): {err}") from err
         self._connections[topic] = connection
@@ -162,8 +154,7 @@ class BagWriter:
         writer = self._require_open()
         if topic not in self._connections:
             raise BagError(
-                f"topic {topic!r} was not added to bag {str(self.path)!r}; "
-                f"added: {sorted(self._connections)}"
+                f"topic {topic!r} was not added to bag {str(self.path)!r}; added: {sorted(self._connections)}"
             )
         is_int = isinstance(stamp_ns, (int, np.integer)) and not isinstance(stamp_ns, bool)
         if not is_int or stamp_ns < 0:

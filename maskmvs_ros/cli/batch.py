@@ -48,16 +48,42 @@ from maskmvs_ros.stream.params import NodeParams
 from maskmvs_ros.stream.pipeline import DropReason
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 
-__all__ = ["register", "run", "discover_bags", "unique_names", "format_summary", "local_ray_environment", "BagStatus",
-           "BagTask", "ROW_FIELDS", "BAG_SUFFIXES", "SUMMARY_JSON", "SUMMARY_CSV"]
+__all__ = [
+    "register",
+    "run",
+    "discover_bags",
+    "unique_names",
+    "format_summary",
+    "local_ray_environment",
+    "BagStatus",
+    "BagTask",
+    "ROW_FIELDS",
+    "BAG_SUFFIXES",
+    "SUMMARY_JSON",
+    "SUMMARY_CSV",
+]
 
 BAG_SUFFIXES = (".mcap", ".db3")
 SUMMARY_JSON, SUMMARY_CSV = "summary.json", "summary.csv"
 _ADDRESS = re.compile(r"^(auto|ray://[^\s:/]+:\d+|[^\s:/]+:\d+)$")
 ROW_FIELDS: tuple[str, ...] = (
-    "name", "status", "attempts", "frames_in", "frames_out", "dropped", "wall_s", "frames_per_s",
-    "frames_evaluated", *METRIC_KEYS, *(f"dropped_{r.value}" for r in DropReason), "worker", "input", "output",
-    "metrics", "preview", "error",
+    "name",
+    "status",
+    "attempts",
+    "frames_in",
+    "frames_out",
+    "dropped",
+    "wall_s",
+    "frames_per_s",
+    "frames_evaluated",
+    *METRIC_KEYS,
+    *(f"dropped_{r.value}" for r in DropReason),
+    "worker",
+    "input",
+    "output",
+    "metrics",
+    "preview",
+    "error",
 )
 """Columns of a summary row (summary.csv); summary.json rows also hold ``drops`` and ``bad_messages`` dicts."""
 
@@ -91,9 +117,17 @@ class BagTask:
     def row(self, status: BagStatus, **fields: Any) -> dict[str, Any]:
         """A summary row with every :data:`ROW_FIELDS` key (None where unknown)."""
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS)
-        row.update(name=self.name, status=status.value, attempts=0, input=str(self.input), output=str(self.output),
-                   metrics=str(self.metrics) if self.metrics else None,
-                   preview=str(self.preview) if self.preview else None, drops={}, bad_messages={})
+        row.update(
+            name=self.name,
+            status=status.value,
+            attempts=0,
+            input=str(self.input),
+            output=str(self.output),
+            metrics=str(self.metrics) if self.metrics else None,
+            preview=str(self.preview) if self.preview else None,
+            drops={},
+            bad_messages={},
+        )
         row.update(fields)
         return row
 
@@ -107,24 +141,37 @@ def local_ray_environment() -> None:
 def register(subparsers: Any) -> None:
     """Add the ``batch`` subcommand to the ``maskmvs`` parser."""
     parser = subparsers.add_parser(
-        "batch", help="replay many bags (a fleet's recordings) on Ray, locally or on a cluster",
+        "batch",
+        help="replay many bags (a fleet's recordings) on Ray, locally or on a cluster",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("inputs", type=Path, nargs="+", metavar="INPUT",
-                        help="rosbag2 folder, .mcap / .db3 file, or a folder containing them")
+    parser.add_argument(
+        "inputs",
+        type=Path,
+        nargs="+",
+        metavar="INPUT",
+        help="rosbag2 folder, .mcap / .db3 file, or a folder containing them",
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder (one bag per input, and the summary)")
     engine = parser.add_argument_group("engine (Ray)")
     engine.add_argument("--address", help="Ray cluster: auto | HOST:PORT | ray://HOST:PORT (default: a local instance)")
     engine.add_argument("--workers", type=int, help="workers (default: CPUs // --threads-per-worker)")
-    engine.add_argument("--threads-per-worker", type=int,
-                        help="torch CPU threads per worker (default: the threads parameter, or 1 if it is 0)")
+    engine.add_argument(
+        "--threads-per-worker",
+        type=int,
+        help="torch CPU threads per worker (default: the threads parameter, or 1 if it is 0)",
+    )
     add_topic_arguments(parser)
     add_param_arguments(parser)
     out = parser.add_argument_group("output")
     out.add_argument("--preview", action="store_true", help="write PNG previews into DIR/<name>.preview/")
-    out.add_argument("--preview-max", type=int, default=DEFAULT_PREVIEW_MAX,
-                     help=f"most frames per preview (default {DEFAULT_PREVIEW_MAX})")
+    out.add_argument(
+        "--preview-max",
+        type=int,
+        default=DEFAULT_PREVIEW_MAX,
+        help=f"most frames per preview (default {DEFAULT_PREVIEW_MAX})",
+    )
     out.add_argument("--resume", action="store_true", help="skip the bags an earlier run finished")
     out.add_argument("--overwrite", action="store_true", help="redo every bag, replacing earlier outputs")
     out.add_argument("--quiet", action="store_true", help="no progress bars, no table")
@@ -148,8 +195,10 @@ def discover_bags(inputs: Sequence[Path], out: Path) -> list[Path]:
             raise ConfigError(f"input {str(path)!r} does not exist")
         if path.is_file():
             if path.suffix not in BAG_SUFFIXES:
-                raise ConfigError(f"input {str(path)!r} is not a bag: expected a rosbag2 folder, a .mcap or .db3 "
-                                  "file, or a folder containing them")
+                raise ConfigError(
+                    f"input {str(path)!r} is not a bag: expected a rosbag2 folder, a .mcap or .db3 "
+                    "file, or a folder containing them"
+                )
             found.append(path)
         elif (path / "metadata.yaml").is_file():
             found.append(path)
@@ -160,10 +209,13 @@ def discover_bags(inputs: Sequence[Path], out: Path) -> list[Path]:
                 dirs[:] = sorted(d for d in dirs if not _excluded(here / d, out))
                 inside += [here / d for d in dirs if (here / d / "metadata.yaml").is_file()]
                 dirs[:] = [d for d in dirs if not (here / d / "metadata.yaml").is_file()]
-                inside += sorted(here / f for f in files if Path(f).suffix in BAG_SUFFIXES and not _excluded(here / f, out))
+                inside += sorted(
+                    here / f for f in files if Path(f).suffix in BAG_SUFFIXES and not _excluded(here / f, out)
+                )
             if not inside:
-                raise ConfigError(f"input {str(path)!r}: no bags in it (rosbag2 folders, .mcap or .db3 files, "
-                                  "searched recursively)")
+                raise ConfigError(
+                    f"input {str(path)!r}: no bags in it (rosbag2 folders, .mcap or .db3 files, searched recursively)"
+                )
             found += sorted(inside)
     seen: set[Path] = set()
     return [p for p in found if not (p.resolve() in seen or seen.add(p.resolve()))]
@@ -180,8 +232,13 @@ def unique_names(bags: Sequence[Path]) -> list[str]:
     depth = [1] * len(bags)
     while True:
         names = ["_".join(reversed(c[:d])) for c, d in zip(chains, depth)]
-        deeper = [i for i, n in enumerate(names) if depth[i] < len(chains[i]) and chains[i][depth[i]] and any(
-            names[j] == n and chains[j] != chains[i] for j in range(len(names)))]  # parents can tell them apart
+        deeper = [
+            i
+            for i, n in enumerate(names)
+            if depth[i] < len(chains[i])
+            and chains[i][depth[i]]
+            and any(names[j] == n and chains[j] != chains[i] for j in range(len(names)))
+        ]  # parents can tell them apart
         if not deeper:
             break
         for i in deeper:
@@ -266,9 +323,12 @@ def _totals(rows: list[dict[str, Any]], wall_s: float) -> dict[str, Any]:
     ran = [r for r in rows if r["status"] == BagStatus.OK.value]
     frames_ran = sum(r["frames_in"] or 0 for r in ran)
     return {
-        "bags": len(rows), **{s.value: statuses.get(s.value, 0) for s in BagStatus},
-        "frames_in": sum(r["frames_in"] or 0 for r in done), "frames_out": sum(r["frames_out"] or 0 for r in done),
-        "dropped": sum(r["dropped"] or 0 for r in done), "wall_s": wall_s,
+        "bags": len(rows),
+        **{s.value: statuses.get(s.value, 0) for s in BagStatus},
+        "frames_in": sum(r["frames_in"] or 0 for r in done),
+        "frames_out": sum(r["frames_out"] or 0 for r in done),
+        "dropped": sum(r["dropped"] or 0 for r in done),
+        "wall_s": wall_s,
         "bags_per_min": 60.0 * len(ran) / wall_s if wall_s > 0 else None,
         "frames_per_s": frames_ran / wall_s if wall_s > 0 else None,
     }
@@ -283,23 +343,30 @@ def format_summary(summary: dict[str, Any]) -> str:
     lines = [head + (f" {'L1-rel':>7}" if gt else "") + "  error"]
     for r in rows:
         frames = f"{r['frames_in']}/{r['frames_out']}" if r["frames_in"] is not None else "-"
-        cells = [f"{r['name']:<{width}}", f"{r['status']:<11}", f"{frames:>13}",
-                 f"{r['dropped'] if r['dropped'] is not None else '-':>7}",
-                 f"{r['wall_s']:7.1f}" if r["wall_s"] is not None else f"{'-':>7}",
-                 f"{r['frames_per_s']:8.2f}" if r["frames_per_s"] is not None else f"{'-':>8}"]
+        cells = [
+            f"{r['name']:<{width}}",
+            f"{r['status']:<11}",
+            f"{frames:>13}",
+            f"{r['dropped'] if r['dropped'] is not None else '-':>7}",
+            f"{r['wall_s']:7.1f}" if r["wall_s"] is not None else f"{'-':>7}",
+            f"{r['frames_per_s']:8.2f}" if r["frames_per_s"] is not None else f"{'-':>8}",
+        ]
         if gt:
             cells.append(f"{r['l1_rel']:7.3f}" if r.get("l1_rel") is not None else f"{'-':>7}")
         error = (r.get("error") or "")[:160]
         lines.append("  ".join(cells[:2]) + " " + " ".join(cells[2:]) + (f"  {error}" if error else ""))
-    rate = (f"{t['bags_per_min']:.2f} bags/min, {t['frames_per_s']:.2f} frames/s"
-            if t["bags_per_min"] is not None else "-")
+    rate = (
+        f"{t['bags_per_min']:.2f} bags/min, {t['frames_per_s']:.2f} frames/s" if t["bags_per_min"] is not None else "-"
+    )
     workers, threads = summary["workers"], summary["threads_per_worker"]
-    lines.append(f"total: {t['bags']} bags ({t['ok']} ok, {t['skipped']} skipped, {t['failed']} failed"
-                 + (f", {t['interrupted']} interrupted" if t["interrupted"] else "")
-                 + (f", {t['pending']} not done" if t["pending"] else "")
-                 + f"); {t['frames_in']} frames in, {t['frames_out']} out, {t['dropped']} dropped; this run "
-                 f"{t['wall_s']:.1f} s with Ray start-up on {workers} worker{'s' * (workers != 1)} x {threads} "
-                 f"thread{'s' * (threads != 1)} ({rate})")
+    lines.append(
+        f"total: {t['bags']} bags ({t['ok']} ok, {t['skipped']} skipped, {t['failed']} failed"
+        + (f", {t['interrupted']} interrupted" if t["interrupted"] else "")
+        + (f", {t['pending']} not done" if t["pending"] else "")
+        + f"); {t['frames_in']} frames in, {t['frames_out']} out, {t['dropped']} dropped; this run "
+        f"{t['wall_s']:.1f} s with Ray start-up on {workers} worker{'s' * (workers != 1)} x {threads} "
+        f"thread{'s' * (threads != 1)} ({rate})"
+    )
     return "\n".join(lines)
 
 
@@ -337,32 +404,53 @@ def run(args: argparse.Namespace) -> int:
         if bag.is_dir() and bag.resolve() in (args.out.resolve(), *args.out.resolve().parents):
             raise ConfigError(f"--out {str(args.out)!r} is inside the input bag {str(bag)!r}")
     gt, out = args.gt_depth_topic is not None, args.out.absolute()  # absolute: workers may start elsewhere
-    tasks = [BagTask(name, bag.absolute(), out / name, out / f"{name}.metrics.json" if gt else None,
-                     out / f"{name}.preview" if args.preview else None, args.preview_max)
-             for bag, name in zip(bags, unique_names(bags))]
+    tasks = [
+        BagTask(
+            name,
+            bag.absolute(),
+            out / name,
+            out / f"{name}.metrics.json" if gt else None,
+            out / f"{name}.preview" if args.preview else None,
+            args.preview_max,
+        )
+        for bag, name in zip(bags, unique_names(bags))
+    ]
     settings = _settings(params, options, args.preview, args.preview_max)
     return _run_tasks(args, tasks, params, options, settings, params_path)
 
 
-def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParams, options: ReplayOptions,
-               settings: dict[str, Any], params_path: Path | None) -> int:
+def _run_tasks(
+    args: argparse.Namespace,
+    tasks: list[BagTask],
+    params: NodeParams,
+    options: ReplayOptions,
+    settings: dict[str, Any],
+    params_path: Path | None,
+) -> int:
     out: Path = args.out
     earlier = _load_summary(out) if out.is_dir() else None
     rows: dict[str, dict[str, Any]] = {}
     if args.resume and earlier is not None:
         change = _diff(earlier.get("settings", {}), settings)
         if change:
-            raise ConfigError(f"--resume: the settings differ from the earlier run in {str(out)!r} ({change}); "
-                              "pass --overwrite to redo every bag")
+            raise ConfigError(
+                f"--resume: the settings differ from the earlier run in {str(out)!r} ({change}); "
+                "pass --overwrite to redo every bag"
+            )
         before = {r.get("name"): r for r in earlier["bags"] if isinstance(r, dict)}
-        rows = {t.name: {**before[t.name], "status": BagStatus.SKIPPED.value}
-                for t in tasks if _complete(t, before.get(t.name))}
+        rows = {
+            t.name: {**before[t.name], "status": BagStatus.SKIPPED.value}
+            for t in tasks
+            if _complete(t, before.get(t.name))
+        }
     elif not args.resume and not args.overwrite:
         existing = [p for t in tasks for p in t.outputs if p.exists()]
         if earlier is not None or existing:
             what = SUMMARY_JSON if earlier is not None else str(existing[0])
-            raise ConfigError(f"--out {str(out)!r} holds an earlier batch ({what}); pass --resume to skip the "
-                              "finished bags or --overwrite to redo them")
+            raise ConfigError(
+                f"--out {str(out)!r} holds an earlier batch ({what}); pass --resume to skip the "
+                "finished bags or --overwrite to redo them"
+            )
     todo = [t for t in tasks if t.name not in rows]
     rows.update({t.name: t.row(BagStatus.PENDING) for t in todo})
     if args.address is None:
@@ -371,9 +459,14 @@ def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParam
 
     gpu = params.values["device"].startswith("cuda")
     config = EngineConfig(args.address, args.workers, params.values["threads"], gpu, args.quiet)
-    summary: dict[str, Any] = {"settings": settings, "params_file": str(params_path) if params_path else None,
-                               "address": args.address or "local", "workers": 0,
-                               "threads_per_worker": config.threads, "interrupted": False}
+    summary: dict[str, Any] = {
+        "settings": settings,
+        "params_file": str(params_path) if params_path else None,
+        "address": args.address or "local",
+        "workers": 0,
+        "threads_per_worker": config.threads,
+        "interrupted": False,
+    }
     start = time.perf_counter()
 
     def save(row: dict[str, Any] | None = None) -> None:
@@ -399,9 +492,11 @@ def _run_tasks(args: argparse.Namespace, tasks: list[BagTask], params: NodeParam
         print(format_summary(summary))
     if interrupted:
         t = summary["totals"]
-        print(f"maskmvs batch: interrupted; {t['ok'] + t['skipped']} of {t['bags']} bags done, kept in "
-              f"{out} (--resume continues)", file=sys.stderr)
+        print(
+            f"maskmvs batch: interrupted; {t['ok'] + t['skipped']} of {t['bags']} bags done, kept in "
+            f"{out} (--resume continues)",
+            file=sys.stderr,
+        )
         return 130
     done = (BagStatus.OK.value, BagStatus.SKIPPED.value)
     return 0 if all(r["status"] in done for r in summary["bags"]) else 1
-

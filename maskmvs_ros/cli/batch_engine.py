@@ -103,18 +103,36 @@ class BagWorker:
         try:
             harness = ReplayHarness(self.params, self.options, pipeline=DepthPipeline(self.params, self.estimator))
             progress = FrameProgress(sink, task.name) if sink is not None else None
-            result, report = replay(harness, task.input, task.output, metrics_path=task.metrics,
-                                    preview_dir=task.preview, preview_max=task.preview_max, quiet=True,
-                                    progress=progress)
+            result, report = replay(
+                harness,
+                task.input,
+                task.output,
+                metrics_path=task.metrics,
+                preview_dir=task.preview,
+                preview_max=task.preview_max,
+                quiet=True,
+                progress=progress,
+            )
         except Exception as err:  # noqa: BLE001 - any error is this bag's, recorded in its row
-            return task.row(BagStatus.FAILED, attempts=attempt, worker=self.ident,
-                            wall_s=time.perf_counter() - start, error=f"{type(err).__name__}: {err}")
+            return task.row(
+                BagStatus.FAILED,
+                attempts=attempt,
+                worker=self.ident,
+                wall_s=time.perf_counter() - start,
+                error=f"{type(err).__name__}: {err}",
+            )
         status = BagStatus.INTERRUPTED if result.interrupted else BagStatus.OK
         dropped = sum(result.drops.values())
         fields: dict[str, Any] = dict(
-            attempts=attempt, worker=self.ident, frames_in=result.frames_in, frames_out=result.frames_out,
-            dropped=dropped, wall_s=result.wall_s, frames_per_s=result.frames_in / max(result.wall_s, 1e-9),
-            drops=report["dropped"], bad_messages=report["bad_messages"],
+            attempts=attempt,
+            worker=self.ident,
+            frames_in=result.frames_in,
+            frames_out=result.frames_out,
+            dropped=dropped,
+            wall_s=result.wall_s,
+            frames_per_s=result.frames_in / max(result.wall_s, 1e-9),
+            drops=report["dropped"],
+            bad_messages=report["bad_messages"],
             **{f"dropped_{r.value}": result.drops.get(r, 0) for r in DropReason},
         )
         if task.metrics is not None:
@@ -142,13 +160,23 @@ def _connect(config: EngineConfig) -> int:
     common = dict(include_dashboard=False, logging_level=logging.WARNING, log_to_driver=not config.quiet)
     if config.address is None:
         workers = config.workers or max(1, (os.cpu_count() or 1) // config.threads)
-        ray.init(address="local", num_cpus=workers * config.threads, object_store_memory=OBJECT_STORE_BYTES,
-                 _system_config={"enable_worker_prestart": False, "prestart_worker_first_driver": False,
-                                 "enable_metrics_collection": False}, **common)
+        ray.init(
+            address="local",
+            num_cpus=workers * config.threads,
+            object_store_memory=OBJECT_STORE_BYTES,
+            _system_config={
+                "enable_worker_prestart": False,
+                "prestart_worker_first_driver": False,
+                "enable_metrics_collection": False,
+            },
+            **common,
+        )
         node = ray.util.get_node_ip_address()
         if node != "127.0.0.1":
-            raise ConfigError(f"local Ray instance came up on {node}, not 127.0.0.1 (ray was imported before "
-                              "local_ray_environment() ran)")
+            raise ConfigError(
+                f"local Ray instance came up on {node}, not 127.0.0.1 (ray was imported before "
+                "local_ray_environment() ran)"
+            )
     else:
         _check_reachable(config.address)
         try:
@@ -173,12 +201,20 @@ def _check_reachable(address: str) -> None:
     try:
         socket.create_connection((host, int(port)), timeout=5).close()
     except OSError as err:
-        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err.strerror or err}); "
-                          "start one with `ray start --head`") from None
+        raise ConfigError(
+            f"--address {address!r}: no Ray cluster answers there ({err.strerror or err}); "
+            "start one with `ray start --head`"
+        ) from None
 
 
-def run_batch(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptions, config: EngineConfig,
-              on_start: Callable[[int], None], on_row: Callable[[dict[str, Any]], None]) -> None:
+def run_batch(
+    tasks: Sequence[BagTask],
+    params: NodeParams,
+    options: ReplayOptions,
+    config: EngineConfig,
+    on_start: Callable[[int], None],
+    on_row: Callable[[dict[str, Any]], None],
+) -> None:
     """Replay ``tasks`` on Ray: ``on_start(workers)`` once Ray is up, then ``on_row(row)`` per finished bag.
 
     Ray is shut down (local mode) or disconnected (cluster) on return, also
@@ -202,10 +238,17 @@ def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def _schedule(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptions, config: EngineConfig,
-              workers: int, on_row: Callable[[dict[str, Any]], None]) -> None:
-    actor_class = ray.remote(BagWorker).options(num_cpus=config.threads, num_gpus=1 if config.gpu else 0,
-                                                max_restarts=0, max_task_retries=0)
+def _schedule(
+    tasks: Sequence[BagTask],
+    params: NodeParams,
+    options: ReplayOptions,
+    config: EngineConfig,
+    workers: int,
+    on_row: Callable[[dict[str, Any]], None],
+) -> None:
+    actor_class = ray.remote(BagWorker).options(
+        num_cpus=config.threads, num_gpus=1 if config.gpu else 0, max_restarts=0, max_task_retries=0
+    )
     params_ref, options_ref = ray.put(params.values), ray.put(options)
     idle = [actor_class.remote(params_ref, options_ref) for _ in range(min(workers, len(tasks)))]
     sink = None if config.quiet else ProgressSink.remote()
@@ -229,8 +272,9 @@ def _schedule(tasks: Sequence[BagTask], params: NodeParams, options: ReplayOptio
                     if attempt < MAX_ATTEMPTS:
                         queue.appendleft((task, attempt + 1))  # the next idle worker is another one
                         continue
-                    row = task.row(BagStatus.FAILED, attempts=attempt,
-                                   error=f"worker died {attempt} times: {_first_line(err)}")
+                    row = task.row(
+                        BagStatus.FAILED, attempts=attempt, error=f"worker died {attempt} times: {_first_line(err)}"
+                    )
                 else:
                     idle.append(actor)
                 on_row(row)

@@ -28,10 +28,17 @@ def _size(text: str) -> tuple[int, int]:
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
     p = subparsers.add_parser("bench", help="end-to-end depth rate, per-stage times, baseline speedup, roofline")
-    p.add_argument("--size", type=_size, action="append",
-                   help="HxW network resolution, one profile each (repeatable; default 128x160 and 240x320)")
-    p.add_argument("--width", type=float,
-                   help="bench a randomly initialised model of this width (1.0 = the paper's) instead of the weights")
+    p.add_argument(
+        "--size",
+        type=_size,
+        action="append",
+        help="HxW network resolution, one profile each (repeatable; default 128x160 and 240x320)",
+    )
+    p.add_argument(
+        "--width",
+        type=float,
+        help="bench a randomly initialised model of this width (1.0 = the paper's) instead of the weights",
+    )
     p.add_argument("--weights", default="", help="weights file (default: the shipped weights)")
     p.add_argument("--camera", type=_size, default=(480, 640), help="HxW of the camera images (default 480x640)")
     p.add_argument("--neighbours", type=int, default=2, help="neighbour views per frame (default 2)")
@@ -50,20 +57,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _print_profile(r) -> None:
-    print(f"\nprofile {r.name}: network {r.network_hw[0]}x{r.network_hw[1]}, camera {r.camera_hw[0]}x{r.camera_hw[1]}, "
-          f"{r.neighbours} neighbours, width {r.width}, {r.frames} timed frames")
-    print(f"{'run':<10} {'precision':>9} {'e2e ms':>7} {'Hz':>6} {'decode':>7} {'estimate':>8} {'output':>7} | "
-          + " ".join(f"{s:>8}" for s in _STAGES) + f" {'warp %':>6}")
+    print(
+        f"\nprofile {r.name}: network {r.network_hw[0]}x{r.network_hw[1]}, camera {r.camera_hw[0]}x{r.camera_hw[1]}, "
+        f"{r.neighbours} neighbours, width {r.width}, {r.frames} timed frames"
+    )
+    print(
+        f"{'run':<10} {'precision':>9} {'e2e ms':>7} {'Hz':>6} {'decode':>7} {'estimate':>8} {'output':>7} | "
+        + " ".join(f"{s:>8}" for s in _STAGES)
+        + f" {'warp %':>6}"
+    )
     for label, t in (("this", r.run), ("baseline", r.baseline)):
         if t is None:
             continue
-        print(f"{label:<10} {t.precision:>9} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} {t.estimate_ms:>8.1f} "
-              f"{t.output_ms:>7.2f} | " + " ".join(f"{t.stages_ms[s]:>8.1f}" for s in _STAGES)
-              + f" {100 * t.stages_ms['warp'] / t.end_to_end_ms:>6.1f}")
+        print(
+            f"{label:<10} {t.precision:>9} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} {t.estimate_ms:>8.1f} "
+            f"{t.output_ms:>7.2f} | "
+            + " ".join(f"{t.stages_ms[s]:>8.1f}" for s in _STAGES)
+            + f" {100 * t.stages_ms['warp'] / t.end_to_end_ms:>6.1f}"
+        )
     if r.speedup is not None:
         print(f"speedup over the baseline (end to end, same run): {r.speedup:.2f}x")
     peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({v:.0f})" for k, v in r.peaks_gflops.items())
-    print(f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}")
+    print(
+        f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,15 +115,22 @@ def run(args: argparse.Namespace) -> int:
             torch.manual_seed(0)
             cfg = ModelConfig(planes_m=list(PAPER_HIST16_M), masknet_width=args.width, dispnet_width=args.width)
             weights = str(save_weights(Path(tmp) / "random.safetensors", MaskMVSModel(cfg)))
-        base = {"weights": weights, "device": args.device, "precision": args.precision, "threads": args.threads,
-                "num_neighbours": args.neighbours}
+        base = {
+            "weights": weights,
+            "device": args.device,
+            "precision": args.precision,
+            "threads": args.threads,
+            "num_neighbours": args.neighbours,
+        }
         params = [validate_params({**base, "network_height": h, "network_width": w}) for h, w in sizes]
         n = args.peak_n
         peaks = {"fp32": matmul_peak_gflops(device, n=n), "bf16": matmul_peak_gflops(device, torch.bfloat16, n=n)}
         if device.type == "cuda":
             peaks["fp16"] = matmul_peak_gflops(device, torch.float16, n=n)
-        print(f"device {device}, torch threads {torch.get_num_threads()}, dense {n}x{n} matmul peaks (measured now): "
-              + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items()))
+        print(
+            f"device {device}, torch threads {torch.get_num_threads()}, dense {n}x{n} matmul peaks (measured now): "
+            + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items())
+        )
         print(f"rendering {args.warmup + args.frames} synthetic {args.camera[0]}x{args.camera[1]} frames ...")
         messages = synthetic_messages(args.camera, args.warmup + args.frames)
         results = []
@@ -114,8 +138,12 @@ def run(args: argparse.Namespace) -> int:
             r = bench_profile(f"{h}x{w}", p, messages, args.warmup, not args.no_baseline, args.repeats, peaks)
             results.append(r)
             _print_profile(r)
-    result: dict[str, object] = {"device": str(device), "threads": torch.get_num_threads(), "peaks_gflops": peaks,
-                                 "profiles": [r.as_dict() for r in results]}
+    result: dict[str, object] = {
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+        "peaks_gflops": peaks,
+        "profiles": [r.as_dict() for r in results],
+    }
     if not args.no_messages:
         msgs = bench_messages()
         result["messages"] = msgs

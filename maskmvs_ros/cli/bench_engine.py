@@ -37,8 +37,18 @@ from maskmvs_ros.core.precision import Precision
 from maskmvs_ros.data.synthetic.render import render_views
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, sequence_setup
 
-__all__ = ["FrameMessages", "RunTimes", "ProfileResult", "time_call", "matmul_peak_gflops", "synthetic_messages",
-           "baseline_estimator", "legacy_warp_to_planes", "bench_profile", "bench_messages"]
+__all__ = [
+    "FrameMessages",
+    "RunTimes",
+    "ProfileResult",
+    "time_call",
+    "matmul_peak_gflops",
+    "synthetic_messages",
+    "baseline_estimator",
+    "legacy_warp_to_planes",
+    "bench_profile",
+    "bench_messages",
+]
 
 _STAMP_STEP_NS = 100_000_000
 """Message stamps are 0.1 s apart (a 10 Hz keyframe stream), whatever the render spacing."""
@@ -63,8 +73,9 @@ def time_call(fn: Callable[[], object], device: torch.device, repeats: int = 5, 
     return float(np.median(times))
 
 
-def matmul_peak_gflops(device: torch.device, dtype: torch.dtype = torch.float32, n: int = 2048,
-                       repeats: int = 5) -> float:
+def matmul_peak_gflops(
+    device: torch.device, dtype: torch.dtype = torch.float32, n: int = 2048, repeats: int = 5
+) -> float:
     """Achieved GFLOP/s of a dense ``n x n`` matmul in ``dtype`` on ``device``."""
     a = torch.randn(n, n, device=device).to(dtype)
     b = torch.randn(n, n, device=device).to(dtype)
@@ -73,7 +84,10 @@ def matmul_peak_gflops(device: torch.device, dtype: torch.dtype = torch.float32,
 
 
 def legacy_warp_to_planes(
-    src_bn3hw: torch.Tensor, K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, depths_d: torch.Tensor,
+    src_bn3hw: torch.Tensor,
+    K_b33: torch.Tensor,
+    src_T_ref_bn44: torch.Tensor,
+    depths_d: torch.Tensor,
     K_src_bn33: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The warp before issue 13, for the baseline only: float64, per pixel and plane, masked afterwards."""
@@ -88,8 +102,11 @@ def legacy_warp_to_planes(
     M = R.unsqueeze(2) + (t @ n.view(1, 3)).unsqueeze(2) * inv_d.view(1, 1, -1, 1, 1)
     K_src = K[:, None, None] if K_src_bn33 is None else K_src_bn33.to(torch.float64)[:, :, None]
     Hm = K_src @ M @ torch.linalg.inv(K)[:, None, None]
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=torch.float64, device=K.device),
-                            torch.arange(W, dtype=torch.float64, device=K.device), indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(H, dtype=torch.float64, device=K.device),
+        torch.arange(W, dtype=torch.float64, device=K.device),
+        indexing="ij",
+    )
     pix = torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(H * W, dtype=torch.float64, device=K.device)])
     proj = Hm @ pix
     z = proj[..., 2, :]
@@ -99,8 +116,9 @@ def legacy_warp_to_planes(
     gx = torch.where(valid, (u + 0.5) / W * 2.0 - 1.0, torch.full_like(u, -2.0))
     gy = torch.where(valid, (v + 0.5) / H * 2.0 - 1.0, torch.full_like(v, -2.0))
     grid = torch.stack([gx, gy], dim=-1).to(src_bn3hw.dtype).reshape(B * N, D * H, W, 2)
-    warped = F.grid_sample(src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border",
-                           align_corners=False)
+    warped = F.grid_sample(
+        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border", align_corners=False
+    )
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
     valid = valid.reshape(B, N, D, H, W)
     return warped * valid.unsqueeze(3).to(warped.dtype), valid
@@ -135,10 +153,17 @@ class FrameMessages:
     pose: object
 
 
-def synthetic_messages(camera_hw: tuple[int, int], frames: int, spacing_m: float = 0.06,
-                       seed: int = 0) -> list[FrameMessages]:
+def synthetic_messages(
+    camera_hw: tuple[int, int], frames: int, spacing_m: float = 0.06, seed: int = 0
+) -> list[FrameMessages]:
     """Render ``frames`` views of a synthetic room, ``spacing_m`` apart along a sideways scan, as rgb8 messages."""
-    from maskmvs_ros.msgs import camera_info_from_K, image_from_numpy, make_header, pose_stamped_from_matrix, rclpy_types
+    from maskmvs_ros.msgs import (
+        camera_info_from_K,
+        image_from_numpy,
+        make_header,
+        pose_stamped_from_matrix,
+        rclpy_types,
+    )
 
     types = rclpy_types()
     h, w = camera_hw
@@ -156,9 +181,13 @@ def synthetic_messages(camera_hw: tuple[int, int], frames: int, spacing_m: float
     for i, (image_hw3, world_T_cam) in enumerate(zip(rgb, poses)):
         header = make_header(1_000_000_000 + i * _STAMP_STEP_NS, "camera_optical_frame", types)
         world_header = make_header(1_000_000_000 + i * _STAMP_STEP_NS, "world", types)
-        out.append(FrameMessages(image_from_numpy(image_hw3, "rgb8", header, types),
-                                 camera_info_from_K(K, w, h, header, types),
-                                 pose_stamped_from_matrix(world_T_cam, world_header, types)))
+        out.append(
+            FrameMessages(
+                image_from_numpy(image_hw3, "rgb8", header, types),
+                camera_info_from_K(K, w, h, header, types),
+                pose_stamped_from_matrix(world_T_cam, world_header, types),
+            )
+        )
     return out
 
 
@@ -210,9 +239,13 @@ class ProfileResult:
 
     def as_dict(self) -> dict[str, object]:
         d = asdict(self)
-        d.update(speedup=self.speedup, achieved_gflops=self.achieved_gflops,
-                 warp_share=self.run.stages_ms["warp"] / self.run.end_to_end_ms,
-                 hz=self.run.hz, baseline_hz=None if self.baseline is None else self.baseline.hz)
+        d.update(
+            speedup=self.speedup,
+            achieved_gflops=self.achieved_gflops,
+            warp_share=self.run.stages_ms["warp"] / self.run.end_to_end_ms,
+            hz=self.run.hz,
+            baseline_hz=None if self.baseline is None else self.baseline.hz,
+        )
         return d
 
 
@@ -256,8 +289,12 @@ class _Runner:
     def result(self, repeats: int) -> RunTimes:
         arr = 1e3 * np.asarray(self.times)
         est = self.pipeline.estimator
-        return RunTimes(est.precision.value, float(np.median(arr.sum(axis=1))), *(float(v) for v in np.median(arr, axis=0)),
-                        stages_ms=_stage_times(est, self.last_job, repeats))
+        return RunTimes(
+            est.precision.value,
+            float(np.median(arr.sum(axis=1))),
+            *(float(v) for v in np.median(arr, axis=0)),
+            stages_ms=_stage_times(est, self.last_job, repeats),
+        )
 
 
 def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
@@ -291,8 +328,15 @@ def _gflop(est: DepthEstimator, job) -> float:
     return counter.get_total_flops() / 1e9
 
 
-def bench_profile(name: str, params: NodeParams, messages: Sequence[FrameMessages], warmup: int = 3,
-                  baseline: bool = True, repeats: int = 5, peaks: dict[str, float] | None = None) -> ProfileResult:
+def bench_profile(
+    name: str,
+    params: NodeParams,
+    messages: Sequence[FrameMessages],
+    warmup: int = 3,
+    baseline: bool = True,
+    repeats: int = 5,
+    peaks: dict[str, float] | None = None,
+) -> ProfileResult:
     """Run ``messages`` end to end through a pipeline built from ``params`` (and its baseline, interleaved).
 
     The first ``warmup`` frames fill the keyframe buffer and warm the
@@ -308,9 +352,18 @@ def bench_profile(name: str, params: NodeParams, messages: Sequence[FrameMessage
     results = [r.result(repeats) for r in runners]
     job = runners[0].last_job
     mc = est.model_config
-    return ProfileResult(name, (est.height, est.width), tuple(job.camera_hw), len(job.neighbours),
-                         mc.masknet_width, len(messages) - warmup, results[0], results[1] if baseline else None,
-                         _gflop(est, job), dict(peaks or {}))
+    return ProfileResult(
+        name,
+        (est.height, est.width),
+        tuple(job.camera_hw),
+        len(job.neighbours),
+        mc.masknet_width,
+        len(messages) - warmup,
+        results[0],
+        results[1] if baseline else None,
+        _gflop(est, job),
+        dict(peaks or {}),
+    )
 
 
 def bench_messages(repeats: int = 20) -> dict[str, float]:

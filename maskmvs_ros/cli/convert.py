@@ -80,9 +80,7 @@ def register(subparsers: Any) -> None:
     generic.add_argument("--depths", default="depth/*", help="depth glob (default depth/*)")
     generic.add_argument("--no-depth", action="store_true", help="ignore depth images")
     generic.add_argument("--poses", default="poses.txt", help="poses file or per-frame glob")
-    generic.add_argument(
-        "--pose-format", choices=[f.value for f in PoseFormat], default=PoseFormat.AUTO.value
-    )
+    generic.add_argument("--pose-format", choices=[f.value for f in PoseFormat], default=PoseFormat.AUTO.value)
     generic.add_argument("--depth-scale", type=float, default=1000.0, help="raw depth units per m")
     generic.add_argument("--rate", type=float, default=30.0, help="synthetic stamp rate, Hz")
     parser.set_defaults(func=run)

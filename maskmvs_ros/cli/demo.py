@@ -39,7 +39,8 @@ DEMO_OUTPUTS = ("input", "output", "metrics.json", "preview")
 def register(subparsers: Any) -> None:
     """Add the ``demo`` subcommand to the ``maskmvs`` parser."""
     parser = subparsers.add_parser(
-        "demo", help="synthetic sequence -> bag -> depth replay, with metrics and previews",
+        "demo",
+        help="synthetic sequence -> bag -> depth replay, with metrics and previews",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -50,10 +51,15 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--height", type=int, default=240, help="image height, px (default 240)")
     parser.add_argument("--fps", type=float, default=5.0, help="synthetic frame rate, Hz (default 5)")
     parser.add_argument("--seed", type=int, default=0, help="scene and trajectory seed (default 0)")
-    parser.add_argument("--network-height", type=int, default=None,
-                        help="network height, px (default: the weights' / 120 for planesweep)")
-    parser.add_argument("--network-width", type=int, default=None,
-                        help="network width, px (default: the weights' / 160 for planesweep)")
+    parser.add_argument(
+        "--network-height",
+        type=int,
+        default=None,
+        help="network height, px (default: the weights' / 120 for planesweep)",
+    )
+    parser.add_argument(
+        "--network-width", type=int, default=None, help="network width, px (default: the weights' / 160 for planesweep)"
+    )
     parser.add_argument("--strips", type=int, default=4, help="per-frame preview strips (default 4)")
     parser.add_argument("--quiet", action="store_true", help="only the summary table")
     add_param_arguments(parser)
@@ -89,14 +95,28 @@ def run(args: argparse.Namespace) -> int:
         net_h, net_w = args.network_height, args.network_width
     args.method = method
     params, _ = params_from_args(args, network_height=net_h, network_width=net_w)
-    config = SyntheticConfig(width=args.width, height=args.height, frames=args.frames, fps=args.fps,
-                             seed=args.seed, profile="indoor", trajectory="handheld").validate()
+    config = SyntheticConfig(
+        width=args.width,
+        height=args.height,
+        frames=args.frames,
+        fps=args.fps,
+        seed=args.seed,
+        profile="indoor",
+        trajectory="handheld",
+    ).validate()
     log = (lambda *a: None) if args.quiet else print
     log(f"maskmvs demo: {why}")
     topics = SequenceTopics()
-    harness = ReplayHarness(params, ReplayOptions(
-        image_topic=topics.image, camera_info_topic=topics.camera_info, pose_topic=topics.pose,
-        gt_depth_topic=topics.depth, overwrite=args.overwrite))
+    harness = ReplayHarness(
+        params,
+        ReplayOptions(
+            image_topic=topics.image,
+            camera_info_topic=topics.camera_info,
+            pose_topic=topics.pose,
+            gt_depth_topic=topics.depth,
+            overwrite=args.overwrite,
+        ),
+    )
     harness.pipeline  # load the method (and weights) before rendering: a WeightsError comes first
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=config.frames, unit="frame", desc="render", disable=args.quiet, leave=False) as bar:
@@ -107,14 +127,23 @@ def run(args: argparse.Namespace) -> int:
         shutil.rmtree(preview)
     min_depth, max_depth = config.depth_range
     result, report = replay(
-        harness, out / "input", out / "output", metrics_path=out / "metrics.json", preview_dir=preview,
-        preview_every=0, preview_max=DEFAULT_PREVIEW_MAX, max_strips=max(args.strips, 0),
-        gt_range=(max(min_depth, 0.1), max_depth), quiet=args.quiet,
+        harness,
+        out / "input",
+        out / "output",
+        metrics_path=out / "metrics.json",
+        preview_dir=preview,
+        preview_every=0,
+        preview_max=DEFAULT_PREVIEW_MAX,
+        max_strips=max(args.strips, 0),
+        gt_range=(max(min_depth, 0.1), max_depth),
+        quiet=args.quiet,
     )
     total = time.perf_counter() - t0
-    print(f"maskmvs demo: {config.frames} synthetic {config.width}x{config.height} indoor frames, "
-          f"{why.split(':')[-1].strip() if method == 'planesweep' else why}; network "
-          f"{result.network_hw[1]}x{result.network_hw[0]}")
+    print(
+        f"maskmvs demo: {config.frames} synthetic {config.width}x{config.height} indoor frames, "
+        f"{why.split(':')[-1].strip() if method == 'planesweep' else why}; network "
+        f"{result.network_hw[1]}x{result.network_hw[0]}"
+    )
     print(format_table(report))
     mean_ms = 1000 * sum(result.inference_s) / max(len(result.inference_s), 1)
     print(f"time: {total:.1f} s total ({t_synth:.1f} s rendering, {mean_ms:.0f} ms per depth frame)")

@@ -18,8 +18,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("planes", help="compute histogram-based depth planes from depth images")
     p.add_argument("depth_dir", help="folder of depth images: 16-bit PNG (see --scale) or .npy (metres)")
     p.add_argument("--out", required=True, help="output planes YAML")
-    p.add_argument("--scale", type=float, default=0.001,
-                   help="metres per PNG unit (0.001 for millimetres, 0.0002 for TUM's 1/5000)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.001,
+        help="metres per PNG unit (0.001 for millimetres, 0.0002 for TUM's 1/5000)",
+    )
     p.add_argument("--glob", default="*", help="file name pattern inside depth_dir (default all .png/.npy)")
     p.add_argument("--num-planes", type=int, default=16)
     p.add_argument("--theta-min", type=float, default=0.1)
@@ -65,7 +69,17 @@ def run(args: argparse.Namespace) -> int:
     for d in depths:
         hist.add(d)
     planes = histogram_planes(hist, args.num_planes, args.theta_min, args.theta_max)
-    save_planes(args.out, planes, overwrite=args.overwrite, method="histogram", source=str(root),
-                files=len(files), bins=args.bins, theta_min=args.theta_min, theta_max=args.theta_max, d_max=float(d_max))
+    save_planes(
+        args.out,
+        planes,
+        overwrite=args.overwrite,
+        method="histogram",
+        source=str(root),
+        files=len(files),
+        bins=args.bins,
+        theta_min=args.theta_min,
+        theta_max=args.theta_max,
+        d_max=float(d_max),
+    )
     print(f"wrote {args.out}: " + ", ".join(f"{d:.3f}" for d in planes) + " m")
     return 0

@@ -37,8 +37,18 @@ from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
 
-__all__ = ["register", "run", "default_params_path", "params_from_args", "add_param_arguments",
-           "add_topic_arguments", "replay_options", "check_outputs", "replay", "DEFAULT_PREVIEW_MAX"]
+__all__ = [
+    "register",
+    "run",
+    "default_params_path",
+    "params_from_args",
+    "add_param_arguments",
+    "add_topic_arguments",
+    "replay_options",
+    "check_outputs",
+    "replay",
+    "DEFAULT_PREVIEW_MAX",
+]
 
 DEFAULT_PREVIEW_MAX = 24
 _SHOW_BAD = 5  # undecodable messages named on stderr (the metrics JSON lists all)
@@ -48,8 +58,11 @@ _POSE_TYPES = PARAMS_BY_NAME["pose_type"].choices
 def default_params_path() -> Path | None:
     """The shipped ``config/maskmvs.yaml``: installed share folder, then the source checkout."""
     candidates = [Path(sys.prefix) / "share" / "maskmvs_ros" / "config" / "maskmvs.yaml"]
-    candidates += [Path(p) / "share" / "maskmvs_ros" / "config" / "maskmvs.yaml"
-                   for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    candidates += [
+        Path(p) / "share" / "maskmvs_ros" / "config" / "maskmvs.yaml"
+        for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+        if p
+    ]
     candidates.append(Path(__file__).resolve().parents[2] / "config" / "maskmvs.yaml")
     return next((p for p in candidates if p.is_file()), None)
 
@@ -73,10 +86,16 @@ def _parse_set(text: str) -> tuple[str, Any]:
 def add_param_arguments(parser: argparse.ArgumentParser) -> None:
     """``--params``, ``--set``, ``--method``, ``--weights``, ``--device`` (shared with demo)."""
     group = parser.add_argument_group("parameters (as maskmvs_node's)")
-    group.add_argument("--params", type=Path, default=None,
-                       help="ROS 2 parameters YAML (default: the shipped config/maskmvs.yaml)")
-    group.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                       help="set any node parameter (repeatable), e.g. --set min_confidence=0.3")
+    group.add_argument(
+        "--params", type=Path, default=None, help="ROS 2 parameters YAML (default: the shipped config/maskmvs.yaml)"
+    )
+    group.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set any node parameter (repeatable), e.g. --set min_confidence=0.3",
+    )
     group.add_argument("--method", choices=PARAMS_BY_NAME["method"].choices, help="depth method")
     group.add_argument("--weights", help="safetensors weights path (method maskmvs)")
     group.add_argument("--device", help="auto | cpu | cuda | cuda:N")
@@ -101,24 +120,37 @@ def add_topic_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``topics`` group (input topics, pose source, GT, output namespace; shared with batch)."""
     d = ReplayOptions()
     topics = parser.add_argument_group("topics")
-    topics.add_argument("--image-topic", default=d.image_topic,
-                        help=f"sensor_msgs/Image or CompressedImage (JPEG, PNG); default {d.image_topic}")
+    topics.add_argument(
+        "--image-topic",
+        default=d.image_topic,
+        help=f"sensor_msgs/Image or CompressedImage (JPEG, PNG); default {d.image_topic}",
+    )
     topics.add_argument("--camera-info-topic", default=d.camera_info_topic, help=f"default {d.camera_info_topic}")
     topics.add_argument("--pose-topic", default=d.pose_topic, help=f"default {d.pose_topic}")
     topics.add_argument("--pose-type", choices=_POSE_TYPES, help="pose message layout (default: params, pose_stamped)")
-    topics.add_argument("--pose-from-tf", metavar="WORLD_FRAME",
-                        help="take camera poses from /tf and /tf_static (chain WORLD_FRAME -> image frame_id)")
-    topics.add_argument("--gt-depth-topic", help="ground-truth depth (16UC1 mm, 32FC1 m or compressedDepth), exact stamps")
+    topics.add_argument(
+        "--pose-from-tf",
+        metavar="WORLD_FRAME",
+        help="take camera poses from /tf and /tf_static (chain WORLD_FRAME -> image frame_id)",
+    )
+    topics.add_argument(
+        "--gt-depth-topic", help="ground-truth depth (16UC1 mm, 32FC1 m or compressedDepth), exact stamps"
+    )
     topics.add_argument("--output-namespace", default=d.output_namespace, help=f"default {d.output_namespace}")
 
 
 def replay_options(args: argparse.Namespace, **changes: Any) -> ReplayOptions:
     """ReplayOptions from the topic arguments (and replay's output flags where ``args`` has them), then ``changes``."""
     values = dict(
-        image_topic=args.image_topic, camera_info_topic=args.camera_info_topic, pose_topic=args.pose_topic,
-        pose_from_tf=args.pose_from_tf, gt_depth_topic=args.gt_depth_topic,
-        output_namespace=args.output_namespace, copy_inputs=getattr(args, "copy_inputs", False),
-        realtime=getattr(args, "realtime", False), overwrite=getattr(args, "overwrite", False),
+        image_topic=args.image_topic,
+        camera_info_topic=args.camera_info_topic,
+        pose_topic=args.pose_topic,
+        pose_from_tf=args.pose_from_tf,
+        gt_depth_topic=args.gt_depth_topic,
+        output_namespace=args.output_namespace,
+        copy_inputs=getattr(args, "copy_inputs", False),
+        realtime=getattr(args, "realtime", False),
+        overwrite=getattr(args, "overwrite", False),
     )
     return ReplayOptions(**{**values, **changes})
 
@@ -126,7 +158,8 @@ def replay_options(args: argparse.Namespace, **changes: Any) -> ReplayOptions:
 def register(subparsers: Any) -> None:
     """Add the ``replay`` subcommand to the ``maskmvs`` parser."""
     parser = subparsers.add_parser(
-        "replay", help="run a bag through the depth pipeline into a new bag, with metrics and previews",
+        "replay",
+        help="run a bag through the depth pipeline into a new bag, with metrics and previews",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -136,14 +169,23 @@ def register(subparsers: Any) -> None:
     add_param_arguments(parser)
     out = parser.add_argument_group("output")
     out.add_argument("--copy-inputs", action="store_true", help="also copy the input topics into the output bag")
-    out.add_argument("--realtime", action="store_true",
-                     help="emulate the live node's dropping (latest frame only) at the bag's rate")
+    out.add_argument(
+        "--realtime", action="store_true", help="emulate the live node's dropping (latest frame only) at the bag's rate"
+    )
     out.add_argument("--metrics", type=Path, help="write metrics JSON here (needs --gt-depth-topic for errors)")
     out.add_argument("--preview", type=Path, metavar="DIR", help="write PNG previews into DIR")
-    out.add_argument("--preview-every", type=int, default=0,
-                     help="keep every k-th published frame (default 0: an even spread of --preview-max)")
-    out.add_argument("--preview-max", type=int, default=DEFAULT_PREVIEW_MAX,
-                     help=f"most frames in the preview (strips and contact sheet; default {DEFAULT_PREVIEW_MAX})")
+    out.add_argument(
+        "--preview-every",
+        type=int,
+        default=0,
+        help="keep every k-th published frame (default 0: an even spread of --preview-max)",
+    )
+    out.add_argument(
+        "--preview-max",
+        type=int,
+        default=DEFAULT_PREVIEW_MAX,
+        help=f"most frames in the preview (strips and contact sheet; default {DEFAULT_PREVIEW_MAX})",
+    )
     out.add_argument("--gt-min-depth", type=float, default=0.5, help="evaluated GT range, m (default 0.5)")
     out.add_argument("--gt-max-depth", type=float, default=50.0, help="evaluated GT range, m (default 50)")
     out.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -167,10 +209,20 @@ def check_outputs(input_path: Path, out: Path, metrics: Path | None, preview: Pa
         raise ConfigError(f"--preview {str(preview)!r} is not a folder")
 
 
-def replay(harness: ReplayHarness, input_path: Path, out: Path, *, metrics_path: Path | None = None,
-           preview_dir: Path | None = None, preview_every: int = 0, preview_max: int = DEFAULT_PREVIEW_MAX,
-           max_strips: int | None = None, gt_range: tuple[float, float] = (0.5, 50.0),
-           quiet: bool = False, progress: Any = None) -> tuple[ReplayResult, dict[str, Any]]:
+def replay(
+    harness: ReplayHarness,
+    input_path: Path,
+    out: Path,
+    *,
+    metrics_path: Path | None = None,
+    preview_dir: Path | None = None,
+    preview_every: int = 0,
+    preview_max: int = DEFAULT_PREVIEW_MAX,
+    max_strips: int | None = None,
+    gt_range: tuple[float, float] = (0.5, 50.0),
+    quiet: bool = False,
+    progress: Any = None,
+) -> tuple[ReplayResult, dict[str, Any]]:
     """Run ``harness`` with metrics / preview collectors, write the JSON and PNGs; (result, report).
 
     ``progress`` replaces the tqdm frame bar (see :meth:`ReplayHarness.run`).
@@ -186,8 +238,9 @@ def replay(harness: ReplayHarness, input_path: Path, out: Path, *, metrics_path:
         preview = PreviewCollector(preview_every, preview_max)
         observers.append(preview)
     with tqdm(unit="frame", desc="replay", disable=quiet or progress is not None) as bar:
-        result = harness.run(input_path, out, observers, handle_sigint=True,
-                             progress=bar if progress is None else progress)
+        result = harness.run(
+            input_path, out, observers, handle_sigint=True, progress=bar if progress is None else progress
+        )
     report = build_report(result, collector)
     if metrics_path is not None:
         write_json(report, metrics_path)
@@ -208,26 +261,43 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--preview-every must be >= 1 (0 = automatic), got {args.preview_every}")
     harness = ReplayHarness(params, options)
     result, report = replay(
-        harness, args.input, args.out, metrics_path=args.metrics, preview_dir=args.preview,
-        preview_every=args.preview_every, preview_max=args.preview_max,
-        gt_range=(args.gt_min_depth, args.gt_max_depth), quiet=args.quiet,
+        harness,
+        args.input,
+        args.out,
+        metrics_path=args.metrics,
+        preview_dir=args.preview,
+        preview_every=args.preview_every,
+        preview_max=args.preview_max,
+        gt_range=(args.gt_min_depth, args.gt_max_depth),
+        quiet=args.quiet,
     )
     if not args.quiet:
         print(f"params: {params_path or 'built-in defaults'}; {result.description}")
         print(format_table(report))
         print(f"wrote {result.frames_out} depth frames to {args.out}")
     for bad in result.undecodable[:_SHOW_BAD]:
-        print(f"maskmvs replay: skipped a message on {bad.topic} at log time {bad.log_time_ns} ns: {bad.reason}",
-              file=sys.stderr)
+        print(
+            f"maskmvs replay: skipped a message on {bad.topic} at log time {bad.log_time_ns} ns: {bad.reason}",
+            file=sys.stderr,
+        )
     if len(result.undecodable) > _SHOW_BAD:
-        print(f"maskmvs replay: skipped {len(result.undecodable) - _SHOW_BAD} more undecodable messages "
-              f"(all listed in --metrics)", file=sys.stderr)
+        print(
+            f"maskmvs replay: skipped {len(result.undecodable) - _SHOW_BAD} more undecodable messages "
+            f"(all listed in --metrics)",
+            file=sys.stderr,
+        )
     if result.stopped is not None:
-        print(f"maskmvs replay: error: {result.stopped}; kept {result.frames_out} depth frames of "
-              f"{result.frames_in} input frames in {args.out}", file=sys.stderr)
+        print(
+            f"maskmvs replay: error: {result.stopped}; kept {result.frames_out} depth frames of "
+            f"{result.frames_in} input frames in {args.out}",
+            file=sys.stderr,
+        )
         return 2
     if result.interrupted:
-        print(f"maskmvs replay: interrupted after {result.frames_in} input frames; kept {result.frames_out} depth "
-              f"frames in {args.out} (marked interrupted)", file=sys.stderr)
+        print(
+            f"maskmvs replay: interrupted after {result.frames_in} input frames; kept {result.frames_out} depth "
+            f"frames in {args.out} (marked interrupted)",
+            file=sys.stderr,
+        )
         return 130
     return 0

@@ -35,8 +35,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--out", type=Path, required=True, help="bag folder to create")
     parser.add_argument("--frames", type=int, default=d.frames, help=f"number of frames (default {d.frames})")
     parser.add_argument("--profile", default=d.profile.value, help="indoor (0.3-10 m) or outdoor (1-80 m)")
-    parser.add_argument("--trajectory", default=d.trajectory.value,
-                        help="handheld, forward, sideways, rotation or orbit (default handheld)")
+    parser.add_argument(
+        "--trajectory",
+        default=d.trajectory.value,
+        help="handheld, forward, sideways, rotation or orbit (default handheld)",
+    )
     parser.add_argument("--tracking-loss", action="store_true", help="drop the pose of some frame segments")
     parser.add_argument("--seed", type=int, default=d.seed, help="random seed (default 0)")
     parser.add_argument("--width", type=int, default=d.width, help=f"image width, px (default {d.width})")
@@ -45,20 +48,43 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--fps", type=float, default=d.fps, help=f"frame rate, Hz (default {d.fps:g})")
     parser.add_argument("--min-depth", type=float, default=None, help="near depth, m (default: profile's)")
     parser.add_argument("--max-depth", type=float, default=None, help="far depth, m (default: profile's)")
-    parser.add_argument("--noise", type=float, default=d.noise_sigma,
-                        help=f"sensor noise std, fraction of full scale (default {d.noise_sigma:g})")
-    parser.add_argument("--motion-blur", type=float, default=d.motion_blur,
-                        help="shutter as a fraction of the frame interval (default 0 = off)")
-    parser.add_argument("--low-texture", type=float, default=d.low_texture_fraction,
-                        help=f"fraction of low-texture surfaces (default {d.low_texture_fraction:g})")
-    parser.add_argument("--texture-photos", nargs="+", default=[], metavar="DIR",
-                        help="folders (or files) of photographs used as surface textures")
-    parser.add_argument("--photo-fraction", type=float, default=None,
-                        help="probability that a textured surface wears a photograph (default 0.7 with "
-                             "--texture-photos, else 0)")
-    parser.add_argument("--scene-scale", type=float, default=d.scene_scale,
-                        help="scale depths and camera positions by this factor, images unchanged "
-                             "(0.25: a near-range scene; default 1)")
+    parser.add_argument(
+        "--noise",
+        type=float,
+        default=d.noise_sigma,
+        help=f"sensor noise std, fraction of full scale (default {d.noise_sigma:g})",
+    )
+    parser.add_argument(
+        "--motion-blur",
+        type=float,
+        default=d.motion_blur,
+        help="shutter as a fraction of the frame interval (default 0 = off)",
+    )
+    parser.add_argument(
+        "--low-texture",
+        type=float,
+        default=d.low_texture_fraction,
+        help=f"fraction of low-texture surfaces (default {d.low_texture_fraction:g})",
+    )
+    parser.add_argument(
+        "--texture-photos",
+        nargs="+",
+        default=[],
+        metavar="DIR",
+        help="folders (or files) of photographs used as surface textures",
+    )
+    parser.add_argument(
+        "--photo-fraction",
+        type=float,
+        default=None,
+        help="probability that a textured surface wears a photograph (default 0.7 with --texture-photos, else 0)",
+    )
+    parser.add_argument(
+        "--scene-scale",
+        type=float,
+        default=d.scene_scale,
+        help="scale depths and camera positions by this factor, images unchanged (0.25: a near-range scene; default 1)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     parser.add_argument("--compress", action="store_true", help="zstd-compress the mcap chunks")
@@ -102,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
         )
     if not args.quiet:
         lost = sum(length for _, length in config.tracking_loss)
-        print(f"wrote {count} {config.width}x{config.height} frames ({config.profile.value}, "
-              f"{config.trajectory.value}, seed {config.seed}, {lost} without pose) to {args.out}")
+        print(
+            f"wrote {count} {config.width}x{config.height} frames ({config.profile.value}, "
+            f"{config.trajectory.value}, seed {config.seed}, {lost} without pose) to {args.out}"
+        )
     return 0

@@ -38,8 +38,14 @@ def table_rows(paths: list[Path]) -> list[str]:
         planes = (report.get("params") or {}).get("planes", "-")
         oracle = (report.get("oracle_median") or {}).get("l1_rel")
         frames = f"{report.get('frames_evaluated', 0)} / {report.get('frames_in', 0)}"
-        cells = [path.stem, str(report.get("method", "-")), str(planes), frames,
-                 *(_cell(report.get(k)) for k in COLUMNS), _cell(oracle)]
+        cells = [
+            path.stem,
+            str(report.get("method", "-")),
+            str(planes),
+            frames,
+            *(_cell(report.get(k)) for k in COLUMNS),
+            _cell(oracle),
+        ]
         rows.append("| " + " | ".join(cells) + " |")
     return rows
 

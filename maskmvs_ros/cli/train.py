@@ -21,8 +21,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--run-dir", required=True, help="folder for checkpoint.pt and log.jsonl (outside the repo)")
     r.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
     r.add_argument("--init-weights", help="start from a safetensors weights file with a fresh optimiser")
-    r.add_argument("--planes-from-config", action="store_true",
-                   help="with --init-weights: keep the networks, take the planes from the config (re-plane fine-tune)")
+    r.add_argument(
+        "--planes-from-config",
+        action="store_true",
+        help="with --init-weights: keep the networks, take the planes from the config (re-plane fine-tune)",
+    )
     r.add_argument("--start-step", type=int, default=0, help="step to start at with --init-weights (selects the stage)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=run)
@@ -56,9 +59,16 @@ def _run(args: argparse.Namespace) -> int:
     if init is not None and args.resume:
         raise ConfigError("--init-weights and --resume: pick one (resume restores the optimiser too)")
     if args.planes_from_config and init is None:
-        raise ConfigError("--planes-from-config: needs --init-weights (a fresh run takes its planes from the config anyway)")
-    trainer = Trainer(cfg, Path(args.run_dir).expanduser(), init_weights=init, quiet=args.quiet,
-                      planes_from_config=args.planes_from_config)
+        raise ConfigError(
+            "--planes-from-config: needs --init-weights (a fresh run takes its planes from the config anyway)"
+        )
+    trainer = Trainer(
+        cfg,
+        Path(args.run_dir).expanduser(),
+        init_weights=init,
+        quiet=args.quiet,
+        planes_from_config=args.planes_from_config,
+    )
     if args.resume and not trainer.resume():
         print(f"maskmvs train: no checkpoint in {args.run_dir}; starting fresh")
     if init is not None:

@@ -29,6 +29,8 @@ def resolve_device(spec: str = "auto") -> torch.device:
             except ValueError as err:
                 raise DeviceError(f"device: bad CUDA index in {spec!r}") from err
             if not 0 <= index < torch.cuda.device_count():
-                raise DeviceError(f"device: {spec!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist")
+                raise DeviceError(
+                    f"device: {spec!r} requested but only {torch.cuda.device_count()} CUDA device(s) exist"
+                )
         return torch.device(s)
     raise DeviceError(f"device: expected auto, cpu, cuda or cuda:N, got {spec!r}")

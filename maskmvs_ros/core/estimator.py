@@ -116,9 +116,18 @@ class DepthEstimator:
     ``warp`` is the plane-sweep warp (:func:`warp_to_planes`).
     """
 
-    def __init__(self, method: DepthMethod, planes_m: np.ndarray, height: int, width: int, device: torch.device,
-                 model_config: ModelConfig | None = None, weights_path: Path | None = None,
-                 precision: Precision = Precision.FP32, adaptive: bool = False) -> None:
+    def __init__(
+        self,
+        method: DepthMethod,
+        planes_m: np.ndarray,
+        height: int,
+        width: int,
+        device: torch.device,
+        model_config: ModelConfig | None = None,
+        weights_path: Path | None = None,
+        precision: Precision = Precision.FP32,
+        adaptive: bool = False,
+    ) -> None:
         self.method = method
         self.precision = precision
         self.warp = warp_to_planes
@@ -160,8 +169,10 @@ class DepthEstimator:
         h, w = config.height or mc.height, config.width or mc.width
         planes = np.asarray(mc.planes_m) if config.planes == "auto" else _planes(config, mc.num_planes)
         if planes.size != mc.num_planes:
-            raise ConfigError(f"planes: {config.planes!r} gives {planes.size} planes; the weights {str(path)!r} "
-                              f"were trained with {mc.num_planes}")
+            raise ConfigError(
+                f"planes: {config.planes!r} gives {planes.size} planes; the weights {str(path)!r} "
+                f"were trained with {mc.num_planes}"
+            )
         method = MaskMVSMethod(model, precision, device, compile=config.compile)
         return cls(method, planes, h, w, device, mc, path, precision, adaptive=adaptive)
 
@@ -231,17 +242,25 @@ class DepthEstimator:
         """
         N = len(neighbours)
         images = torch.from_numpy(np.stack([ref.image_hw3] + [n.image_hw3 for n in neighbours]))
-        geometry = torch.from_numpy(np.concatenate(
-            [np.asarray(ref.K_33, dtype=np.float64).ravel()]
-            + [np.asarray(n.K_33, dtype=np.float64).ravel() for n in neighbours]
-            + [relative_pose(ref.world_T_cam, n.world_T_cam).ravel() for n in neighbours]
-        ))
+        geometry = torch.from_numpy(
+            np.concatenate(
+                [np.asarray(ref.K_33, dtype=np.float64).ravel()]
+                + [np.asarray(n.K_33, dtype=np.float64).ravel() for n in neighbours]
+                + [relative_pose(ref.world_T_cam, n.world_T_cam).ravel() for n in neighbours]
+            )
+        )
         if self.device.type == "cuda":
             images = images.pin_memory().to(self.device, non_blocking=True)
             geometry = geometry.pin_memory().to(self.device, non_blocking=True)
         x_b3hw = normalise_images(images)
-        return (x_b3hw[:1], x_b3hw[1:].unsqueeze(0), geometry[:9].view(1, 3, 3),
-                geometry[9 : 9 + 9 * N].view(1, N, 3, 3), geometry[9 + 9 * N :].view(1, N, 4, 4))
+        return (
+            x_b3hw[:1],
+            x_b3hw[1:].unsqueeze(0),
+            geometry[:9].view(1, 3, 3),
+            geometry[9 : 9 + 9 * N].view(1, N, 3, 3),
+            geometry[9 + 9 * N :].view(1, N, 4, 4),
+        )
+
 
 def _planes(config: EstimatorConfig, num_planes: int) -> np.ndarray:
     """The configured plane set with ``num_planes`` planes where it is generated (m)."""

@@ -91,7 +91,9 @@ class ModelConfig:
         if self.normalisation != "per_image":
             raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
         if not 0 < self.min_depth_m < self.max_depth_m:
-            raise ConfigError(f"model depth clamp: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}")
+            raise ConfigError(
+                f"model depth clamp: need 0 < min_depth_m < max_depth_m, got {self.min_depth_m}, {self.max_depth_m}"
+            )
         return self
 
     @property
@@ -153,8 +155,9 @@ class EstimatorConfig:
             if not isinstance(getattr(self, name), str):
                 raise ConfigError(f"{name}: expected a string, got {getattr(self, name)!r}")
         if self.planes not in PLANE_SPECS and not self.planes.endswith((".yaml", ".yml")):
-            raise ConfigError(f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, "
-                              f"got {self.planes!r}")
+            raise ConfigError(
+                f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, got {self.planes!r}"
+            )
         for name in ("plane_min_depth_m", "plane_max_depth_m"):
             _check_real(self, name)
         for name in ("height", "width"):

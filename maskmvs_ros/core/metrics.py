@@ -30,7 +30,14 @@ from maskmvs_ros.errors import EstimatorError
 __all__ = ["DepthMetrics", "compute_metrics", "average_metrics", "METRIC_KEYS", "valid_gt_mask"]
 
 METRIC_KEYS: tuple[str, ...] = (
-    "l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse", "delta_1_25", "coverage", "scale_ratio",
+    "l1_rel",
+    "l1_inv",
+    "sc_inv",
+    "abs_rel",
+    "rmse",
+    "delta_1_25",
+    "coverage",
+    "scale_ratio",
 )
 
 

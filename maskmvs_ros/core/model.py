@@ -25,7 +25,15 @@ from maskmvs_ros.core.estimator_config import ModelConfig, from_dict
 from maskmvs_ros.errors import ConfigError, WeightsError
 from maskmvs_ros.core.networks import DispNet, MaskNet
 
-__all__ = ["MaskMVSModel", "neighbour_averaged_masks", "save_weights", "load_weights", "read_weights_metadata", "default_weights_path", "FORMAT"]
+__all__ = [
+    "MaskMVSModel",
+    "neighbour_averaged_masks",
+    "save_weights",
+    "load_weights",
+    "read_weights_metadata",
+    "default_weights_path",
+    "FORMAT",
+]
 
 FORMAT = "maskmvs_ros/1"
 
@@ -157,7 +165,10 @@ def load_weights(path: str | os.PathLike[str], config: ModelConfig | None = None
     bad = [k for k in own if k in tensors and tensors[k].shape != own[k].shape]
     if missing or extra or bad:
         detail = (
-            f"missing {missing[:3]}" if missing else f"unexpected {extra[:3]}" if extra
+            f"missing {missing[:3]}"
+            if missing
+            else f"unexpected {extra[:3]}"
+            if extra
             else f"shape of {bad[0]}: file {tuple(tensors[bad[0]].shape)} vs model {tuple(own[bad[0]].shape)}"
         )
         raise WeightsError(f"weights {str(path)!r} do not fit the model config: {detail}")

@@ -154,7 +154,9 @@ def load_planes(path: str | os.PathLike[str]) -> np.ndarray:
     return check_planes(data["planes"], name=f"planes file {str(p)!r}")
 
 
-def save_planes(path: str | os.PathLike[str], depths_m: np.ndarray, overwrite: bool = False, **provenance: object) -> None:
+def save_planes(
+    path: str | os.PathLike[str], depths_m: np.ndarray, overwrite: bool = False, **provenance: object
+) -> None:
     """Write a plane-set YAML atomically; refuse to clobber unless ``overwrite``."""
     p = Path(path)
     if p.exists() and not overwrite:
@@ -182,8 +184,9 @@ class AdaptivePlanes:
     to ``initial_m``. Depths in metres.
     """
 
-    def __init__(self, initial_m: np.ndarray, min_valid: float = 0.05,
-                 scale_range: tuple[float, float] = (0.01, 100.0)) -> None:
+    def __init__(
+        self, initial_m: np.ndarray, min_valid: float = 0.05, scale_range: tuple[float, float] = (0.01, 100.0)
+    ) -> None:
         self.initial_m = check_planes(initial_m, "adaptive initial planes")
         self.centre_m = float(np.sqrt(self.initial_m[0] * self.initial_m[-1]))
         self.min_valid, self.scale_range = min_valid, scale_range

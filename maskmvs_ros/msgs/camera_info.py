@@ -136,9 +136,7 @@ class Intrinsics:
                 new_K_33 = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
                     self.K_33, D_41, size_wh, eye_33, balance=float(alpha)
                 )
-            map1, map2 = cv2.fisheye.initUndistortRectifyMap(
-                self.K_33, D_41, eye_33, new_K_33, size_wh, cv2.CV_16SC2
-            )
+            map1, map2 = cv2.fisheye.initUndistortRectifyMap(self.K_33, D_41, eye_33, new_K_33, size_wh, cv2.CV_16SC2)
         else:
             if alpha is None:
                 new_K_33 = self.K_33.copy()
@@ -212,8 +210,11 @@ def camera_info_to_intrinsics(msg: Any, rectified: bool = False, max_pixels: int
     if width <= 0 or height <= 0:
         raise _bad(f"CameraInfo size width={width} height={height} is empty", BadInputReason.ZERO_SIZE)
     if width * height > max_pixels:
-        raise _bad(f"CameraInfo size width={width} height={height} is {width * height} pixels, more than "
-                   f"max_image_pixels={max_pixels}", BadInputReason.TOO_LARGE)
+        raise _bad(
+            f"CameraInfo size width={width} height={height} is {width * height} pixels, more than "
+            f"max_image_pixels={max_pixels}",
+            BadInputReason.TOO_LARGE,
+        )
     if rectified:
         K_33 = np.asarray(msg.p, dtype=np.float64).reshape(3, 4)[:, :3].copy()
         _check_K(K_33, "p")

@@ -94,10 +94,18 @@ def _calibration_key(msg: Any) -> tuple:
     """Everything of a CameraInfo that changes the intrinsics or the maps (not the header)."""
     roi = msg.roi
     return (
-        int(msg.width), int(msg.height), str(msg.distortion_model),
-        tuple(float(v) for v in msg.d), tuple(float(v) for v in msg.k), tuple(float(v) for v in msg.p),
-        int(msg.binning_x), int(msg.binning_y),
-        int(roi.x_offset), int(roi.y_offset), int(roi.width), int(roi.height),
+        int(msg.width),
+        int(msg.height),
+        str(msg.distortion_model),
+        tuple(float(v) for v in msg.d),
+        tuple(float(v) for v in msg.k),
+        tuple(float(v) for v in msg.p),
+        int(msg.binning_x),
+        int(msg.binning_y),
+        int(roi.x_offset),
+        int(roi.y_offset),
+        int(roi.width),
+        int(roi.height),
     )
 
 
@@ -240,8 +248,9 @@ class FrameDecoder:
             )
         if is_compressed(msg):  # JPEG / PNG
             rgb_hw3 = compressed_to_rgb(msg)
-            check_image_matches_info(SimpleNamespace(height=rgb_hw3.shape[0], width=rgb_hw3.shape[1]),
-                                     undistorter.intrinsics)
+            check_image_matches_info(
+                SimpleNamespace(height=rgb_hw3.shape[0], width=rgb_hw3.shape[1]), undistorter.intrinsics
+            )
         else:
             rgb_hw3 = image_to_rgb(msg, self.max_image_pixels)
             check_image_matches_info(msg, undistorter.intrinsics)

@@ -87,8 +87,7 @@ def check_pixel_count(height: int, width: int, max_pixels: int, what: str) -> No
     """Raise ``ImageAdapterError(TOO_LARGE)`` when ``height * width`` exceeds ``max_pixels``."""
     if height * width > max_pixels:
         raise ImageAdapterError(
-            f"{what} height={height} width={width} is {height * width} pixels, more than "
-            f"max_image_pixels={max_pixels}",
+            f"{what} height={height} width={width} is {height * width} pixels, more than max_image_pixels={max_pixels}",
             BadInputReason.TOO_LARGE,
         )
 

@@ -53,8 +53,16 @@ from maskmvs_ros.msgs.frames import FrameDecoder, NoCameraInfoError, StampCheck,
 from maskmvs_ros.msgs.image import depth_to_image, image_from_numpy
 from maskmvs_ros.msgs.pointcloud import depth_to_pointcloud
 
-__all__ = ["Stream", "Output", "Released", "IngestListener", "PoseWaitQueue", "Ingest", "MAX_WAITING",
-           "output_messages"]
+__all__ = [
+    "Stream",
+    "Output",
+    "Released",
+    "IngestListener",
+    "PoseWaitQueue",
+    "Ingest",
+    "MAX_WAITING",
+    "output_messages",
+]
 
 MAX_WAITING = 64
 """Images waiting for their pose at most (more release the oldest at once)."""
@@ -134,8 +142,11 @@ class PoseWaitQueue:
         out = []
         while self._entries:
             head = self._entries[0]
-            if (len(self._entries) <= self.max_waiting and now_ns - head.arrival_ns < self.wait_ns
-                    and not ready(head.stamp_ns, head.item)):
+            if (
+                len(self._entries) <= self.max_waiting
+                and now_ns - head.arrival_ns < self.wait_ns
+                and not ready(head.stamp_ns, head.item)
+            ):
                 break
             out.append(self._entries.popleft().item)
         return out
@@ -167,14 +178,23 @@ class Ingest:
         max_waiting: images waiting at most.
     """
 
-    def __init__(self, params: NodeParams, pipeline: DepthPipeline, decoder: FrameDecoder, listener: IngestListener,
-                 tf_world: str | None = None, max_waiting: int = MAX_WAITING) -> None:
+    def __init__(
+        self,
+        params: NodeParams,
+        pipeline: DepthPipeline,
+        decoder: FrameDecoder,
+        listener: IngestListener,
+        tf_world: str | None = None,
+        max_waiting: int = MAX_WAITING,
+    ) -> None:
         self.pipeline, self.decoder, self.listener = pipeline, decoder, listener
         self.tf_world = tf_world
         self.tf = TfBuffer(max_dt_s=params.max_pose_dt) if tf_world else None
         self._queue = PoseWaitQueue(int(round(params.pose_wait * 1e9)), max_waiting)
-        self._stamps = {Stream.IMAGE: StampOrder(params.max_gap, strict=True),
-                        Stream.POSE: StampOrder(params.max_gap, strict=False)}
+        self._stamps = {
+            Stream.IMAGE: StampOrder(params.max_gap, strict=True),
+            Stream.POSE: StampOrder(params.max_gap, strict=False),
+        }
         self.newest_pose_ns: int | None = None
         """Newest pose stamp seen (tracking losses included), ns."""
         self.clock_resets = 0
@@ -211,8 +231,11 @@ class Ingest:
             return self.poll(now_ns)
         released: list[Released] = []
         if is_tracking_loss(world_T_cam):  # a barrier in the pose timeline; the keyframes are reset
-            self.listener.bad(Stream.POSE, BadInputReason.NONFINITE_POSE,
-                              f"position at {stamp} ns is not finite; tracking lost, keyframes reset")
+            self.listener.bad(
+                Stream.POSE,
+                BadInputReason.NONFINITE_POSE,
+                f"position at {stamp} ns is not finite; tracking lost, keyframes reset",
+            )
         elif not self._stamp_ok(Stream.POSE, stamp, released):
             return released + self.poll(now_ns)
         self.pipeline.add_pose(stamp, world_T_cam)
@@ -226,16 +249,22 @@ class Ingest:
         errors = self.tf.errors
         self.tf.add_message(msg, static=static)
         if self.tf.errors != errors:
-            self.listener.bad(Stream.TF, BadInputReason.BAD_QUATERNION,
-                              f"{self.tf.errors - errors} transform(s) refused (no frame id or bad rotation)")
+            self.listener.bad(
+                Stream.TF,
+                BadInputReason.BAD_QUATERNION,
+                f"{self.tf.errors - errors} transform(s) refused (no frame id or bad rotation)",
+            )
         return self.poll(now_ns)
 
     def on_image(self, msg: Any, now_ns: int, token: Any = None) -> list[Released]:
         """Queue an image (Image or CompressedImage); frames that became ready are returned."""
         stamp = stamp_ns(msg.header)
         released: list[Released] = []
-        drop = None if self._stamp_ok(Stream.IMAGE, stamp, released) else Drop(DropReason.BAD_MESSAGE,
-                                                                                BadInputReason.STAMP_BACKWARDS)
+        drop = (
+            None
+            if self._stamp_ok(Stream.IMAGE, stamp, released)
+            else Drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
+        )
         self._queue.push(stamp, now_ns, _Waiting(msg, stamp, token, drop))
         return released + self.poll(now_ns)
 
@@ -265,8 +294,9 @@ class Ingest:
         last = order.last_ns
         check = order.check(stamp)
         if check is StampCheck.BACKWARDS:
-            self.listener.bad(stream, BadInputReason.STAMP_BACKWARDS,
-                              f"stamp {stamp} ns is not after the previous {last} ns")
+            self.listener.bad(
+                stream, BadInputReason.STAMP_BACKWARDS, f"stamp {stamp} ns is not after the previous {last} ns"
+            )
             return False
         if check is StampCheck.CLOCK_RESET:
             self.clock_resets += 1
@@ -279,9 +309,10 @@ class Ingest:
             for other, other_order in self._stamps.items():
                 if other is not stream:
                     other_order.clear()
-            released += [Released(w.token, w.stamp_ns, None, w.drop or Drop(DropReason.NO_POSE,
-                                                                            PoseRefusal.TRACKING_LOST))
-                         for w in self._queue.pop_all()]
+            released += [
+                Released(w.token, w.stamp_ns, None, w.drop or Drop(DropReason.NO_POSE, PoseRefusal.TRACKING_LOST))
+                for w in self._queue.pop_all()
+            ]
         return True
 
     def _release(self, waiting: _Waiting) -> Released:
@@ -309,7 +340,9 @@ class Ingest:
         return Released(token, stamp, rgb_hw3, result)
 
 
-def output_messages(header: Any, out: DepthOutput, types: MessageTypes, points: bool = False) -> list[tuple[Output, Any]]:
+def output_messages(
+    header: Any, out: DepthOutput, types: MessageTypes, points: bool = False
+) -> list[tuple[Output, Any]]:
     """The messages of one depth result, each with ``header`` (stamp and frame_id of the input image).
 
     Depth and confidence get a sibling CameraInfo with the K (px) and size of the published maps;
@@ -317,10 +350,15 @@ def output_messages(header: Any, out: DepthOutput, types: MessageTypes, points: 
     """
     h, w = out.depth_hw.shape
     info = camera_info_from_K(out.K_33, w, h, header, types)
-    msgs = [(Output.DEPTH, depth_to_image(out.depth_hw, header, types)), (Output.DEPTH_INFO, info),
-            (Output.CONFIDENCE, image_from_numpy(np.ascontiguousarray(out.confidence_hw, np.float32), "32FC1",
-                                                 header, types)),
-            (Output.CONFIDENCE_INFO, info)]
+    msgs = [
+        (Output.DEPTH, depth_to_image(out.depth_hw, header, types)),
+        (Output.DEPTH_INFO, info),
+        (
+            Output.CONFIDENCE,
+            image_from_numpy(np.ascontiguousarray(out.confidence_hw, np.float32), "32FC1", header, types),
+        ),
+        (Output.CONFIDENCE_INFO, info),
+    ]
     if points:
         msgs.append((Output.POINTS, depth_to_pointcloud(out.depth_hw, out.K_33, header, types)))
     return msgs

@@ -103,6 +103,7 @@ def pointcloud_to_xyz(msg: Any, max_points: int = MAX_IMAGE_PIXELS) -> np.ndarra
     dtype = np.dtype(">f4" if msg.is_bigendian else "<f4")
     out = np.empty((h, w, 3), dtype=np.float32)
     for i, (name, _) in enumerate(XYZ_FIELDS):
-        out[..., i] = np.ndarray((h, w), dtype=dtype, buffer=buf_u8, offset=offsets[name],
-                                 strides=(int(msg.row_step), step))
+        out[..., i] = np.ndarray(
+            (h, w), dtype=dtype, buffer=buf_u8, offset=offsets[name], strides=(int(msg.row_step), step)
+        )
     return out

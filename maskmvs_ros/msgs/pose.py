@@ -102,9 +102,7 @@ def quaternion_to_matrix(q_xyzw: Sequence[float], field: str = "orientation") ->
     if norm < 1e-12:
         raise PoseAdapterError(f"{field}={q.tolist()} (x, y, z, w) has zero norm", BadInputReason.BAD_QUATERNION)
     if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        warnings.warn(
-            f"{field}={q.tolist()} has norm {norm:.6f}; normalised", QuaternionNormWarning, stacklevel=3
-        )
+        warnings.warn(f"{field}={q.tolist()} has norm {norm:.6f}; normalised", QuaternionNormWarning, stacklevel=3)
     x, y, z, w = q / norm
     return np.array(
         [
@@ -161,9 +159,7 @@ def _extrinsic_matrix(extrinsic: Any) -> np.ndarray:
     values = np.asarray(extrinsic, dtype=np.float64)
     if values.shape == (4, 4):
         if not np.all(np.isfinite(values)):
-            raise PoseAdapterError(
-                f"extrinsic={values.tolist()} is not finite", BadInputReason.NONFINITE_POSE
-            )
+            raise PoseAdapterError(f"extrinsic={values.tolist()} is not finite", BadInputReason.NONFINITE_POSE)
         return values
     if values.shape == (7,):
         return matrix_from_xyz_quat(values[:3], values[3:], "extrinsic xyz", "extrinsic quaternion")
@@ -219,13 +215,9 @@ def pose_to_matrix(
 def _checked_pose(world_T_cam: np.ndarray) -> np.ndarray:
     world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
     if world_T_cam.shape != (4, 4):
-        raise PoseAdapterError(
-            f"world_T_cam shape={world_T_cam.shape}; expected (4, 4)", BadInputReason.BAD_ARRAY
-        )
+        raise PoseAdapterError(f"world_T_cam shape={world_T_cam.shape}; expected (4, 4)", BadInputReason.BAD_ARRAY)
     if not np.all(np.isfinite(world_T_cam)):
-        raise PoseAdapterError(
-            f"world_T_cam={world_T_cam.tolist()} is not finite", BadInputReason.NONFINITE_POSE
-        )
+        raise PoseAdapterError(f"world_T_cam={world_T_cam.tolist()} is not finite", BadInputReason.NONFINITE_POSE)
     return world_T_cam
 
 

@@ -75,10 +75,14 @@ class _Edge:
         self.matrix: np.ndarray | None = None
         self.samples: PoseBuffer | None = None
         if not static:
-            self.samples = PoseBuffer(PoseBufferConfig(
-                max_poses=max_samples, max_pose_dt_s=max_dt_s,
-                max_speed_m_s=_NO_SPEED_LIMIT, max_speed_deg_s=_NO_SPEED_LIMIT,
-            ))
+            self.samples = PoseBuffer(
+                PoseBufferConfig(
+                    max_poses=max_samples,
+                    max_pose_dt_s=max_dt_s,
+                    max_speed_m_s=_NO_SPEED_LIMIT,
+                    max_speed_deg_s=_NO_SPEED_LIMIT,
+                )
+            )
 
     def at(self, stamp: int) -> np.ndarray | PoseRefusal:
         if self.static:
@@ -120,8 +124,9 @@ class TfBuffer:
         """Every frame id seen (parents and children)."""
         return set(self._edges) | {e.parent for e in self._edges.values()}
 
-    def add_transform(self, parent: str, child: str, stamp_ns_: int, parent_T_child: np.ndarray,
-                      static: bool = False) -> None:
+    def add_transform(
+        self, parent: str, child: str, stamp_ns_: int, parent_T_child: np.ndarray, static: bool = False
+    ) -> None:
         """Store ``parent_T_child`` (4, 4, m) at ``stamp_ns_`` (ignored when ``static``).
 
         A child that gets a new parent, or switches between static and

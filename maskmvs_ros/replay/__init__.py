@@ -7,7 +7,14 @@
   (imported on demand: it loads matplotlib).
 """
 
-from maskmvs_ros.replay.harness import BadMessage, FrameOutcome, ReplayHarness, ReplayOptions, ReplayResult, output_topics
+from maskmvs_ros.replay.harness import (
+    BadMessage,
+    FrameOutcome,
+    ReplayHarness,
+    ReplayOptions,
+    ReplayResult,
+    output_topics,
+)
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
 from maskmvs_ros.msgs.tf_buffer import TfBuffer, TfLookup, TfRefusal
 

@@ -188,8 +188,13 @@ class ReplayHarness:
         clock: wall-clock seconds for timing inference (``time.perf_counter``).
     """
 
-    def __init__(self, params: NodeParams, options: ReplayOptions | None = None,
-                 pipeline: DepthPipeline | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self,
+        params: NodeParams,
+        options: ReplayOptions | None = None,
+        pipeline: DepthPipeline | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.params = params
         self.options = options or ReplayOptions()
         self._pipeline = pipeline
@@ -231,8 +236,10 @@ class ReplayHarness:
         if o.pose_from_tf:
             present = [t for t in (o.tf_topic, o.tf_static_topic) if t in bag.topics()]
             if not present:
-                raise BagError(f"{where} has neither {o.tf_topic!r} nor {o.tf_static_topic!r} for "
-                               f"--pose-from-tf; it has: {', '.join(sorted(bag.topics())) or 'no topics'}")
+                raise BagError(
+                    f"{where} has neither {o.tf_topic!r} nor {o.tf_static_topic!r} for "
+                    f"--pose-from-tf; it has: {', '.join(sorted(bag.topics())) or 'no topics'}"
+                )
             for topic in present:
                 bag.require_topic(topic, TF_MSGTYPE)
             if counts_known and not any(counts.get(t, 0) for t in present):
@@ -240,8 +247,11 @@ class ReplayHarness:
             topics += present
         else:
             kind = PoseType(self.params.pose_type)
-            hint = f" (--pose-type {kind.value}; other types: " + ", ".join(
-                f"{k.value}={t}" for k, t in POSE_MSGTYPES.items() if k is not PoseType.TRANSFORM) + ")"
+            hint = (
+                f" (--pose-type {kind.value}; other types: "
+                + ", ".join(f"{k.value}={t}" for k, t in POSE_MSGTYPES.items() if k is not PoseType.TRANSFORM)
+                + ")"
+            )
             need(o.pose_topic, POSE_MSGTYPES[kind], "pose", f": no poses{hint}")
             topics.append(o.pose_topic)
         if o.gt_depth_topic:
@@ -251,9 +261,14 @@ class ReplayHarness:
 
     # -- the loop -----------------------------------------------------------------
 
-    def run(self, input_path: str | Path, output_path: str | Path,
-            observers: Iterable[Callable[[FrameOutcome], object]] = (),
-            handle_sigint: bool = False, progress: Any = None) -> ReplayResult:
+    def run(
+        self,
+        input_path: str | Path,
+        output_path: str | Path,
+        observers: Iterable[Callable[[FrameOutcome], object]] = (),
+        handle_sigint: bool = False,
+        progress: Any = None,
+    ) -> ReplayResult:
         """Replay ``input_path`` into a new bag at ``output_path``; see the module docstring.
 
         With ``handle_sigint`` a first Ctrl-C stops after the current frame
@@ -273,6 +288,7 @@ class ReplayHarness:
         stop = threading.Event()
         previous = None
         if handle_sigint and threading.current_thread() is threading.main_thread():
+
             def on_sigint(signum: int, frame: Any) -> None:
                 stop.set()
                 signal.signal(signal.SIGINT, previous)
@@ -304,13 +320,13 @@ class ReplayHarness:
             result.wall_s = time.perf_counter() - start
         return result
 
-    def _loop(self, bag: BagSource, topics: list[str], writer: BagWriter, result: ReplayResult,
-              stop: threading.Event) -> None:
+    def _loop(
+        self, bag: BagSource, topics: list[str], writer: BagWriter, result: ReplayResult, stop: threading.Event
+    ) -> None:
         o, params = self.options, self.params
         self._result, self._writer = result, writer
         self._types = rosbags_types(writer.typestore)
-        self._ingest = Ingest(params, self.pipeline, FrameDecoder.from_params(params), self,
-                              tf_world=o.pose_from_tf)
+        self._ingest = Ingest(params, self.pipeline, FrameDecoder.from_params(params), self, tf_world=o.pose_from_tf)
         self._out = output_topics(o.output_namespace)
         qos = _OUTPUT_QOS[params.output_qos]
         for output, topic in self._out.items():
@@ -376,7 +392,9 @@ class ReplayHarness:
         empty = [t for t in (o.image_topic, o.camera_info_topic) if seen.get(t) == 0]
         pose_topics = [t for t in seen if t in (o.pose_topic, o.tf_topic, o.tf_static_topic)]
         if empty or not any(seen[t] for t in pose_topics):
-            what = ", ".join(empty + ([] if any(seen[t] for t in pose_topics) else [f"poses ({', '.join(pose_topics)})"]))
+            what = ", ".join(
+                empty + ([] if any(seen[t] for t in pose_topics) else [f"poses ({', '.join(pose_topics)})"])
+            )
             raise BagError(f"bag {str(bag.path)!r} has no messages for {what}")
 
     def _handle(self, topic: str, msg: Any, now: int) -> list[Released]:
@@ -468,8 +486,11 @@ class ReplayHarness:
         msg = self._gt.pop(outcome.stamp_ns, None)
         if msg is not None:
             try:
-                outcome.gt_depth_hw = (compressed_depth_to_depth(msg) if is_compressed(msg)
-                                       else image_to_depth(msg, max_pixels=self.params.max_image_pixels)).copy()
+                outcome.gt_depth_hw = (
+                    compressed_depth_to_depth(msg)
+                    if is_compressed(msg)
+                    else image_to_depth(msg, max_pixels=self.params.max_image_pixels)
+                ).copy()
             except AdapterError:
                 bad = self._result.bad_messages
                 bad[BadMessage.GT_DEPTH] = bad.get(BadMessage.GT_DEPTH, 0) + 1

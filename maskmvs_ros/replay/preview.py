@@ -31,8 +31,16 @@ from maskmvs_ros.errors import ConfigError  # noqa: E402
 from maskmvs_ros.replay.harness import FrameOutcome  # noqa: E402
 from maskmvs_ros.replay.report import reduce_gt  # noqa: E402
 
-__all__ = ["PreviewFrame", "PreviewCollector", "write_preview", "write_strip", "write_contact_sheet",
-           "write_error_plot", "depth_range_m", "colourise"]
+__all__ = [
+    "PreviewFrame",
+    "PreviewCollector",
+    "write_preview",
+    "write_strip",
+    "write_contact_sheet",
+    "write_error_plot",
+    "depth_range_m",
+    "colourise",
+]
 
 DEPTH_CMAP = "turbo"
 ERROR_CMAP = "magma"
@@ -85,8 +93,16 @@ class PreviewCollector:
                 return
         out = outcome.output
         gt = None if outcome.gt_depth_hw is None else reduce_gt(outcome.gt_depth_hw, out.depth_hw.shape)
-        self.frames.append(PreviewFrame(outcome.index, outcome.stamp_ns, np.array(outcome.image_hw3),
-                                        out.depth_hw.copy(), out.confidence_hw.copy(), gt))
+        self.frames.append(
+            PreviewFrame(
+                outcome.index,
+                outcome.stamp_ns,
+                np.array(outcome.image_hw3),
+                out.depth_hw.copy(),
+                out.confidence_hw.copy(),
+                gt,
+            )
+        )
 
 
 def depth_range_m(frames: list[PreviewFrame]) -> tuple[float, float]:
@@ -108,8 +124,16 @@ def colourise(depth_hw: np.ndarray, vmin: float, vmax: float, cmap: str = DEPTH_
     return rgb
 
 
-def _panel(ax: Any, image: np.ndarray, title: str, cmap: str | None = None, vmin: float | None = None,
-           vmax: float | None = None, label: str | None = None, fig: Any = None) -> None:
+def _panel(
+    ax: Any,
+    image: np.ndarray,
+    title: str,
+    cmap: str | None = None,
+    vmin: float | None = None,
+    vmax: float | None = None,
+    label: str | None = None,
+    fig: Any = None,
+) -> None:
     shown = ax.imshow(image, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_title(title, fontsize=9)
     ax.set_axis_off()
@@ -127,12 +151,16 @@ def write_strip(path: Path, frame: PreviewFrame, vmin: float, vmax: float, metho
         err = np.abs(frame.depth_hw - frame.gt_hw)
         finite = err[np.isfinite(err)]
         emax = float(np.percentile(finite, 98)) if finite.size else 1.0
-        panels += [("ground truth", masked(frame.gt_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
-                   (f"prediction {method}".strip(), masked(frame.depth_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
-                   ("|prediction - GT|", masked(err), ERROR_CMAP, 0.0, max(emax, 1e-3), "error [m]")]
+        panels += [
+            ("ground truth", masked(frame.gt_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
+            (f"prediction {method}".strip(), masked(frame.depth_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
+            ("|prediction - GT|", masked(err), ERROR_CMAP, 0.0, max(emax, 1e-3), "error [m]"),
+        ]
     else:
-        panels += [(f"prediction {method}".strip(), masked(frame.depth_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
-                   ("confidence", frame.confidence_hw, "viridis", 0.0, 1.0, "confidence")]
+        panels += [
+            (f"prediction {method}".strip(), masked(frame.depth_hw), DEPTH_CMAP, vmin, vmax, "depth [m]"),
+            ("confidence", frame.confidence_hw, "viridis", 0.0, 1.0, "confidence"),
+        ]
     fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.9), dpi=_DPI)
     for ax, (title, image, cmap, lo, hi, label) in zip(axes, panels):
         _panel(ax, image, title, cmap, lo, hi, label, fig)
@@ -143,19 +171,34 @@ def write_strip(path: Path, frame: PreviewFrame, vmin: float, vmax: float, metho
     return path
 
 
-def write_contact_sheet(path: Path, frames: list[PreviewFrame], vmin: float, vmax: float, method: str = "",
-                        columns: int = 4, tile_height: int = 96) -> Path:
+def write_contact_sheet(
+    path: Path,
+    frames: list[PreviewFrame],
+    vmin: float,
+    vmax: float,
+    method: str = "",
+    columns: int = 4,
+    tile_height: int = 96,
+) -> Path:
     """Grid of (reference | GT | prediction) tiles of ``frames`` with one depth colour bar (m)."""
     import cv2
 
     tiles = []
     for f in frames:
-        ref = cv2.resize(f.image_hw3, (int(round(f.image_hw3.shape[1] * tile_height / f.image_hw3.shape[0])),
-                                       tile_height), interpolation=cv2.INTER_AREA)
+        ref = cv2.resize(
+            f.image_hw3,
+            (int(round(f.image_hw3.shape[1] * tile_height / f.image_hw3.shape[0])), tile_height),
+            interpolation=cv2.INTER_AREA,
+        )
         maps = ([f.gt_hw] if f.gt_hw is not None else []) + [f.depth_hw]
-        coloured = [cv2.resize(colourise(m, vmin, vmax), (int(round(m.shape[1] * tile_height / m.shape[0])),
-                                                          tile_height), interpolation=cv2.INTER_NEAREST)
-                    for m in maps]
+        coloured = [
+            cv2.resize(
+                colourise(m, vmin, vmax),
+                (int(round(m.shape[1] * tile_height / m.shape[0])), tile_height),
+                interpolation=cv2.INTER_NEAREST,
+            )
+            for m in maps
+        ]
         tiles.append(np.concatenate([ref, *coloured], axis=1))
     width = max(t.shape[1] for t in tiles) if tiles else 2 * tile_height
     gap = 4
@@ -163,14 +206,17 @@ def write_contact_sheet(path: Path, frames: list[PreviewFrame], vmin: float, vma
     sheet = np.full((rows * (tile_height + gap), columns * (width + gap), 3), 255, np.uint8)
     for k, t in enumerate(tiles):
         r, c = divmod(k, columns)
-        sheet[r * (tile_height + gap): r * (tile_height + gap) + tile_height,
-              c * (width + gap): c * (width + gap) + t.shape[1]] = t
+        sheet[
+            r * (tile_height + gap) : r * (tile_height + gap) + tile_height,
+            c * (width + gap) : c * (width + gap) + t.shape[1],
+        ] = t
     fig, ax = plt.subplots(figsize=(sheet.shape[1] / _DPI + 1.4, sheet.shape[0] / _DPI + 0.8), dpi=_DPI)
     ax.imshow(sheet, interpolation="nearest")
     ax.set_axis_off()
     label = ", ".join(str(f.index) for f in frames[:12]) + (" ..." if len(frames) > 12 else "")
-    panels = "reference | ground truth | prediction" if frames and frames[0].gt_hw is not None else \
-        "reference | prediction"
+    panels = (
+        "reference | ground truth | prediction" if frames and frames[0].gt_hw is not None else "reference | prediction"
+    )
     ax.set_title(f"{method} {panels}, frames {label}".strip(), fontsize=9)
     mappable = plt.cm.ScalarMappable(colors.Normalize(vmin, vmax), DEPTH_CMAP)
     cbar = fig.colorbar(mappable, ax=ax, fraction=0.03, pad=0.02)
@@ -190,8 +236,9 @@ def write_error_plot(path: Path, curve: dict[str, list], method: str = "") -> Pa
         return np.array([np.nan if v is None else v for v in curve[key]], dtype=np.float64)
 
     used = pixels > 0
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 4.8), dpi=_DPI, sharex=True,
-                                      gridspec_kw={"height_ratios": [3, 1]})
+    fig, (top, bottom) = plt.subplots(
+        2, 1, figsize=(6.4, 4.8), dpi=_DPI, sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
     top.plot(centres[used], arr("abs_rel")[used], "o-", label=method or "prediction")
     top.plot(centres[used], arr("oracle_abs_rel")[used], "s--", label="oracle median")
     top.set_ylabel("mean |d - g| / g")
@@ -211,8 +258,13 @@ def write_error_plot(path: Path, curve: dict[str, list], method: str = "") -> Pa
     return path
 
 
-def write_preview(out_dir: str | Path, collector: PreviewCollector, curve: dict[str, list] | None = None,
-                  method: str = "", max_strips: int | None = None) -> list[Path]:
+def write_preview(
+    out_dir: str | Path,
+    collector: PreviewCollector,
+    curve: dict[str, list] | None = None,
+    method: str = "",
+    max_strips: int | None = None,
+) -> list[Path]:
     """Write the strips (of at most ``max_strips`` frames spread over the collected ones; None = all),
     the contact sheet and (with ``curve``) the error plot; returns the files written."""
     out_dir = Path(out_dir)
@@ -222,8 +274,14 @@ def write_preview(out_dir: str | Path, collector: PreviewCollector, curve: dict[
     written = []
     chosen = frames
     if max_strips is not None and len(frames) > max_strips:
-        chosen = [frames[k] for k in sorted({round(i * (len(frames) - 1) / max(max_strips - 1, 1))
-                                             for i in range(max_strips)})] if max_strips > 0 else []
+        chosen = (
+            [
+                frames[k]
+                for k in sorted({round(i * (len(frames) - 1) / max(max_strips - 1, 1)) for i in range(max_strips)})
+            ]
+            if max_strips > 0
+            else []
+        )
     written += [write_strip(out_dir / f"frame_{f.index:06d}.png", f, vmin, vmax, method) for f in chosen]
     if frames:
         written.append(write_contact_sheet(out_dir / "contact_sheet.png", frames, vmin, vmax, method))

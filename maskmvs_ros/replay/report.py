@@ -81,8 +81,12 @@ def _with_coverage(m: DepthMetrics | None, valid_hw: np.ndarray, published_hw: n
 
 
 def evaluate_frame(
-    dense_hw: np.ndarray, published_hw: np.ndarray, gt_small_hw: np.ndarray, min_depth: float = 0.5,
-    max_depth: float = 50.0, bins: Sequence[tuple[float, float]] = DEFAULT_DEPTH_BINS_M,
+    dense_hw: np.ndarray,
+    published_hw: np.ndarray,
+    gt_small_hw: np.ndarray,
+    min_depth: float = 0.5,
+    max_depth: float = 50.0,
+    bins: Sequence[tuple[float, float]] = DEFAULT_DEPTH_BINS_M,
 ) -> tuple[DepthMetrics | None, DepthMetrics | None, float, list, list]:
     """(metrics, oracle, oracle depth m, bin metrics, oracle bin metrics) of one frame.
 
@@ -119,8 +123,12 @@ class MetricsCollector:
         bins: depth bins ``(lo, hi)`` in m; clipped to the GT range.
     """
 
-    def __init__(self, min_depth: float = 0.5, max_depth: float = 50.0,
-                 bins: Sequence[tuple[float, float]] = DEFAULT_DEPTH_BINS_M) -> None:
+    def __init__(
+        self,
+        min_depth: float = 0.5,
+        max_depth: float = 50.0,
+        bins: Sequence[tuple[float, float]] = DEFAULT_DEPTH_BINS_M,
+    ) -> None:
         if not 0 < min_depth < max_depth:
             raise ConfigError(f"GT depth range: need 0 < min_depth < max_depth m, got {min_depth}, {max_depth}")
         self.min_depth, self.max_depth = float(min_depth), float(max_depth)
@@ -129,8 +137,11 @@ class MetricsCollector:
             bins.insert(0, (self.min_depth, bins[0][0]))
         if bins and self.max_depth > bins[-1][1]:
             bins.append((bins[-1][1], self.max_depth))
-        self.bins = tuple((max(lo, self.min_depth), min(hi, self.max_depth)) for lo, hi in bins
-                          if min(hi, self.max_depth) > max(lo, self.min_depth))
+        self.bins = tuple(
+            (max(lo, self.min_depth), min(hi, self.max_depth))
+            for lo, hi in bins
+            if min(hi, self.max_depth) > max(lo, self.min_depth)
+        )
         self.rows: list[FrameEvaluation] = []
         self.frames_with_gt = 0
         self.curve_edges_m = np.geomspace(self.min_depth, self.max_depth, _CURVE_BINS + 1)
@@ -144,11 +155,15 @@ class MetricsCollector:
         out = outcome.output
         gt = reduce_gt(outcome.gt_depth_hw, out.dense_depth_hw.shape).astype(np.float64)
         metrics, oracle, oracle_depth, per_bin, oracle_bin = evaluate_frame(
-            out.dense_depth_hw, out.depth_hw, gt, self.min_depth, self.max_depth, self.bins)
+            out.dense_depth_hw, out.depth_hw, gt, self.min_depth, self.max_depth, self.bins
+        )
         if metrics is None:
             return
-        self.rows.append(FrameEvaluation(outcome.index, outcome.stamp_ns, metrics, oracle, oracle_depth,
-                                         tuple(per_bin), tuple(oracle_bin)))
+        self.rows.append(
+            FrameEvaluation(
+                outcome.index, outcome.stamp_ns, metrics, oracle, oracle_depth, tuple(per_bin), tuple(oracle_bin)
+            )
+        )
         d = out.dense_depth_hw.astype(np.float64)
         with np.errstate(invalid="ignore"):
             ok = valid_gt_mask(gt, self.min_depth, self.max_depth) & np.isfinite(d) & (d > 0)
@@ -166,8 +181,11 @@ class MetricsCollector:
         n = np.maximum(c["pixels"], 1)
         empty = c["pixels"] == 0
         mean = {k: np.where(empty, np.nan, c[k] / n) for k in ("abs_rel", "abs_m", "oracle_abs_rel")}
-        return {"edges_m": self.curve_edges_m.tolist(), "pixels": c["pixels"].astype(int).tolist(),
-                **{k: v.tolist() for k, v in mean.items()}}
+        return {
+            "edges_m": self.curve_edges_m.tolist(),
+            "pixels": c["pixels"].astype(int).tolist(),
+            **{k: v.tolist() for k, v in mean.items()},
+        }
 
 
 def _bin_rows(rows: list[FrameEvaluation], bins: Sequence[tuple[float, float]], oracle: bool) -> list[dict[str, Any]]:
@@ -175,8 +193,15 @@ def _bin_rows(rows: list[FrameEvaluation], bins: Sequence[tuple[float, float]], 
     for k, (lo, hi) in enumerate(bins):
         got = [(r.oracle_bins if oracle else r.bins)[k] for r in rows]
         got = [m for m in got if m is not None]
-        out.append({"min_m": lo, "max_m": hi, "frames": len(got), "pixels": int(sum(m.num_pixels for m in got)),
-                    **average_metrics(got)})
+        out.append(
+            {
+                "min_m": lo,
+                "max_m": hi,
+                "frames": len(got),
+                "pixels": int(sum(m.num_pixels for m in got)),
+                **average_metrics(got),
+            }
+        )
     return out
 
 
@@ -196,8 +221,9 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def build_report(result: ReplayResult, metrics: MetricsCollector | None = None,
-                 extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def build_report(
+    result: ReplayResult, metrics: MetricsCollector | None = None, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """The ``--metrics`` JSON document (NaN written as null); deterministic for a given run."""
     rows = metrics.rows if metrics is not None else []
     report: dict[str, Any] = {
@@ -216,8 +242,9 @@ def build_report(result: ReplayResult, metrics: MetricsCollector | None = None,
         "dropped": {reason.value: n for reason, n in sorted(result.drops.items(), key=lambda kv: kv[0].value)},
         "dropped_detail": dict(sorted(result.drop_details.items())),
         "bad_messages": {kind.value: n for kind, n in sorted(result.bad_messages.items(), key=lambda kv: kv[0].value)},
-        "undecodable_messages": [{"topic": b.topic, "log_time_ns": b.log_time_ns, "reason": b.reason}
-                                 for b in result.undecodable],
+        "undecodable_messages": [
+            {"topic": b.topic, "log_time_ns": b.log_time_ns, "reason": b.reason} for b in result.undecodable
+        ],
         "stopped": result.stopped,
         **average_metrics([r.metrics for r in rows]),
     }
@@ -232,8 +259,12 @@ def build_report(result: ReplayResult, metrics: MetricsCollector | None = None,
         }
         report["error_vs_depth"] = metrics.curve()
         report["frames"] = [
-            {"index": r.index, "stamp_ns": r.stamp_ns, **r.metrics.as_dict(),
-             "oracle_median": {"depth_m": r.oracle_depth_m, **(r.oracle.as_dict() if r.oracle else {})}}
+            {
+                "index": r.index,
+                "stamp_ns": r.stamp_ns,
+                **r.metrics.as_dict(),
+                "oracle_median": {"depth_m": r.oracle_depth_m, **(r.oracle.as_dict() if r.oracle else {})},
+            }
             for r in rows
         ]
     report.update(extra or {})
@@ -267,15 +298,25 @@ def format_table(report: dict[str, Any]) -> str:
     dropped = report.get("dropped") or {}
     if dropped:
         details = report.get("dropped_detail") or {}
-        lines.append("dropped: " + ", ".join(
-            f"{reason} {n}" + (" (" + ", ".join(f"{k.split('/', 1)[1]} {v}" for k, v in details.items()
-                                          if k.startswith(reason + "/")) + ")"
-                               if any(k.startswith(reason + "/") for k in details) else "")
-            for reason, n in dropped.items()))
+        lines.append(
+            "dropped: "
+            + ", ".join(
+                f"{reason} {n}"
+                + (
+                    " ("
+                    + ", ".join(f"{k.split('/', 1)[1]} {v}" for k, v in details.items() if k.startswith(reason + "/"))
+                    + ")"
+                    if any(k.startswith(reason + "/") for k in details)
+                    else ""
+                )
+                for reason, n in dropped.items()
+            )
+        )
     if "oracle_median" not in report:
         return "\n".join(lines)
-    header = f"{'':22s}{'frames':>7s}" + "".join(f"{k:>8s}" for k in ("l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse",
-                                                                     "d<1.25", "cover", "scale"))
+    header = f"{'':22s}{'frames':>7s}" + "".join(
+        f"{k:>8s}" for k in ("l1_rel", "l1_inv", "sc_inv", "abs_rel", "rmse", "d<1.25", "cover", "scale")
+    )
     lines += [header, "-" * len(header)]
     lines.append(f"{report['method'][:22]:22s}{report['frames_evaluated']:7d}{_cells(report)}")
     oracle = report["oracle_median"]
@@ -286,6 +327,8 @@ def format_table(report: dict[str, Any]) -> str:
         label = f"  {row['min_m']:g}-{row['max_m']:g} m"
         lines.append(f"{label:22s}{row['frames']:7d}{_cells(row)}")
         lines.append(f"{'    oracle':22s}{orow['frames']:7d}{_cells(orow)}")
-    lines.append("l1_inv in 1/m, rmse in m; cover = share of valid-GT pixels with published depth; "
-                 "scale = median depth / GT (1 = no scale bias)")
+    lines.append(
+        "l1_inv in 1/m, rmse in m; cover = share of valid-GT pixels with published depth; "
+        "scale = median depth / GT (1 = no scale bias)"
+    )
     return "\n".join(lines)

@@ -226,8 +226,12 @@ class NodeStats:
                 ("output_latency_p95_ms", self._latency.p95_ms()),
             ]
             values += [(f"dropped.{r.value}", self._drops[r]) for r in self.drop_reasons]
-            values += [(f"dropped.{r.value}.{d.value}", n) for (r, d), n in sorted(
-                self._drop_details.items(), key=lambda item: (item[0][0].value, item[0][1].value))]
+            values += [
+                (f"dropped.{r.value}.{d.value}", n)
+                for (r, d), n in sorted(
+                    self._drop_details.items(), key=lambda item: (item[0][0].value, item[0][1].value)
+                )
+            ]
             values.append(("bad_message.total", sum(self._bad.values())))
             values += [(f"bad_message.{k.value}", self._bad[k]) for k in self.bad_kinds]
             values += [(f"bad_message.topic.{t}", n) for t, n in sorted(self._bad_topics.items())]

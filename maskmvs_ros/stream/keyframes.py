@@ -80,8 +80,15 @@ class KeyframeConfig:
             value = getattr(self, f.name)
             if not math.isfinite(value) or value < 0:
                 raise ConfigError(f"KeyframeConfig.{f.name}={value} must be finite and >= 0")
-        for name in ("max_rotation_deg", "max_age_s", "max_gap_s", "max_speed_m_s", "max_speed_deg_s",
-                     "default_median_depth_m", "max_baseline"):
+        for name in (
+            "max_rotation_deg",
+            "max_age_s",
+            "max_gap_s",
+            "max_speed_m_s",
+            "max_speed_deg_s",
+            "default_median_depth_m",
+            "max_baseline",
+        ):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"KeyframeConfig.{name}={getattr(self, name)} must be > 0")
         if self.min_baseline >= self.max_baseline:
@@ -334,8 +341,9 @@ class KeyframeBuffer:
                 return AddResult(AddStatus.REJECTED_OUT_OF_ORDER)
             if dt_s > cfg.max_gap_s:
                 reset = ResetReason.GAP
-            elif is_jump(last.world_T_cam, world_T_cam, dt_s, cfg.max_speed_m_s, cfg.max_speed_deg_s,
-                         cfg.min_speed_dt_s):
+            elif is_jump(
+                last.world_T_cam, world_T_cam, dt_s, cfg.max_speed_m_s, cfg.max_speed_deg_s, cfg.min_speed_dt_s
+            ):
                 reset = ResetReason.JUMP
             if reset is not None:
                 self.reset(reset)

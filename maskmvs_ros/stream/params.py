@@ -36,58 +36,115 @@ class ParamSpec:
 
 _Q = ("sensor_data", "reliable", "system_default")
 PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("method", "maskmvs", "depth method: maskmvs (networks) or planesweep (classical, no weights)",
-              choices=("maskmvs", "planesweep")),
+    ParamSpec(
+        "method",
+        "maskmvs",
+        "depth method: maskmvs (networks) or planesweep (classical, no weights)",
+        choices=("maskmvs", "planesweep"),
+    ),
     ParamSpec("weights", "", "safetensors weights path; empty = the shipped default"),
     ParamSpec("device", "auto", "auto | cpu | cuda | cuda:N (auto picks CUDA when available)"),
     ParamSpec("network_height", 0, "network input height in px (0 = the weights' / 240 for planesweep)", 0, 4096),
     ParamSpec("network_width", 0, "network input width in px (0 = the weights' / 320 for planesweep)", 0, 4096),
-    ParamSpec("planes", "auto", "planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a "
-              "planes YAML path"),
+    ParamSpec(
+        "planes", "auto", "planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path"
+    ),
     ParamSpec("plane_min_depth", 0.5, "nearest plane for 'inverse' and 'adaptive' (start), m", 0.01, 1000.0),
     ParamSpec("plane_max_depth", 10.0, "farthest plane for 'inverse' and 'adaptive' (start), m", 0.02, 10000.0),
     ParamSpec("num_planes", 16, "planesweep number of planes (maskmvs uses its weights')", 2, 256),
     ParamSpec("planesweep_cost", "zncc", "planesweep photometric cost", choices=("zncc", "sad")),
     ParamSpec("planesweep_window", 7, "planesweep cost window, px (odd)", 1, 31),
     ParamSpec("threads", 0, "torch CPU threads (0 = torch default)", 0, 256),
-    ParamSpec("precision", "auto", "network precision: auto (bf16 on a CPU with AMX / AVX512-BF16, fp16 on CUDA, "
-              "else fp32), fp32, bf16 or fp16 (CUDA only)", choices=("auto", "fp32", "bf16", "fp16")),
-    ParamSpec("compile", False, "torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); "
-              "the first frames compile"),
+    ParamSpec(
+        "precision",
+        "auto",
+        "network precision: auto (bf16 on a CPU with AMX / AVX512-BF16, fp16 on CUDA, "
+        "else fp32), fp32, bf16 or fp16 (CUDA only)",
+        choices=("auto", "fp32", "bf16", "fp16"),
+    ),
+    ParamSpec(
+        "compile",
+        False,
+        "torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile",
+    ),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
     ParamSpec("min_confidence", 0.0, "depth below this confidence is published as NaN (0..1)", 0.0, 1.0, live=True),
-    ParamSpec("output_resolution", "paired", "published depth size: paired (the integer divisor of the camera "
-              "image nearest the network size, same aspect ratio, as RTAB-Map and depth_image_proc require), "
-              "network, or camera (nearest resampling)", choices=("paired", "network", "camera")),
-    ParamSpec("publish_points", False, "also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'"),
-    ParamSpec("pose_source", "topic", "camera poses from the 'pose' topic or from /tf (world_frame to the image "
-              "frame_id; camera_extrinsic and pose_is_body_frame apply to the topic only)", choices=("topic", "tf")),
+    ParamSpec(
+        "output_resolution",
+        "paired",
+        "published depth size: paired (the integer divisor of the camera "
+        "image nearest the network size, same aspect ratio, as RTAB-Map and depth_image_proc require), "
+        "network, or camera (nearest resampling)",
+        choices=("paired", "network", "camera"),
+    ),
+    ParamSpec(
+        "publish_points", False, "also publish sensor_msgs/PointCloud2 XYZ in the optical frame on 'depth/points'"
+    ),
+    ParamSpec(
+        "pose_source",
+        "topic",
+        "camera poses from the 'pose' topic or from /tf (world_frame to the image "
+        "frame_id; camera_extrinsic and pose_is_body_frame apply to the topic only)",
+        choices=("topic", "tf"),
+    ),
     ParamSpec("world_frame", "map", "pose_source tf: the fixed frame camera poses are looked up in"),
-    ParamSpec("image_transport", "raw", "raw: subscribe 'image' (sensor_msgs/Image); compressed: 'image/compressed' "
-              "(sensor_msgs/CompressedImage, JPEG or PNG)", choices=("raw", "compressed")),
-    ParamSpec("pose_type", "pose_stamped", "type of the 'pose' topic",
-              choices=("pose_stamped", "pose_with_covariance", "odometry")),
+    ParamSpec(
+        "image_transport",
+        "raw",
+        "raw: subscribe 'image' (sensor_msgs/Image); compressed: 'image/compressed' "
+        "(sensor_msgs/CompressedImage, JPEG or PNG)",
+        choices=("raw", "compressed"),
+    ),
+    ParamSpec(
+        "pose_type",
+        "pose_stamped",
+        "type of the 'pose' topic",
+        choices=("pose_stamped", "pose_with_covariance", "odometry"),
+    ),
     ParamSpec("pose_is_body_frame", False, "pose child frame uses the ROS body convention (x forward, z up)"),
-    ParamSpec("camera_extrinsic", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
-              "static camera optical frame in the pose child frame: x y z qx qy qz qw (m)"),
-    ParamSpec("input_qos", "reliable", "QoS of image/camera_info/pose subscriptions (sensor_data for best-effort "
-              "publishers)", choices=_Q),
+    ParamSpec(
+        "camera_extrinsic",
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        "static camera optical frame in the pose child frame: x y z qx qy qz qw (m)",
+    ),
+    ParamSpec(
+        "input_qos",
+        "reliable",
+        "QoS of image/camera_info/pose subscriptions (sensor_data for best-effort publishers)",
+        choices=_Q,
+    ),
     ParamSpec("output_qos", "reliable", "QoS of depth/confidence/points publishers", choices=_Q),
-    ParamSpec("pose_wait", 0.5, "longest wait of an image for a pose at or after its stamp (and its camera_info), s "
-              "(wall time live, bag time in replay); covers SLAM latency", 0.001, 10.0),
+    ParamSpec(
+        "pose_wait",
+        0.5,
+        "longest wait of an image for a pose at or after its stamp (and its camera_info), s "
+        "(wall time live, bag time in replay); covers SLAM latency",
+        0.001,
+        10.0,
+    ),
     ParamSpec("max_pose_dt", 0.05, "largest image-to-pose time offset used for association, s", 0.0001, 10.0),
     ParamSpec("max_speed", 5.0, "faster camera translation is a tracking jump, m/s", 0.01, 1000.0),
     ParamSpec("max_angular_speed", 360.0, "faster camera rotation is a tracking jump, deg/s", 1.0, 100000.0),
     ParamSpec("max_keyframes", 30, "keyframes kept", 1, 1000),
-    ParamSpec("keyframe_min_distance", 0.1, "pose distance from the last keyframe that makes a new one", 0.0, 10.0, live=True),
+    ParamSpec(
+        "keyframe_min_distance", 0.1, "pose distance from the last keyframe that makes a new one", 0.0, 10.0, live=True
+    ),
     ParamSpec("optimal_baseline", 0.15, "preferred neighbour baseline, m", 0.001, 10.0, live=True),
-    ParamSpec("min_baseline", 0.08, "shortest neighbour baseline, m (shorter baselines give unreliable depth)", 0.0, 10.0, live=True),
+    ParamSpec(
+        "min_baseline",
+        0.08,
+        "shortest neighbour baseline, m (shorter baselines give unreliable depth)",
+        0.0,
+        10.0,
+        live=True,
+    ),
     ParamSpec("max_baseline", 0.5, "longest neighbour baseline, m", 0.001, 100.0, live=True),
     ParamSpec("max_rotation_deg", 30.0, "largest neighbour rotation, deg", 0.0, 180.0, live=True),
     ParamSpec("max_age", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),
     ParamSpec("max_gap", 1.0, "a longer pause between frames resets the keyframes, s", 0.01, 1e6),
-    ParamSpec("max_image_pixels", 4096 * 4096, "larger images / camera_infos are refused before allocating, px",
-              1, 2**31),
+    ParamSpec(
+        "max_image_pixels", 4096 * 4096, "larger images / camera_infos are refused before allocating, px", 1, 2**31
+    ),
     ParamSpec("diagnostics_period", 1.0, "period of /diagnostics, s", 0.05, 60.0),
 )
 PARAMS_BY_NAME = {p.name: p for p in PARAMS}
@@ -111,8 +168,10 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"parameter {name}: expected a string, got {value!r}")
     elif isinstance(d, list):
-        if not isinstance(value, (list, tuple)) or len(value) != len(d) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != len(d)
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
         ):
             raise ConfigError(f"parameter {name}: expected {len(d)} numbers, got {value!r}")
         value = [float(v) for v in value]
@@ -138,26 +197,42 @@ class NodeParams:
     def estimator_config(self) -> EstimatorConfig:
         v = self.values
         return EstimatorConfig(
-            method=v["method"], weights=v["weights"], device=v["device"], height=v["network_height"],
-            width=v["network_width"], planes=v["planes"], plane_min_depth_m=v["plane_min_depth"],
-            plane_max_depth_m=v["plane_max_depth"], num_planes=v["num_planes"], cost=v["planesweep_cost"],
-            window=v["planesweep_window"], threads=v["threads"], precision=v["precision"],
+            method=v["method"],
+            weights=v["weights"],
+            device=v["device"],
+            height=v["network_height"],
+            width=v["network_width"],
+            planes=v["planes"],
+            plane_min_depth_m=v["plane_min_depth"],
+            plane_max_depth_m=v["plane_max_depth"],
+            num_planes=v["num_planes"],
+            cost=v["planesweep_cost"],
+            window=v["planesweep_window"],
+            threads=v["threads"],
+            precision=v["precision"],
             compile=v["compile"],
         ).validate()
 
     def keyframe_config(self) -> KeyframeConfig:
         v = self.values
         return KeyframeConfig(
-            max_keyframes=v["max_keyframes"], keyframe_min_distance=v["keyframe_min_distance"],
-            optimal_baseline=v["optimal_baseline"], min_baseline=v["min_baseline"], max_baseline=v["max_baseline"],
-            max_rotation_deg=v["max_rotation_deg"], max_age_s=v["max_age"], max_gap_s=v["max_gap"],
-            max_speed_m_s=v["max_speed"], max_speed_deg_s=v["max_angular_speed"],
+            max_keyframes=v["max_keyframes"],
+            keyframe_min_distance=v["keyframe_min_distance"],
+            optimal_baseline=v["optimal_baseline"],
+            min_baseline=v["min_baseline"],
+            max_baseline=v["max_baseline"],
+            max_rotation_deg=v["max_rotation_deg"],
+            max_age_s=v["max_age"],
+            max_gap_s=v["max_gap"],
+            max_speed_m_s=v["max_speed"],
+            max_speed_deg_s=v["max_angular_speed"],
         ).validate()
 
     def pose_buffer_config(self) -> PoseBufferConfig:
         v = self.values
-        return PoseBufferConfig(max_pose_dt_s=v["max_pose_dt"], max_speed_m_s=v["max_speed"],
-                                max_speed_deg_s=v["max_angular_speed"]).validate()
+        return PoseBufferConfig(
+            max_pose_dt_s=v["max_pose_dt"], max_speed_m_s=v["max_speed"], max_speed_deg_s=v["max_angular_speed"]
+        ).validate()
 
     def replace(self, **changes: Any) -> NodeParams:
         """A copy with ``changes`` validated and applied."""
@@ -196,12 +271,12 @@ def load_params_file(path: str | Path, node_name: str = "maskmvs_node") -> NodeP
             raise ConfigError(f"params file {str(path)!r}: section {key!r} lacks a 'ros__parameters' mapping")
         merged.update(section["ros__parameters"])
     if not merged and data:
-        raise ConfigError(f"params file {str(path)!r}: no section for {node_name!r} or '/**' (found {', '.join(map(str, data))})")
+        raise ConfigError(
+            f"params file {str(path)!r}: no section for {node_name!r} or '/**' (found {', '.join(map(str, data))})"
+        )
     return validate_params(merged)
 
 
 def as_yaml_defaults() -> dict[str, Any]:
     """The defaults in ``ros__parameters`` layout (for docs and tests)."""
     return {"maskmvs_node": {"ros__parameters": {p.name: p.default for p in PARAMS}}}
-
-

@@ -131,7 +131,9 @@ class DepthPipeline:
         with self._lock:
             status = self.poses.add(stamp_ns, world_T_cam)
             if status in (PoseAddStatus.NONFINITE, PoseAddStatus.JUMP):
-                self.keyframes.reset(ResetReason.NONFINITE_POSE if status is PoseAddStatus.NONFINITE else ResetReason.JUMP)
+                self.keyframes.reset(
+                    ResetReason.NONFINITE_POSE if status is PoseAddStatus.NONFINITE else ResetReason.JUMP
+                )
             return status
 
     def pose_at(self, stamp_ns: int) -> np.ndarray | PoseRefusal:
@@ -171,8 +173,11 @@ class DepthPipeline:
         if finite.size:
             self.median_depth_m = float(np.median(finite))
         K = result.K_33
-        out_hw = {"camera": tuple(job.camera_hw), "network": tuple(dense.shape),
-                  "paired": paired_size(job.camera_hw, dense.shape)}[p.output_resolution]
+        out_hw = {
+            "camera": tuple(job.camera_hw),
+            "network": tuple(dense.shape),
+            "paired": paired_size(job.camera_hw, dense.shape),
+        }[p.output_resolution]
         if out_hw != tuple(dense.shape):
             h, w = out_hw
             dense = cv2.resize(dense, (w, h), interpolation=cv2.INTER_NEAREST)

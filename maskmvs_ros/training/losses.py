@@ -32,7 +32,9 @@ def downsample_nearest(x_bchw: torch.Tensor, size: tuple[int, int]) -> torch.Ten
     return F.interpolate(x_bchw, size=size, mode="nearest")
 
 
-def mask_bce(masks: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, planes_d: torch.Tensor) -> torch.Tensor:
+def mask_bce(
+    masks: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, planes_d: torch.Tensor
+) -> torch.Tensor:
     """Pixel-wise binary cross-entropy of neighbour-averaged masks vs GT masks.
 
     The finest scale has weight 1 (the paper's loss); coarser scales, which
@@ -53,7 +55,9 @@ def mask_bce(masks: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: to
 
 def inv_depth_l1(preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor) -> torch.Tensor:
     """Sum over scales of ``w_s * mean |inv_pred - inv_gt|`` over valid pixels (paper Eq. 4)."""
-    inv_gt = torch.where(valid_b1hw, 1.0 / torch.nan_to_num(depth_b1hw, nan=1.0).clamp_min(1e-3), torch.zeros_like(depth_b1hw))
+    inv_gt = torch.where(
+        valid_b1hw, 1.0 / torch.nan_to_num(depth_b1hw, nan=1.0).clamp_min(1e-3), torch.zeros_like(depth_b1hw)
+    )
     total = depth_b1hw.new_zeros(())
     for w, p in zip(DISP_SCALE_WEIGHTS, preds):
         size = tuple(p.shape[-2:])

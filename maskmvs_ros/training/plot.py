@@ -24,8 +24,11 @@ def plot_log(log_path: Path, out: Path, overwrite: bool = False) -> Path:
         raise ConfigError(f"--out: {str(out)!r} exists; pass --overwrite to replace it")
     rows = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for ax, key, title in ((axes[0], "bce", "MaskNet BCE"), (axes[1], "l1_inv", "DispNet multi-scale L1 (1/m)"),
-                           (axes[2], "val_l1_rel", "validation L1-rel")):
+    for ax, key, title in (
+        (axes[0], "bce", "MaskNet BCE"),
+        (axes[1], "l1_inv", "DispNet multi-scale L1 (1/m)"),
+        (axes[2], "val_l1_rel", "validation L1-rel"),
+    ):
         pts = [(r["step"], r[key]) for r in rows if key in r]
         if pts:
             ax.plot(*zip(*pts), marker="." if key.startswith("val") else None)

@@ -149,8 +149,14 @@ class TupleSampler:
             ref = store.view(i)
             cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
             chosen = select_neighbours(
-                ref.world_T_cam, ref.stamp_ns, cands, 2 * self.num_neighbours, self.median_depth_m,
-                ref.K_33, store.images.shape[1:3], self.kf,
+                ref.world_T_cam,
+                ref.stamp_ns,
+                cands,
+                2 * self.num_neighbours,
+                self.median_depth_m,
+                ref.K_33,
+                store.images.shape[1:3],
+                self.kf,
             )
             self._pools[key] = [int(np.flatnonzero(store.stamps == n.stamp_ns)[0]) for n in chosen.neighbours]
         return self._pools[key]
@@ -214,8 +220,12 @@ def _flip_tuple(images: list[np.ndarray], depth_hw: np.ndarray, K_33: np.ndarray
     W = depth_hw.shape[1]
     K = np.array(K_33, dtype=np.float64)
     K[0, 2] = W - 1 - K[0, 2]
-    return ([np.ascontiguousarray(im[:, ::-1]) for im in images], np.ascontiguousarray(depth_hw[:, ::-1]), K,
-            [p @ MIRROR_X_44 for p in poses])
+    return (
+        [np.ascontiguousarray(im[:, ::-1]) for im in images],
+        np.ascontiguousarray(depth_hw[:, ::-1]),
+        K,
+        [p @ MIRROR_X_44 for p in poses],
+    )
 
 
 def _scale_tuple(depth_hw: np.ndarray, poses: list[np.ndarray], scale: float) -> tuple[np.ndarray, list[np.ndarray]]:

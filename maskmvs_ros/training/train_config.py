@@ -75,10 +75,15 @@ class DataSource:
         if self.kind == "synthetic":  # the generator's own checks, before anything renders
             for trajectory in self.trajectories:
                 try:
-                    SyntheticConfig(frames=self.frames_per_sequence, profile=self.profile, trajectory=trajectory,
-                                    low_texture_fraction=self.low_texture_fraction,
-                                    motion_blur=self.motion_blur, texture_photos=tuple(self.texture_photos),
-                                    photo_fraction=self.photo_fraction).validate()
+                    SyntheticConfig(
+                        frames=self.frames_per_sequence,
+                        profile=self.profile,
+                        trajectory=trajectory,
+                        low_texture_fraction=self.low_texture_fraction,
+                        motion_blur=self.motion_blur,
+                        texture_photos=tuple(self.texture_photos),
+                        photo_fraction=self.photo_fraction,
+                    ).validate()
                 except DataError as err:
                     raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
         if self.kind == "synthetic" and self.sequences < 1:
@@ -176,10 +181,12 @@ class TrainConfig:
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
         _check_scale_range(self.scale_range, "scale_range")
-        if self.plane_ratio_range is not None and (len(self.plane_ratio_range) != 2
-                                                   or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]):
-            raise ConfigError(f"plane_ratio_range: expected [lo, hi] far/near ratios with 1 < lo <= hi, "
-                              f"got {self.plane_ratio_range}")
+        if self.plane_ratio_range is not None and (
+            len(self.plane_ratio_range) != 2 or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]
+        ):
+            raise ConfigError(
+                f"plane_ratio_range: expected [lo, hi] far/near ratios with 1 < lo <= hi, got {self.plane_ratio_range}"
+            )
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:

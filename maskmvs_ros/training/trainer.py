@@ -58,10 +58,17 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
     stores = []
     for k in range(src.sequences):
         cfg = SyntheticConfig(
-            width=width, height=height, focal_px=0.9 * width, frames=src.frames_per_sequence,
-            profile=src.profile, trajectory=src.trajectories[k % len(src.trajectories)], seed=src.seed + k,
-            low_texture_fraction=src.low_texture_fraction, motion_blur=src.motion_blur,
-            texture_photos=tuple(src.texture_photos), photo_fraction=src.photo_fraction,
+            width=width,
+            height=height,
+            focal_px=0.9 * width,
+            frames=src.frames_per_sequence,
+            profile=src.profile,
+            trajectory=src.trajectories[k % len(src.trajectories)],
+            seed=src.seed + k,
+            low_texture_fraction=src.low_texture_fraction,
+            motion_blur=src.motion_blur,
+            texture_photos=tuple(src.texture_photos),
+            photo_fraction=src.photo_fraction,
         )
         stores.append(FrameStore(generate_sequence(cfg), height, width, f"synthetic:{src.seed + k}"))
     return stores
@@ -80,14 +87,24 @@ def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[li
 
 
 def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "python": list(random.getstate()[1]), "numpy": json.dumps(rng.bit_generator.state)}
+    return {
+        "torch": torch.get_rng_state(),
+        "python": list(random.getstate()[1]),
+        "numpy": json.dumps(rng.bit_generator.state),
+    }
 
 
 class Trainer:
     """Runs a :class:`TrainConfig` in ``run_dir``, resumable."""
 
-    def __init__(self, config: TrainConfig, run_dir: Path, init_weights: Path | None = None, quiet: bool = False,
-                 planes_from_config: bool = False) -> None:
+    def __init__(
+        self,
+        config: TrainConfig,
+        run_dir: Path,
+        init_weights: Path | None = None,
+        quiet: bool = False,
+        planes_from_config: bool = False,
+    ) -> None:
         """Build data and model; ``init_weights`` starts from a weights file (fresh optimisers).
 
         With ``planes_from_config`` the network weights are kept but the planes
@@ -101,7 +118,9 @@ class Trainer:
         if self.distributed and not dist.is_initialized():
             dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
         self.rank = dist.get_rank() if self.distributed else 0
-        self.device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
+        self.device = torch.device(
+            f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
+        )
         if config.threads:
             torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)  # identical initial weights on every rank
@@ -113,8 +132,10 @@ class Trainer:
             if planes_from_config:
                 planes = [float(x) for x in self._planes(stores)]
                 if len(planes) != len(self.model.config.planes_m):
-                    raise ConfigError(f"model.num_planes: the config gives {len(planes)} planes, the weights "
-                                      f"{init_weights} have {len(self.model.config.planes_m)}")
+                    raise ConfigError(
+                        f"model.num_planes: the config gives {len(planes)} planes, the weights "
+                        f"{init_weights} have {len(self.model.config.planes_m)}"
+                    )
                 mc = ModelConfig(**{**asdict(self.model.config), "planes_m": planes, "plane_set": config.planes})
                 state = self.model.state_dict()
                 self.model = MaskMVSModel(mc)
@@ -125,9 +146,16 @@ class Trainer:
             self.model = MaskMVSModel(mc)
         self._install(self.model)
         median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
-        self.sampler = TupleSampler(stores, weights, config.neighbours, median_depth_m=median,
-                                    jitter=config.jitter, flip=config.flip,
-                                    scale_range=tuple(config.scale_range), seed=config.seed + 1000 * self.rank)
+        self.sampler = TupleSampler(
+            stores,
+            weights,
+            config.neighbours,
+            median_depth_m=median,
+            jitter=config.jitter,
+            flip=config.flip,
+            scale_range=tuple(config.scale_range),
+            seed=config.seed + 1000 * self.rank,
+        )
         self.val = None
         if config.val:
             vstores, vweights = build_stores(config.val, m.height, m.width)
@@ -229,8 +257,9 @@ class Trainer:
             rows.append(1.0 / (inv_near - (inv_near - inv_far) * i / (D - 1)))  # nearest first
         return torch.stack(rows).to(self.device)
 
-    def _volume(self, b: Batch, random_planes: bool = True
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _volume(
+        self, b: Batch, random_planes: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Reference, warped volume, GT depth, GT validity and the (B, D) planes of each tuple.
 
         ``random_planes=False`` sweeps the reference planes (validation).
@@ -245,8 +274,12 @@ class Trainer:
             if self.cfg.plane_ratio_range is None or not random_planes:
                 warped, _ = warp_to_planes(src, K, T, self.planes_t)
             else:
-                warped = torch.cat([warp_to_planes(src[i:i + 1], K[i:i + 1], T[i:i + 1], planes_bd[i])[0]
-                                    for i in range(src.shape[0])])
+                warped = torch.cat(
+                    [
+                        warp_to_planes(src[i : i + 1], K[i : i + 1], T[i : i + 1], planes_bd[i])[0]
+                        for i in range(src.shape[0])
+                    ]
+                )
         return b.ref_b3hw.to(dev), warped, depth, gt_valid, planes_bd
 
     def _autocast(self) -> contextlib.AbstractContextManager[None]:
@@ -307,8 +340,9 @@ class Trainer:
         self.step += 1
         return out
 
-    def _disp_step(self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor,
-                   planes_bd: torch.Tensor) -> float:
+    def _disp_step(
+        self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor
+    ) -> float:
         self.model.dispnet.train()
         loss = inv_depth_l1(self._inv_depth(ref, masks, planes_bd), depth, valid)
         self.opt_disp.zero_grad(set_to_none=True)
@@ -339,7 +373,9 @@ class Trainer:
         """Train until ``total_steps``, checkpointing and evaluating on the way."""
         c = self.cfg
         total = c.total_steps
-        bar = tqdm(total=total, initial=self.step, disable=self.quiet or self.rank != 0, unit="step", dynamic_ncols=True)
+        bar = tqdm(
+            total=total, initial=self.step, disable=self.quiet or self.rank != 0, unit="step", dynamic_ncols=True
+        )
         t0 = time.time()
         acc: dict[str, list[float]] = {}
         try:
@@ -351,8 +387,12 @@ class Trainer:
                 bar.update(1)
                 bar.set_postfix(stage=stage, **{k: f"{v:.4f}" for k, v in losses.items()})
                 if self.step % c.log_every == 0:
-                    rec = {"step": self.step, "stage": stage, "time_s": round(time.time() - t0, 1),
-                           "lr": c.lr_at(self.step - 1)}
+                    rec = {
+                        "step": self.step,
+                        "stage": stage,
+                        "time_s": round(time.time() - t0, 1),
+                        "lr": c.lr_at(self.step - 1),
+                    }
                     rec.update({k: float(np.mean(v)) for k, v in acc.items()})
                     acc.clear()
                     self._log(rec)

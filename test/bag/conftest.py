@@ -12,9 +12,7 @@ STAMP0_NS = 1_700_000_000_123_456_789
 PERIOD_NS = 33_333_333
 
 
-def make_frames(
-    n: int = 4, nan_pose_index: int | None = 2, depth: bool = True
-) -> list[SequenceFrame]:
+def make_frames(n: int = 4, nan_pose_index: int | None = 2, depth: bool = True) -> list[SequenceFrame]:
     """``n`` frames of H x W: a gradient image, a depth plane with a NaN hole, poses
     translating along x and yawing; frame ``nan_pose_index`` has a NaN pose."""
     frames = []

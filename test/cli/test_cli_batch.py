@@ -31,8 +31,20 @@ from maskmvs_ros.cli.main import main
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
 MASKMVS = Path(sys.executable).parent / "maskmvs"
-FAST = ["--method", "planesweep", "--set", "network_height=32", "--set", "network_width=40", "--set", "num_planes=12",
-        "--set", "min_baseline=0.05", "--device", "cpu"]
+FAST = [
+    "--method",
+    "planesweep",
+    "--set",
+    "network_height=32",
+    "--set",
+    "network_width=40",
+    "--set",
+    "num_planes=12",
+    "--set",
+    "min_baseline=0.05",
+    "--device",
+    "cpu",
+]
 REAL = ["--method", "maskmvs", "--set", "min_baseline=0.05", "--device", "cpu"]  # the shipped weights, 160x128
 GT = ["--gt-depth-topic", "/camera/depth_gt"]
 LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1", "::1"}
@@ -40,8 +52,9 @@ TS = get_typestore(Stores.ROS2_JAZZY)
 
 
 def _bag(path: Path, width: int, height: int, frames: int, seed: int) -> Path:
-    cfg = SyntheticConfig(width=width, height=height, frames=frames, seed=seed, trajectory="sideways",
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=width, height=height, frames=frames, seed=seed, trajectory="sideways", low_texture_fraction=0.0
+    )
     write_sequence_bag(path, list(generate_sequence(cfg)))
     return path
 
@@ -80,8 +93,9 @@ def long_bags(tmp_path_factory) -> tuple[Path, Path]:
     shutil.move(root / "tmp" / "a" / "a.mcap", root / "in" / "a.mcap")
     _bag(root / "in" / "b", 320, 240, 16, 6)
     for name, bag in (("a", root / "in" / "a.mcap"), ("b", root / "in" / "b")):
-        assert main(["replay", str(bag), "--out", str(root / "ref" / name), *REAL, "--set", "threads=1",
-                     "--quiet"]) == 0
+        assert (
+            main(["replay", str(bag), "--out", str(root / "ref" / name), *REAL, "--set", "threads=1", "--quiet"]) == 0
+        )
     return root / "in", root / "ref"
 
 
@@ -146,23 +160,33 @@ def test_inputs_are_searched_recursively_and_named_uniquely(fleet, tmp_path) -> 
     assert unique_names(twins) == ["a_run", "b_run", "b_run-2", "solo"]
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["MISSING"], "input 'MISSING' does not exist"),
-    (["NOTBAG"], "is not a bag"),
-    (["EMPTY"], "no bags in it"),
-    (["FLEET", "--workers", "0"], "--workers must be >= 1"),
-    (["FLEET", "--threads-per-worker", "0"], "--threads-per-worker must be >= 1"),
-    (["FLEET", "--resume", "--overwrite"], "exclude each other"),
-    (["FLEET", "--address", "not an address"], "--address must be auto"),
-    (["FLEET", "--set", "bogus=1"], "unknown parameter"),
-    (["FLEET", "--method", "maskmvs", "--weights", "none.safetensors"], "--weights 'none.safetensors' does not exist"),
-    (["FLEET", "--image-topic", "/camera/pose"], "replay topics must differ"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["MISSING"], "input 'MISSING' does not exist"),
+        (["NOTBAG"], "is not a bag"),
+        (["EMPTY"], "no bags in it"),
+        (["FLEET", "--workers", "0"], "--workers must be >= 1"),
+        (["FLEET", "--threads-per-worker", "0"], "--threads-per-worker must be >= 1"),
+        (["FLEET", "--resume", "--overwrite"], "exclude each other"),
+        (["FLEET", "--address", "not an address"], "--address must be auto"),
+        (["FLEET", "--set", "bogus=1"], "unknown parameter"),
+        (
+            ["FLEET", "--method", "maskmvs", "--weights", "none.safetensors"],
+            "--weights 'none.safetensors' does not exist",
+        ),
+        (["FLEET", "--image-topic", "/camera/pose"], "replay topics must differ"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line_and_write_nothing(fleet, tmp_path, capsys, extra, message) -> None:
     (tmp_path / "EMPTY").mkdir()
     (tmp_path / "NOTBAG").write_text("x")
-    paths = {"MISSING": "MISSING", "NOTBAG": str(tmp_path / "NOTBAG"), "EMPTY": str(tmp_path / "EMPTY"),
-             "FLEET": str(fleet)}
+    paths = {
+        "MISSING": "MISSING",
+        "NOTBAG": str(tmp_path / "NOTBAG"),
+        "EMPTY": str(tmp_path / "EMPTY"),
+        "FLEET": str(fleet),
+    }
     cwd = os.getcwd()
     os.chdir(tmp_path)
     try:
@@ -187,8 +211,22 @@ def test_an_address_where_no_cluster_answers_exits_2(fleet, tmp_path) -> None:
     with socket.socket() as probe:  # a free localhost port, closed again: nothing listens there
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    res = subprocess.run([str(MASKMVS), "batch", str(fleet), "--out", str(tmp_path / "out"), "--address",
-                          f"127.0.0.1:{port}", *FAST, "--quiet"], capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [
+            str(MASKMVS),
+            "batch",
+            str(fleet),
+            "--out",
+            str(tmp_path / "out"),
+            "--address",
+            f"127.0.0.1:{port}",
+            *FAST,
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2 and f"--address '127.0.0.1:{port}': no Ray cluster answers there" in res.stderr
     assert not (tmp_path / "out").exists()
 
@@ -199,21 +237,57 @@ def test_an_address_where_no_cluster_answers_exits_2(fleet, tmp_path) -> None:
 @pytest.mark.timeout(240)
 def test_batch_outputs_are_the_bytes_of_replay_and_a_corrupt_bag_is_recorded(fleet, tmp_path, capsys) -> None:
     out, ref = tmp_path / "out", tmp_path / "ref"
-    rc = main(["batch", str(fleet), "--out", str(out), "--workers", "2", "--threads-per-worker", "1", *FAST, *GT,
-               "--preview", "--preview-max", "1"])
+    rc = main(
+        [
+            "batch",
+            str(fleet),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--threads-per-worker",
+            "1",
+            *FAST,
+            *GT,
+            "--preview",
+            "--preview-max",
+            "1",
+        ]
+    )
     captured = capsys.readouterr()
     assert rc == 1, captured.err  # one bag failed
     rows = _rows(out)
     assert list(rows) == ["broken", "cam640", "robot1_day", "robot2_day"]
     broken = rows.pop("broken")
-    assert broken["status"] == "failed" and "broken.mcap" in broken["error"] and "corrupt or truncated" in broken["error"]
+    assert (
+        broken["status"] == "failed" and "broken.mcap" in broken["error"] and "corrupt or truncated" in broken["error"]
+    )
     assert not (out / "broken").exists() and not (out / "broken.metrics.json").exists()
-    inputs = {"cam640": fleet / "cam640.mcap", "robot1_day": fleet / "robot1" / "day",
-              "robot2_day": fleet / "robot2" / "day"}
+    inputs = {
+        "cam640": fleet / "cam640.mcap",
+        "robot1_day": fleet / "robot1" / "day",
+        "robot2_day": fleet / "robot2" / "day",
+    }
     for name, row in rows.items():
         assert row["status"] == "ok" and row["attempts"] == 1 and row["error"] is None
-        assert main(["replay", str(inputs[name]), "--out", str(ref / name), *FAST, "--set", "threads=1", *GT,
-                     "--metrics", str(ref / f"{name}.metrics.json"), "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "replay",
+                    str(inputs[name]),
+                    "--out",
+                    str(ref / name),
+                    *FAST,
+                    "--set",
+                    "threads=1",
+                    *GT,
+                    "--metrics",
+                    str(ref / f"{name}.metrics.json"),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         _same_bag(out / name, ref / name)
         report = json.loads((ref / f"{name}.metrics.json").read_text())
         batch_report = json.loads((out / f"{name}.metrics.json").read_text())
@@ -230,8 +304,9 @@ def test_batch_outputs_are_the_bytes_of_replay_and_a_corrupt_bag_is_recorded(fle
     assert t["frames_in"] == sum(r["frames_in"] for r in rows.values()) == 22 and summary["workers"] == 2
     with (out / "summary.csv").open() as stream:
         table = list(csv.DictReader(stream))
-    assert [(r["name"], r["status"], r["frames_out"]) for r in table] == [
-        ("broken", "failed", "")] + [(n, "ok", str(r["frames_out"])) for n, r in rows.items()]
+    assert [(r["name"], r["status"], r["frames_out"]) for r in table] == [("broken", "failed", "")] + [
+        (n, "ok", str(r["frames_out"])) for n, r in rows.items()
+    ]
     assert "total: 4 bags (3 ok, 0 skipped, 1 failed); 22 frames in" in captured.out
     assert "bags: 100%" in captured.err and "frames: 100%" in captured.err and "22/22" in captured.err
 

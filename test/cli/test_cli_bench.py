@@ -12,8 +12,29 @@ from maskmvs_ros.cli.main import main
 
 def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "bench.json"
-    args = ["bench", "--width", "0.1", "--size", "48x64", "--camera", "120x160", "--frames", "2", "--warmup", "3",
-            "--repeats", "1", "--peak-n", "256", "--device", "cpu", "--precision", "fp32", "--json", str(out)]
+    args = [
+        "bench",
+        "--width",
+        "0.1",
+        "--size",
+        "48x64",
+        "--camera",
+        "120x160",
+        "--frames",
+        "2",
+        "--warmup",
+        "3",
+        "--repeats",
+        "1",
+        "--peak-n",
+        "256",
+        "--device",
+        "cpu",
+        "--precision",
+        "fp32",
+        "--json",
+        str(out),
+    ]
     assert main(args) == 0
     result = json.loads(out.read_text())
     peaks = result["peaks_gflops"]
@@ -32,7 +53,8 @@ def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pyt
     assert prof["warp_share"] == pytest.approx(run["stages_ms"]["warp"] / run["end_to_end_ms"])
     assert prof["gflop_per_frame"] > 0
     assert prof["achieved_gflops"] == pytest.approx(
-        prof["gflop_per_frame"] / ((run["stages_ms"]["masknet"] + run["stages_ms"]["dispnet"]) / 1e3))
+        prof["gflop_per_frame"] / ((run["stages_ms"]["masknet"] + run["stages_ms"]["dispnet"]) / 1e3)
+    )
     assert result["messages"]["depth_640x480_to_32FC1_msg_ms"] > 0
     text = capsys.readouterr().out
     assert "speedup over the baseline" in text and "of the bf16 peak" in text and "of the fp32 peak" in text
@@ -42,8 +64,25 @@ def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pyt
 def test_bench_user_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--device", "cuda", "--width", "0.1", "--size", "32x32"]) == 2
     assert "CUDA" in capsys.readouterr().err
-    assert main(["bench", "--device", "cpu", "--precision", "fp16", "--width", "0.1", "--size", "32x32",
-                 "--no-baseline", "--frames", "1"]) == 2
+    assert (
+        main(
+            [
+                "bench",
+                "--device",
+                "cpu",
+                "--precision",
+                "fp16",
+                "--width",
+                "0.1",
+                "--size",
+                "32x32",
+                "--no-baseline",
+                "--frames",
+                "1",
+            ]
+        )
+        == 2
+    )
     assert "fp16 needs a CUDA device" in capsys.readouterr().err
     assert main(["bench", "--warmup", "1"]) == 2
     assert "--warmup" in capsys.readouterr().err

@@ -51,9 +51,7 @@ def test_quiet_prints_nothing(tmp_path: Path, capsys) -> None:
         (["--size", "big"], "--size must be HxW in px"),
     ],
 )
-def test_bad_options_exit_2_with_one_line(
-    tmp_path: Path, capsys, extra: list[str], needle: str
-) -> None:
+def test_bad_options_exit_2_with_one_line(tmp_path: Path, capsys, extra: list[str], needle: str) -> None:
     src = _generic_folder(tmp_path / "src")
     out = tmp_path / "bag"
     assert main(["convert", "generic", str(src), "--out", str(out), "--quiet", *extra]) == 2

@@ -13,8 +13,26 @@ from maskmvs_ros.cli.demo import choose_method
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.core.model import default_weights_path
 
-SMALL = ["--frames", "8", "--width", "80", "--height", "64", "--fps", "10", "--network-height", "32",
-         "--network-width", "40", "--set", "threads=1", "--set", "num_planes=12", "--strips", "1"]
+SMALL = [
+    "--frames",
+    "8",
+    "--width",
+    "80",
+    "--height",
+    "64",
+    "--fps",
+    "10",
+    "--network-height",
+    "32",
+    "--network-width",
+    "40",
+    "--set",
+    "threads=1",
+    "--set",
+    "num_planes=12",
+    "--strips",
+    "1",
+]
 
 
 def _demo(out: Path, *extra: str) -> int:

@@ -21,8 +21,22 @@ from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequen
 from maskmvs_ros.types import SequenceFrame
 
 TS = get_typestore(Stores.ROS2_JAZZY)
-FAST = ["--method", "planesweep", "--set", "network_height=32", "--set", "network_width=40", "--set", "threads=1",
-        "--set", "num_planes=12", "--set", "min_baseline=0.05", "--device", "cpu"]
+FAST = [
+    "--method",
+    "planesweep",
+    "--set",
+    "network_height=32",
+    "--set",
+    "network_width=40",
+    "--set",
+    "threads=1",
+    "--set",
+    "num_planes=12",
+    "--set",
+    "min_baseline=0.05",
+    "--device",
+    "cpu",
+]
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +58,20 @@ def _replay(bag: Path, out: Path, *extra: str) -> int:
 
 def test_replay_writes_bag_metrics_and_preview(bag, tmp_path, capsys) -> None:
     out, metrics, preview = tmp_path / "out", tmp_path / "m.json", tmp_path / "prev"
-    rc = _replay(bag, out, "--gt-depth-topic", "/camera/depth_gt", "--metrics", str(metrics), "--preview",
-                 str(preview), "--preview-max", "2", "--set", "min_confidence=0.25")
+    rc = _replay(
+        bag,
+        out,
+        "--gt-depth-topic",
+        "/camera/depth_gt",
+        "--metrics",
+        str(metrics),
+        "--preview",
+        str(preview),
+        "--preview-max",
+        "2",
+        "--set",
+        "min_confidence=0.25",
+    )
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     report = json.loads(metrics.read_text())
@@ -68,8 +94,9 @@ def test_quiet_without_gt_prints_nothing(bag, tmp_path, capsys) -> None:
 
 def test_flags_override_the_params_file(bag, tmp_path) -> None:
     params = tmp_path / "p.yaml"
-    params.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"method": "maskmvs", "min_confidence": 0.5,
-                                                                  "num_neighbours": 1}}}))
+    params.write_text(
+        yaml.safe_dump({"/**": {"ros__parameters": {"method": "maskmvs", "min_confidence": 0.5, "num_neighbours": 1}}})
+    )
     metrics = tmp_path / "m.json"
     assert _replay(bag, tmp_path / "out", "--params", str(params), "--metrics", str(metrics), "--quiet") == 0
     values = json.loads(metrics.read_text())["params"]
@@ -92,15 +119,20 @@ def _bag_with(path: Path, frames, *, drop_topic: str | None = None, empty_topic:
     from maskmvs_ros.msgs.pose import pose_stamped_from_matrix
 
     types = rosbags_types(TS)
-    topics = {"/camera/image_raw": "sensor_msgs/msg/Image", "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
-              "/camera/pose": "geometry_msgs/msg/PoseStamped"}
+    topics = {
+        "/camera/image_raw": "sensor_msgs/msg/Image",
+        "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+        "/camera/pose": "geometry_msgs/msg/PoseStamped",
+    }
     with Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
         conns = {t: writer.add_connection(t, m, typestore=TS) for t, m in topics.items() if t != drop_topic}
         for f in frames:
             header = make_header(f.stamp_ns, "cam", types)
-            msgs = {"/camera/image_raw": image_from_numpy(f.image_hw3, "rgb8", header, types),
-                    "/camera/camera_info": camera_info_from_K(f.K_33, 80, 64, header, types),
-                    "/camera/pose": pose_stamped_from_matrix(f.world_T_cam, make_header(f.stamp_ns, "w", types), types)}
+            msgs = {
+                "/camera/image_raw": image_from_numpy(f.image_hw3, "rgb8", header, types),
+                "/camera/camera_info": camera_info_from_K(f.K_33, 80, 64, header, types),
+                "/camera/pose": pose_stamped_from_matrix(f.world_T_cam, make_header(f.stamp_ns, "w", types), types),
+            }
             for topic, msg in msgs.items():
                 if topic in conns and topic != empty_topic:
                     writer.write(conns[topic], f.stamp_ns, TS.serialize_cdr(msg, topics[topic]))
@@ -120,19 +152,25 @@ def _corrupt_db3(path: Path, frames) -> Path:
     return path / "sq"
 
 
-@pytest.mark.parametrize("case, needle", [
-    ("missing", "does not exist"),
-    ("text-file", "is not a bag"),
-    ("folder-without-metadata", "no metadata.yaml"),
-    ("truncated-mcap", "corrupt or truncated"),
-    ("corrupt-db3", "corrupt or truncated"),
-    ("topic-absent", "has no topic '/nope' (expected type sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image); it has: /camera/camera_info ("),
-    ("wrong-type", "has type 'sensor_msgs/msg/Image', expected 'sensor_msgs/msg/CameraInfo'"),
-    ("pose-type-mismatch", "has type 'geometry_msgs/msg/PoseStamped', expected 'nav_msgs/msg/Odometry'"),
-    ("no-camera-info-topic", "has no topic '/camera/camera_info'"),
-    ("camera-info-empty", "camera_info topic '/camera/camera_info' has no messages"),
-    ("no-poses", "pose topic '/camera/pose' has no messages: no poses (--pose-type pose_stamped"),
-])
+@pytest.mark.parametrize(
+    "case, needle",
+    [
+        ("missing", "does not exist"),
+        ("text-file", "is not a bag"),
+        ("folder-without-metadata", "no metadata.yaml"),
+        ("truncated-mcap", "corrupt or truncated"),
+        ("corrupt-db3", "corrupt or truncated"),
+        (
+            "topic-absent",
+            "has no topic '/nope' (expected type sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image); it has: /camera/camera_info (",
+        ),
+        ("wrong-type", "has type 'sensor_msgs/msg/Image', expected 'sensor_msgs/msg/CameraInfo'"),
+        ("pose-type-mismatch", "has type 'geometry_msgs/msg/PoseStamped', expected 'nav_msgs/msg/Odometry'"),
+        ("no-camera-info-topic", "has no topic '/camera/camera_info'"),
+        ("camera-info-empty", "camera_info topic '/camera/camera_info' has no messages"),
+        ("no-poses", "pose topic '/camera/pose' has no messages: no poses (--pose-type pose_stamped"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(case, needle, bag, frames, tmp_path, capsys) -> None:
     src, extra = tmp_path / "in", []
     if case == "text-file":
@@ -147,9 +185,11 @@ def test_bad_input_exits_2_with_one_line(case, needle, bag, frames, tmp_path, ca
         src = _corrupt_db3(tmp_path, frames)
     elif case in ("topic-absent", "wrong-type", "pose-type-mismatch"):
         src = bag
-        extra = {"topic-absent": ["--image-topic", "/nope"],
-                 "wrong-type": ["--camera-info-topic", "/camera/depth_gt"],
-                 "pose-type-mismatch": ["--pose-type", "odometry"]}[case]
+        extra = {
+            "topic-absent": ["--image-topic", "/nope"],
+            "wrong-type": ["--camera-info-topic", "/camera/depth_gt"],
+            "pose-type-mismatch": ["--pose-type", "odometry"],
+        }[case]
     elif case == "no-camera-info-topic":
         _bag_with(src, frames, drop_topic="/camera/camera_info")
     elif case == "camera-info-empty":
@@ -186,10 +226,12 @@ def test_output_may_not_replace_the_input(bag, tmp_path, capsys) -> None:
 
 
 def test_bad_parameters_exit_2(bag, tmp_path, capsys) -> None:
-    for extra, needle in ((["--set", "colour=red"], "--set colour: unknown parameter"),
-                          (["--set", "min_confidence=high"], "parameter min_confidence: expected a number"),
-                          (["--set", "min_confidence"], "--set expects NAME=VALUE"),
-                          (["--params", str(tmp_path / "nope.yaml")], "does not exist")):
+    for extra, needle in (
+        (["--set", "colour=red"], "--set colour: unknown parameter"),
+        (["--set", "min_confidence=high"], "parameter min_confidence: expected a number"),
+        (["--set", "min_confidence"], "--set expects NAME=VALUE"),
+        (["--params", str(tmp_path / "nope.yaml")], "does not exist"),
+    ):
         assert _replay(bag, tmp_path / "out", "--quiet", *extra) == 2
         assert needle in _one_error_line(capsys)
 
@@ -225,5 +267,8 @@ def test_copy_inputs_realtime_and_namespace_flags(bag, tmp_path) -> None:
     with open_bag(out) as result:
         topics, counts = result.topics(), result.message_counts()
     assert {"/camera/image_raw", "/camera/camera_info", "/camera/pose"} <= set(topics)
-    assert counts["/camera/image_raw"] == 8 and counts["/depth_cam/depth/image_rect"] == counts["/depth_cam/confidence/image_rect"] > 0
+    assert (
+        counts["/camera/image_raw"] == 8
+        and counts["/depth_cam/depth/image_rect"] == counts["/depth_cam/confidence/image_rect"] > 0
+    )
     assert "/camera/depth_gt" not in topics  # only the topics the replay read are copied

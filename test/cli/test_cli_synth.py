@@ -34,13 +34,26 @@ def _read(bag: Path) -> dict[str, list]:
 
 def test_synth_writes_a_bag_with_five_small_frames(tmp_path: Path) -> None:
     bag = tmp_path / "synth"
-    args = ["synth", "--out", str(bag), "--frames", "5", "--width", "64", "--height", "48",
-            "--seed", "3", "--trajectory", "sideways", "--quiet"]
+    args = [
+        "synth",
+        "--out",
+        str(bag),
+        "--frames",
+        "5",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--seed",
+        "3",
+        "--trajectory",
+        "sideways",
+        "--quiet",
+    ]
     assert main(args) == 0
     messages = _read(bag)
     assert {t: len(m) for t, m in messages.items()} == {t: 5 for t in TOPICS}
-    expected = list(generate_sequence(SyntheticConfig(width=64, height=48, frames=5, seed=3,
-                                                      trajectory="sideways")))
+    expected = list(generate_sequence(SyntheticConfig(width=64, height=48, frames=5, seed=3, trajectory="sideways")))
     for msg, frame in zip(messages["/camera/image_raw"], expected, strict=True):
         assert (msg.width, msg.height, msg.encoding) == (64, 48, "rgb8")
         assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == frame.stamp_ns
@@ -59,8 +72,23 @@ def test_synth_writes_a_bag_with_five_small_frames(tmp_path: Path) -> None:
 
 def test_synth_tracking_loss_and_outdoor(tmp_path: Path) -> None:
     bag = tmp_path / "lost"
-    args = ["synth", "--out", str(bag), "--frames", "10", "--width", "32", "--height", "24",
-            "--profile", "outdoor", "--trajectory", "forward", "--tracking-loss", "--quiet"]
+    args = [
+        "synth",
+        "--out",
+        str(bag),
+        "--frames",
+        "10",
+        "--width",
+        "32",
+        "--height",
+        "24",
+        "--profile",
+        "outdoor",
+        "--trajectory",
+        "forward",
+        "--tracking-loss",
+        "--quiet",
+    ]
     assert main(args) == 0
     messages = _read(bag)
     assert len(messages["/camera/image_raw"]) == 10
@@ -70,13 +98,16 @@ def test_synth_tracking_loss_and_outdoor(tmp_path: Path) -> None:
     assert np.isnan(depth).any() and np.nanmax(depth) > 10.0  # sky and far structure
 
 
-@pytest.mark.parametrize("flags,words", [
-    (["--frames", "0"], ["frames", "0"]),
-    (["--focal", "-5"], ["focal", "-5"]),
-    (["--min-depth", "3", "--max-depth", "2"], ["min_depth", "3.0", "max_depth=2.0"]),
-    (["--profile", "mars"], ["profile", "mars"]),
-    (["--trajectory", "spiral"], ["trajectory", "spiral"]),
-])
+@pytest.mark.parametrize(
+    "flags,words",
+    [
+        (["--frames", "0"], ["frames", "0"]),
+        (["--focal", "-5"], ["focal", "-5"]),
+        (["--min-depth", "3", "--max-depth", "2"], ["min_depth", "3.0", "max_depth=2.0"]),
+        (["--profile", "mars"], ["profile", "mars"]),
+        (["--trajectory", "spiral"], ["trajectory", "spiral"]),
+    ],
+)
 def test_bad_parameters_exit_2_with_one_clear_line(tmp_path: Path, capsys, flags, words) -> None:
     bag = tmp_path / "bad"
     assert main(["synth", "--out", str(bag), "--quiet", *flags]) == 2

@@ -17,9 +17,30 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
     bag = root / "bag"
     assert main(["synth", "--out", str(bag), "--frames", "8", "--width", "96", "--height", "72", "--quiet"]) == 0
     metrics = root / "room.json"
-    assert main(["replay", str(bag), "--out", str(root / "out"), "--method", "planesweep", "--quiet",
-                 "--set", "network_height=72", "--set", "network_width=96", "--set", "min_baseline=0.02",
-                 "--gt-depth-topic", "/camera/depth_gt", "--metrics", str(metrics)]) == 0
+    assert (
+        main(
+            [
+                "replay",
+                str(bag),
+                "--out",
+                str(root / "out"),
+                "--method",
+                "planesweep",
+                "--quiet",
+                "--set",
+                "network_height=72",
+                "--set",
+                "network_width=96",
+                "--set",
+                "min_baseline=0.02",
+                "--gt-depth-topic",
+                "/camera/depth_gt",
+                "--metrics",
+                str(metrics),
+            ]
+        )
+        == 0
+    )
     return metrics
 
 

@@ -113,9 +113,7 @@ class TestBadCalls:
     def test_image_K_size_mismatch(self, est, scene) -> None:
         """K of a 640x480 camera with an image downsampled to 320x240."""
         ref, neighbours = scene
-        small = dataclasses.replace(
-            ref, image_hw3=np.zeros((240, 320, 3), np.uint8), K_33=pinhole(500.0, 480, 640)
-        )
+        small = dataclasses.replace(ref, image_hw3=np.zeros((240, 320, 3), np.uint8), K_33=pinhole(500.0, 480, 640))
         with pytest.raises(EstimatorError, match=r"^ref: K principal point \(319.5, 239.5\) px .* 320x240 image"):
             est.estimate(small, neighbours)
         big = dataclasses.replace(
@@ -127,7 +125,10 @@ class TestBadCalls:
     @pytest.mark.parametrize(
         ("image", "match"),
         [
-            (np.zeros((H, W), np.uint8), r"ref.image_hw3: expected a non-empty \(H, W, 3\) image, got shape \(96, 128\)"),
+            (
+                np.zeros((H, W), np.uint8),
+                r"ref.image_hw3: expected a non-empty \(H, W, 3\) image, got shape \(96, 128\)",
+            ),
             (np.zeros((H, W, 4), np.uint8), r"got shape \(96, 128, 4\)"),
             (np.zeros((H, W, 3), np.float32), "image_hw3: expected uint8"),
         ],
@@ -151,8 +152,15 @@ class TestMaskMVSMethod:
     def test_runs_from_a_weights_file(self, scene, tmp_path: Path) -> None:
         """Untrained weights: the call path, shapes and the depth clamp, not accuracy."""
         torch.manual_seed(0)
-        cfg = ModelConfig(planes_m=[0.8, 1.5, 3.0, 6.0], masknet_width=0.125, dispnet_width=0.125, height=48, width=64,
-                          min_depth_m=0.2, max_depth_m=20.0)
+        cfg = ModelConfig(
+            planes_m=[0.8, 1.5, 3.0, 6.0],
+            masknet_width=0.125,
+            dispnet_width=0.125,
+            height=48,
+            width=64,
+            min_depth_m=0.2,
+            max_depth_m=20.0,
+        )
         p = save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
         est = DepthEstimator.from_config(EstimatorConfig(weights=str(p), device="cpu"))
         assert (est.height, est.width) == (48, 64) and est.name == "maskmvs"

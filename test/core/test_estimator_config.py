@@ -44,8 +44,11 @@ class TestEstimatorConfig:
             ("plane_min_depth_m", "near", "plane_min_depth_m: must be a finite number, got 'near'"),
             ("plane_max_depth_m", float("nan"), "plane_max_depth_m: must be a finite number, got nan"),
             ("planes", 16, "planes: expected a string, got 16"),
-            ("planes", "uniform", "planes: expected one of auto, inverse, adaptive, paper or a planes .yaml path, "
-                                  "got 'uniform'"),
+            (
+                "planes",
+                "uniform",
+                "planes: expected one of auto, inverse, adaptive, paper or a planes .yaml path, got 'uniform'",
+            ),
             ("device", None, "device: expected a string, got None"),
         ],
     )

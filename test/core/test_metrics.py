@@ -111,8 +111,14 @@ class TestAverageMetrics:
         ]
         avg = average_metrics(rows)
         assert avg == {
-            "l1_rel": 0.5, "l1_inv": 1.0, "sc_inv": 1.5, "abs_rel": 0.5,
-            "rmse": 2.0, "delta_1_25": 0.25, "coverage": 0.5, "scale_ratio": 0.6,
+            "l1_rel": 0.5,
+            "l1_inv": 1.0,
+            "sc_inv": 1.5,
+            "abs_rel": 0.5,
+            "rmse": 2.0,
+            "delta_1_25": 0.25,
+            "coverage": 0.5,
+            "scale_ratio": 0.6,
         }
 
     def test_empty_gives_nan(self) -> None:

@@ -25,8 +25,9 @@ def test_the_reference_planes_map_to_themselves() -> None:
 
 def test_inverse_uniform_planes_map_affinely_per_sample() -> None:
     near_far = [(0.2, 1.5), (1.0, 40.0)]
-    inv_bd = torch.stack([torch.as_tensor(1.0 / inverse_depth_planes(n, f, 16), dtype=torch.float32)
-                          for n, f in near_far])
+    inv_bd = torch.stack(
+        [torch.as_tensor(1.0 / inverse_depth_planes(n, f, 16), dtype=torch.float32) for n, f in near_far]
+    )
     h = torch.rand(2, 1, 5, 7) * 2.2
     out = reference_to_inverse_depth(h, REF_INV, inv_bd)
     for b, (near, far) in enumerate(near_far):
@@ -73,13 +74,16 @@ def test_maskmvs_scales_with_its_planes() -> None:
     fp32, so that the comparison is not limited by bf16 rounding (about 0.4 %).
     """
     ref, nbrs = _textured_views(1.0)
-    base = _maskmvs(planes="inverse", plane_min_depth_m=0.5, plane_max_depth_m=10.0, precision="fp32").estimate(ref, nbrs)
+    base = _maskmvs(planes="inverse", plane_min_depth_m=0.5, plane_max_depth_m=10.0, precision="fp32").estimate(
+        ref, nbrs
+    )
     auto = _maskmvs(precision="fp32").estimate(ref, nbrs)
     np.testing.assert_array_equal(auto.depth_hw, base.depth_hw)  # the shipped weights' planes are 0.5-10 m
     s = 0.2
     ref_s, nbrs_s = _textured_views(s)
-    near = _maskmvs(planes="inverse", plane_min_depth_m=0.5 * s, plane_max_depth_m=10.0 * s,
-                    precision="fp32").estimate(ref_s, nbrs_s)
+    near = _maskmvs(planes="inverse", plane_min_depth_m=0.5 * s, plane_max_depth_m=10.0 * s, precision="fp32").estimate(
+        ref_s, nbrs_s
+    )
     np.testing.assert_allclose(near.depth_hw, s * base.depth_hw, rtol=2e-3)
     # the fixed room planes cannot represent the near scene
     fixed = _maskmvs(precision="fp32").estimate(ref_s, nbrs_s)

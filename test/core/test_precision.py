@@ -27,7 +27,9 @@ class TestValidation:
 
     @pytest.mark.parametrize("value", ["float32", "half", "", "BF16"])
     def test_unknown_value_names_the_parameter(self, value: str) -> None:
-        with pytest.raises(ConfigError, match=rf"parameter precision: expected one of auto, fp32, bf16, fp16, got {value!r}"):
+        with pytest.raises(
+            ConfigError, match=rf"parameter precision: expected one of auto, fp32, bf16, fp16, got {value!r}"
+        ):
             validate_params({"precision": value})
 
     def test_estimator_config_refuses_a_bad_value(self) -> None:

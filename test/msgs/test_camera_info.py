@@ -96,12 +96,17 @@ def _bad(call, reason, *fragments):
 
 
 def test_K_all_zeros(types):
-    _bad(lambda: camera_info_to_intrinsics(_info(types, np.zeros((3, 3)))),
-         BadInputReason.BAD_INTRINSICS, "CameraInfo.k", "all zeros")
+    _bad(
+        lambda: camera_info_to_intrinsics(_info(types, np.zeros((3, 3)))),
+        BadInputReason.BAD_INTRINSICS,
+        "CameraInfo.k",
+        "all zeros",
+    )
 
 
-@pytest.mark.parametrize(("row", "value", "fragment"), [(0, np.nan, "fx=nan"), (1, -610.0, "fy=-610.0"),
-                                                         (0, np.inf, "fx=inf")])
+@pytest.mark.parametrize(
+    ("row", "value", "fragment"), [(0, np.nan, "fx=nan"), (1, -610.0, "fy=-610.0"), (0, np.inf, "fx=inf")]
+)
 def test_bad_focal_length(types, row, value, fragment):
     K_33 = K_WGE_33.copy()
     K_33[row, row] = value
@@ -119,19 +124,28 @@ def test_roi_outside_image(types):
 
 
 def test_unsupported_distortion(types):
-    _bad(lambda: camera_info_to_intrinsics(_info(types, D=[0.1, 0, 0, 0, 0], distortion_model="kannala")),
-         BadInputReason.UNSUPPORTED_DISTORTION, "distortion_model='kannala'")
-    _bad(lambda: camera_info_to_intrinsics(_info(types, D=[0.1, 0, 0], distortion_model="equidistant")),
-         BadInputReason.UNSUPPORTED_DISTORTION, "len=3")
+    _bad(
+        lambda: camera_info_to_intrinsics(_info(types, D=[0.1, 0, 0, 0, 0], distortion_model="kannala")),
+        BadInputReason.UNSUPPORTED_DISTORTION,
+        "distortion_model='kannala'",
+    )
+    _bad(
+        lambda: camera_info_to_intrinsics(_info(types, D=[0.1, 0, 0], distortion_model="equidistant")),
+        BadInputReason.UNSUPPORTED_DISTORTION,
+        "len=3",
+    )
     # an unknown model with all-zero D is just an undistorted camera
-    assert camera_info_to_intrinsics(_info(types, D=[0.0] * 5, distortion_model="kannala")).model is DistortionModel.NONE
+    assert (
+        camera_info_to_intrinsics(_info(types, D=[0.0] * 5, distortion_model="kannala")).model is DistortionModel.NONE
+    )
 
 
 def test_image_size_must_match_camera_info(types):
     intr = camera_info_to_intrinsics(_info(types))
     image = image_from_numpy(np.zeros((480, 640, 3), np.uint8), "rgb8", make_header(0, "cam", types), types)
-    _bad(lambda: check_image_matches_info(image, intr), BadInputReason.SIZE_MISMATCH, "height=480 width=640",
-         "width=752")
+    _bad(
+        lambda: check_image_matches_info(image, intr), BadInputReason.SIZE_MISMATCH, "height=480 width=640", "width=752"
+    )
     check_image_matches_info(image, camera_info_to_intrinsics(_info(types, width=640)))
 
 

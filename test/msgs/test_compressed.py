@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 
 from maskmvs_ros.msgs import (
-    BadInputReason, ImageAdapterError, compressed_depth_from_depth, compressed_depth_to_depth, compressed_from_rgb,
-    compressed_to_rgb, is_compressed, make_header, rosbags_types,
+    BadInputReason,
+    ImageAdapterError,
+    compressed_depth_from_depth,
+    compressed_depth_to_depth,
+    compressed_from_rgb,
+    compressed_to_rgb,
+    is_compressed,
+    make_header,
+    rosbags_types,
 )
 
 T = rosbags_types()
@@ -52,13 +59,16 @@ def test_compressed_depth_32fc1_inverse_quantisation() -> None:
     assert np.isnan(got[0, 0]) and np.allclose(got.reshape(-1)[1:], 2.0)
 
 
-@pytest.mark.parametrize(("fmt", "data", "reason"), [
-    ("jpeg", np.zeros(0, np.uint8), BadInputReason.ZERO_SIZE),
-    ("jpeg", np.arange(200, dtype=np.uint8), BadInputReason.TRUNCATED_DATA),
-    ("16UC1; compressedDepth png", np.zeros(4, np.uint8), BadInputReason.TRUNCATED_DATA),
-    ("16UC1; compressedDepth rvl", np.zeros(16, np.uint8), BadInputReason.UNKNOWN_ENCODING),
-    ("mono16; compressedDepth png", np.zeros(16, np.uint8), BadInputReason.UNKNOWN_ENCODING),
-])
+@pytest.mark.parametrize(
+    ("fmt", "data", "reason"),
+    [
+        ("jpeg", np.zeros(0, np.uint8), BadInputReason.ZERO_SIZE),
+        ("jpeg", np.arange(200, dtype=np.uint8), BadInputReason.TRUNCATED_DATA),
+        ("16UC1; compressedDepth png", np.zeros(4, np.uint8), BadInputReason.TRUNCATED_DATA),
+        ("16UC1; compressedDepth rvl", np.zeros(16, np.uint8), BadInputReason.UNKNOWN_ENCODING),
+        ("mono16; compressedDepth png", np.zeros(16, np.uint8), BadInputReason.UNKNOWN_ENCODING),
+    ],
+)
 def test_bad_compressed_images_are_refused_by_reason(fmt, data, reason) -> None:
     msg = T.CompressedImage(header=HEADER, format=fmt, data=data)
     decode = compressed_depth_to_depth if "Depth" in fmt else compressed_to_rgb

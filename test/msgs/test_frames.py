@@ -113,8 +113,12 @@ def test_bad_camera_info_keeps_the_previous_one(types) -> None:
 
 
 def test_binning_changes_size_and_K(types) -> None:
-    msg = _info(types, width=2 * W, height=2 * H, K_33=np.diag([60.0, 58.0, 1.0]) + np.array(
-        [[0, 0, 31.5], [0, 0, 23.5], [0, 0, 0]]))
+    msg = _info(
+        types,
+        width=2 * W,
+        height=2 * H,
+        K_33=np.diag([60.0, 58.0, 1.0]) + np.array([[0, 0, 31.5], [0, 0, 23.5], [0, 0, 0]]),
+    )
     msg.binning_x = msg.binning_y = 2
     decoder = FrameDecoder()
     np.testing.assert_allclose(decoder.set_camera_info(msg).K_33, camera_info_to_intrinsics(msg).K_33)
@@ -137,8 +141,9 @@ def test_decode_pose_with_extrinsic_and_body_frame(types) -> None:
 
 
 def test_decoder_from_node_params(types) -> None:
-    params = validate_params({"pose_type": "odometry", "pose_is_body_frame": True,
-                              "camera_extrinsic": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]})
+    params = validate_params(
+        {"pose_type": "odometry", "pose_is_body_frame": True, "camera_extrinsic": [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]}
+    )
     decoder = FrameDecoder.from_params(params)
     assert decoder.pose_type is PoseType.ODOMETRY and decoder.body_to_optical
     np.testing.assert_allclose(decoder.child_T_cam[:3, 3], [0.0, 0.0, 1.0])
@@ -146,12 +151,14 @@ def test_decoder_from_node_params(types) -> None:
     cov = types.float64_data(np.zeros(36), fixed_size=True)
     pose = pose_stamped_from_matrix(_world_T_child(), make_header(0, "map", types), types).pose
     odom = types.Odometry(
-        header=make_header(3, "odom", types), child_frame_id="base_link",
+        header=make_header(3, "odom", types),
+        child_frame_id="base_link",
         pose=types.PoseWithCovariance(pose=pose, covariance=cov),
         twist=types.TwistWithCovariance(twist=types.Twist(linear=zero, angular=zero), covariance=cov),
     )
-    np.testing.assert_allclose(decoder.decode_pose(odom), _world_T_child() @ decoder.child_T_cam @ BODY_T_OPTICAL,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        decoder.decode_pose(odom), _world_T_child() @ decoder.child_T_cam @ BODY_T_OPTICAL, atol=1e-12
+    )
     with pytest.raises(PoseAdapterError) as info:  # a PoseStamped is not an odometry message
         decoder.decode_pose(types.PoseStamped(header=make_header(0, "map", types), pose=pose))
     assert info.value.reason is BadInputReason.UNKNOWN_MESSAGE

@@ -74,9 +74,17 @@ def test_camera_info_with_huge_size_roi_or_binning_is_refused(types, field) -> N
 
 def _cloud(types, height: int, width: int, point_step: int, row_step: int, data: np.ndarray):
     fields = [types.PointField(name=n, offset=o, datatype=7, count=1) for n, o in (("x", 0), ("y", 4), ("z", 8))]
-    return types.PointCloud2(header=make_header(1, "cam", types), height=height, width=width, fields=fields,
-                             is_bigendian=False, point_step=point_step, row_step=row_step,
-                             data=types.uint8_data(data), is_dense=False)
+    return types.PointCloud2(
+        header=make_header(1, "cam", types),
+        height=height,
+        width=width,
+        fields=fields,
+        is_bigendian=False,
+        point_step=point_step,
+        row_step=row_step,
+        data=types.uint8_data(data),
+        is_dense=False,
+    )
 
 
 @pytest.mark.parametrize("step", [0, 12])

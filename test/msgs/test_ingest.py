@@ -11,14 +11,26 @@ from maskmvs_ros.stream.pipeline import DepthPipeline, Drop, DropReason, Job, pa
 from maskmvs_ros.stream.pose_buffer import PoseRefusal
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from maskmvs_ros.msgs import (
-    BadInputReason, FrameDecoder, camera_info_from_K, compressed_from_rgb, image_from_numpy, make_header,
-    pose_stamped_from_matrix, rosbags_types,
+    BadInputReason,
+    FrameDecoder,
+    camera_info_from_K,
+    compressed_from_rgb,
+    image_from_numpy,
+    make_header,
+    pose_stamped_from_matrix,
+    rosbags_types,
 )
 
 MS = 1_000_000
 T = rosbags_types()
-FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": 120, "network_width": 160,
-        "min_baseline": 0.05}
+FAST = {
+    "method": "planesweep",
+    "device": "cpu",
+    "threads": 1,
+    "network_height": 120,
+    "network_width": 160,
+    "min_baseline": 0.05,
+}
 
 
 class Recorder:
@@ -37,8 +49,9 @@ class Recorder:
 
 @pytest.fixture(scope="module")
 def frames():
-    cfg = SyntheticConfig(width=640, height=480, frames=6, seed=3, trajectory="sideways", fps=10.0,
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=640, height=480, frames=6, seed=3, trajectory="sideways", fps=10.0, low_texture_fraction=0.0
+    )
     return list(generate_sequence(cfg))
 
 
@@ -52,10 +65,16 @@ def _msgs(frame, stamp=None, compressed=False):
     stamp = frame.stamp_ns if stamp is None else stamp
     header = make_header(stamp, "cam", T)
     h, w = frame.image_hw3.shape[:2]
-    image = (compressed_from_rgb(frame.image_hw3, header, T) if compressed
-             else image_from_numpy(np.ascontiguousarray(frame.image_hw3), "rgb8", header, T))
-    return (camera_info_from_K(frame.K_33, w, h, header, T),
-            pose_stamped_from_matrix(frame.world_T_cam, make_header(stamp, "map", T), T), image)
+    image = (
+        compressed_from_rgb(frame.image_hw3, header, T)
+        if compressed
+        else image_from_numpy(np.ascontiguousarray(frame.image_hw3), "rgb8", header, T)
+    )
+    return (
+        camera_info_from_K(frame.K_33, w, h, header, T),
+        pose_stamped_from_matrix(frame.world_T_cam, make_header(stamp, "map", T), T),
+        image,
+    )
 
 
 def test_wait_queue_releases_on_ready_on_timeout_or_when_full() -> None:
@@ -132,9 +151,16 @@ def test_compressed_image_decodes_like_the_raw_one(frames) -> None:
     assert released.image_hw3.shape == (480, 640, 3) and err.mean() < 4.0, err.mean()  # JPEG q90
 
 
-@pytest.mark.parametrize(("camera_hw", "network_hw", "want_hw"), [
-    ((480, 640), (128, 160), (120, 160)), ((720, 1280), (128, 160), (90, 160)), ((480, 640), (240, 320), (240, 320)),
-    ((64, 80), (32, 40), (32, 40)), ((481, 641), (128, 160), (481, 641))])
+@pytest.mark.parametrize(
+    ("camera_hw", "network_hw", "want_hw"),
+    [
+        ((480, 640), (128, 160), (120, 160)),
+        ((720, 1280), (128, 160), (90, 160)),
+        ((480, 640), (240, 320), (240, 320)),
+        ((64, 80), (32, 40), (32, 40)),
+        ((481, 641), (128, 160), (481, 641)),
+    ],
+)
 def test_paired_size_divides_the_camera_image(camera_hw, network_hw, want_hw) -> None:
     got = paired_size(camera_hw, network_hw)
     assert got == want_hw and pairs_with(got, camera_hw)
@@ -167,7 +193,13 @@ def test_default_output_pairs_and_every_map_has_its_camera_info(frames) -> None:
         assert msgs[Output.CONFIDENCE_INFO] is info and msgs[Output.POINTS].width == 160
         for msg in msgs.values():
             assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (
-                header.stamp.sec, header.stamp.nanosec, "cam")
+                header.stamp.sec,
+                header.stamp.nanosec,
+                "cam",
+            )
         K_want = frames[0].K_33 * np.array([[0.25], [0.25], [1.0]])
-        K_want[0, 2], K_want[1, 2] = (frames[0].K_33[0, 2] + 0.5) * 0.25 - 0.5, (frames[0].K_33[1, 2] + 0.5) * 0.25 - 0.5
+        K_want[0, 2], K_want[1, 2] = (
+            (frames[0].K_33[0, 2] + 0.5) * 0.25 - 0.5,
+            (frames[0].K_33[1, 2] + 0.5) * 0.25 - 0.5,
+        )
         np.testing.assert_allclose(np.asarray(info.k).reshape(3, 3), K_want, atol=1e-9)

@@ -105,8 +105,10 @@ def test_pose_stamped_and_transform_builders_round_trip(types):
         assert stamp_ns(pose_msg.header) == 77 and tf_msg.child_frame_id == "cam"
 
 
-@pytest.mark.parametrize("angle_axis", [(np.pi, [1, 0, 0]), (np.pi, [0, 1, 0]), (np.pi, [0, 0, 1]),
-                                        (np.pi * 0.999, [1, 1, 0]), (1e-9, [0, 0, 1])])
+@pytest.mark.parametrize(
+    "angle_axis",
+    [(np.pi, [1, 0, 0]), (np.pi, [0, 1, 0]), (np.pi, [0, 0, 1]), (np.pi * 0.999, [1, 1, 0]), (1e-9, [0, 0, 1])],
+)
 def test_matrix_to_quaternion_every_branch(angle_axis):
     angle, axis = angle_axis
     R_33 = cv2.Rodrigues(angle * np.asarray(axis, float) / np.linalg.norm(axis))[0]
@@ -149,13 +151,19 @@ def test_quaternion_off_unit_norm_is_normalised_with_warning(types):
 
 def test_bad_extrinsic_and_non_pose_message(types):
     msg = _message(types, PoseType.POSE_STAMPED)
-    _bad(lambda: pose_to_matrix(msg, extrinsic=[0, 0, 0, 0, 0, 0, 0]), BadInputReason.BAD_QUATERNION,
-         "extrinsic quaternion")
+    _bad(
+        lambda: pose_to_matrix(msg, extrinsic=[0, 0, 0, 0, 0, 0, 0]),
+        BadInputReason.BAD_QUATERNION,
+        "extrinsic quaternion",
+    )
     _bad(lambda: pose_to_matrix(msg, extrinsic=np.eye(3)), BadInputReason.BAD_ARRAY, "extrinsic shape=(3, 3)")
     header = make_header(0, "map", types)
     _bad(lambda: pose_to_matrix(header), BadInputReason.UNKNOWN_MESSAGE, "not a pose message")
-    _bad(lambda: pose_stamped_from_matrix(np.full((4, 4), np.nan), header, types), BadInputReason.NONFINITE_POSE,
-         "world_T_cam")
+    _bad(
+        lambda: pose_stamped_from_matrix(np.full((4, 4), np.nan), header, types),
+        BadInputReason.NONFINITE_POSE,
+        "world_T_cam",
+    )
 
 
 def test_rosbags_cdr_round_trip_of_pose_stamped():

@@ -42,17 +42,26 @@ PARAMS_FILE = REPO / "config" / "maskmvs.yaml"
 NODE_EXE = Path(sys.executable).parent / "maskmvs_node"
 FRAME_ID = "camera_color_optical_frame"
 # Short synthetic scans: keep the 5 cm baseline floor so the first frames get neighbours.
-FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": 120, "network_width": 160,
-        "min_baseline": 0.05}
+FAST = {
+    "method": "planesweep",
+    "device": "cpu",
+    "threads": 1,
+    "network_height": 120,
+    "network_width": 160,
+    "min_baseline": 0.05,
+}
 """Small, CPU-friendly node settings shared by the tests."""
 T = rclpy_types()
 
 
 @functools.lru_cache(maxsize=4)
-def textured_sequence(width: int = 320, height: int = 240, frames: int = 30, fps: float = 10.0) -> tuple[SequenceFrame, ...]:
+def textured_sequence(
+    width: int = 320, height: int = 240, frames: int = 30, fps: float = 10.0
+) -> tuple[SequenceFrame, ...]:
     """A textured synthetic sideways scan (seed 3; planesweep clearly beats a constant depth on it)."""
-    cfg = SyntheticConfig(width=width, height=height, frames=frames, seed=3, trajectory="sideways", fps=fps,
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=width, height=height, frames=frames, seed=3, trajectory="sideways", fps=fps, low_texture_fraction=0.0
+    )
     return tuple(generate_sequence(cfg))
 
 
@@ -67,8 +76,13 @@ def _param_arg(name: str, value: Any) -> str:
 def node_env(domain_id: int) -> dict[str, str]:
     """Environment of a node subprocess: localhost-only discovery in ``domain_id``."""
     env = dict(os.environ)
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED="1",
-               RCUTILS_COLORIZED_OUTPUT="0", PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+    env.update(
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_DOMAIN_ID=str(domain_id),
+        PYTHONUNBUFFERED="1",
+        RCUTILS_COLORIZED_OUTPUT="0",
+        PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]),
+    )
     return env
 
 
@@ -83,8 +97,9 @@ class NodeProcess:
             cmd += ["-p", _param_arg(name, value)]
         self.log_path = Path(log_dir) / f"maskmvs_node_{time.monotonic_ns()}.log"
         self._log = open(self.log_path, "wb")
-        self.proc = subprocess.Popen(cmd, env=node_env(domain_id), stdout=subprocess.DEVNULL, stderr=self._log,
-                                     cwd=REPO)
+        self.proc = subprocess.Popen(
+            cmd, env=node_env(domain_id), stdout=subprocess.DEVNULL, stderr=self._log, cwd=REPO
+        )
         self.pid = self.proc.pid
 
     @property
@@ -136,7 +151,9 @@ class Harness:
     domain_id: int
     frame_id: str = FRAME_ID
     keep_arrays: bool = True  # False: record headers and times only (long runs)
-    reliable_qos: QoSProfile = field(default_factory=lambda: QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    reliable_qos: QoSProfile = field(
+        default_factory=lambda: QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    )
 
     def __post_init__(self) -> None:
         self.context = Context()
@@ -218,8 +235,9 @@ class Harness:
             time.sleep(period)
         return predicate()
 
-    def wait_for_node(self, node: NodeProcess | None = None, timeout: float = 60.0,
-                      inputs: Iterable[Any] | None = None) -> None:
+    def wait_for_node(
+        self, node: NodeProcess | None = None, timeout: float = 60.0, inputs: Iterable[Any] | None = None
+    ) -> None:
         """Block until the node's subscriptions (of ``inputs``, default image, camera_info and pose) and its
         depth publisher are matched (and it sent diagnostics)."""
         inputs = list(inputs) if inputs is not None else [self.pub_image, self.pub_info, self.pub_pose]
@@ -227,13 +245,23 @@ class Harness:
         def ready() -> bool:
             if node is not None and not node.alive():
                 raise AssertionError(f"maskmvs_node exited with {node.proc.returncode}:\n{node.stderr}")
-            return (all(pub.get_subscription_count() > 0 for pub in inputs)
-                    and self.subs[0].get_publisher_count() > 0 and bool(self.diagnostics))
+            return (
+                all(pub.get_subscription_count() > 0 for pub in inputs)
+                and self.subs[0].get_publisher_count() > 0
+                and bool(self.diagnostics)
+            )
+
         assert self.wait_until(ready, timeout, 0.1), f"node not ready after {timeout} s:\n{node.stderr if node else ''}"
         time.sleep(0.5)  # let both ends of every match settle
 
-    def publish_frame(self, frame: SequenceFrame, stamp: int | None = None, order: Iterable[str] = ("pose", "info", "image"),
-                      image_hw3: np.ndarray | None = None, K_33: np.ndarray | None = None) -> int:
+    def publish_frame(
+        self,
+        frame: SequenceFrame,
+        stamp: int | None = None,
+        order: Iterable[str] = ("pose", "info", "image"),
+        image_hw3: np.ndarray | None = None,
+        K_33: np.ndarray | None = None,
+    ) -> int:
         """Publish one posed frame (its own stamp unless ``stamp``); returns the stamp."""
         stamp = frame.stamp_ns if stamp is None else int(stamp)
         header = make_header(stamp, self.frame_id, T)
@@ -264,14 +292,19 @@ class Harness:
     def outputs(self) -> dict[int, Received]:
         """Stamps with a complete depth + camera_info + confidence triple."""
         with self.lock:
-            return {s: r for s, r in self.received.items()
-                    if r.depth_hw is not None and r.info is not None and r.confidence_hw is not None}
+            return {
+                s: r
+                for s, r in self.received.items()
+                if r.depth_hw is not None and r.info is not None and r.confidence_hw is not None
+            }
 
     def wait_idle(self, node_frames_in: int, timeout: float = 20.0) -> dict[str, str]:
         """Wait until the diagnostics account for every frame (received = published + dropped); return them."""
+
         def settled() -> bool:
             d = self.latest_diagnostics()
             return bool(d) and int(d["frames_in"]) >= node_frames_in and self.frames_accounted(d)
+
         self.wait_until(settled, timeout, 0.2)
         return self.latest_diagnostics()
 

@@ -35,9 +35,13 @@ LINK_T_OPTICAL[:3, 3] = (0.0, -0.015, 0.0)  # the static extrinsic on /tf_static
 
 def save_frames(path: str, frames: list[SequenceFrame]) -> None:
     """Write ``frames`` (one camera) for ``--sequence``."""
-    np.savez(path, stamps_ns=np.array([f.stamp_ns for f in frames], np.int64),
-             images_nhw3=np.stack([f.image_hw3 for f in frames]), K_33=frames[0].K_33,
-             world_T_cams_n44=np.stack([f.world_T_cam for f in frames]))
+    np.savez(
+        path,
+        stamps_ns=np.array([f.stamp_ns for f in frames], np.int64),
+        images_nhw3=np.stack([f.image_hw3 for f in frames]),
+        K_33=frames[0].K_33,
+        world_T_cams_n44=np.stack([f.world_T_cam for f in frames]),
+    )
 
 
 def main() -> int:
@@ -53,20 +57,30 @@ def main() -> int:
     n = args.frames or len(seq["stamps_ns"])
     K_33 = seq["K_33"]
     height, width = seq["images_nhw3"].shape[1:3]
-    frames = [SequenceFrame(stamp_ns=int(seq["stamps_ns"][i]), image_hw3=seq["images_nhw3"][i], K_33=K_33,
-                            world_T_cam=seq["world_T_cams_n44"][i]) for i in range(n)]
+    frames = [
+        SequenceFrame(
+            stamp_ns=int(seq["stamps_ns"][i]),
+            image_hw3=seq["images_nhw3"][i],
+            K_33=K_33,
+            world_T_cam=seq["world_T_cams_n44"][i],
+        )
+        for i in range(n)
+    ]
     rclpy.init()
     node = rclpy.create_node("stream_publisher")
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     compressed = args.transport == "compressed"
-    pub_image = node.create_publisher(CompressedImage if compressed else Image,
-                                      "image/compressed" if compressed else "image", qos)
+    pub_image = node.create_publisher(
+        CompressedImage if compressed else Image, "image/compressed" if compressed else "image", qos
+    )
     pub_info = node.create_publisher(CameraInfo, "camera_info", qos)
     if args.pose_source == "tf":
         from tf2_msgs.msg import TFMessage  # built by `make tf2-msgs`
 
         pub_pose = node.create_publisher(TFMessage, "/tf", qos)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        )
         pub_static = node.create_publisher(TFMessage, "/tf_static", latched)
         static = transform_stamped_from_matrix(LINK_T_OPTICAL, make_header(0, "camera_link", T), FRAME_ID, T)
         pub_static.publish(TFMessage(transforms=[static]))
@@ -98,8 +112,11 @@ def main() -> int:
             continue
         header = make_header(frame.stamp_ns, FRAME_ID, T)
         pub_info.publish(camera_info_from_K(K_33, width, height, header, T))
-        pub_image.publish(compressed_from_rgb(frame.image_hw3, header, T, "jpeg", 90) if compressed
-                          else image_from_numpy(np.ascontiguousarray(frame.image_hw3), "rgb8", header, T))
+        pub_image.publish(
+            compressed_from_rgb(frame.image_hw3, header, T, "jpeg", 90)
+            if compressed
+            else image_from_numpy(np.ascontiguousarray(frame.image_hw3), "rgb8", header, T)
+        )
     time.sleep(1.0)  # let reliable repairs finish before the writers go
     print(json.dumps([f.stamp_ns for f in frames]), flush=True)
     node.destroy_node()

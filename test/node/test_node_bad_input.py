@@ -32,8 +32,9 @@ def _bad_messages(harness, frames, i):
     hdr = make_header(between, harness.frame_id, T)
 
     def pose(stamp, world_T_cam=None, q=None, xyz=None):
-        msg = pose_stamped_from_matrix(f.world_T_cam if world_T_cam is None else world_T_cam,
-                                       make_header(stamp, "map", T), T)
+        msg = pose_stamped_from_matrix(
+            f.world_T_cam if world_T_cam is None else world_T_cam, make_header(stamp, "map", T), T
+        )
         if q is not None:
             msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = q
         if xyz is not None:
@@ -46,15 +47,26 @@ def _bad_messages(harness, frames, i):
     zero_K_info.k = np.zeros(9)
     return [
         ("nonfinite_pose", lambda: pose(between, xyz=(float("nan"), 0.0, 0.0))),
-        ("unknown_encoding", lambda: harness.pub_image.publish(_raw_image(hdr, h, w, "yuv_weird", 2 * w, bytes(2 * w * h)))),
+        (
+            "unknown_encoding",
+            lambda: harness.pub_image.publish(_raw_image(hdr, h, w, "yuv_weird", 2 * w, bytes(2 * w * h))),
+        ),
         ("truncated_data", lambda: harness.pub_image.publish(_raw_image(hdr, h, w, "rgb8", 3 * w, bytes(1000)))),
         ("zero_size", lambda: harness.pub_image.publish(_raw_image(hdr, 0, 0, "rgb8", 0, b""))),
-        ("size_mismatch", lambda: harness.pub_image.publish(
-            image_from_numpy(np.ascontiguousarray(f.image_hw3[::2, ::2]), "rgb8", hdr, T))),
+        (
+            "size_mismatch",
+            lambda: harness.pub_image.publish(
+                image_from_numpy(np.ascontiguousarray(f.image_hw3[::2, ::2]), "rgb8", hdr, T)
+            ),
+        ),
         ("bad_quaternion", lambda: pose(between, q=(0.0, 0.0, 0.0, 0.0))),
         ("bad_intrinsics", lambda: harness.pub_info.publish(zero_K_info)),
-        ("stamp_backwards", lambda: harness.pub_image.publish(  # an image older than the last one
-            image_from_numpy(f.image_hw3, "rgb8", make_header(f.stamp_ns - 300 * MS, harness.frame_id, T), T))),
+        (
+            "stamp_backwards",
+            lambda: harness.pub_image.publish(  # an image older than the last one
+                image_from_numpy(f.image_hw3, "rgb8", make_header(f.stamp_ns - 300 * MS, harness.frame_id, T), T)
+            ),
+        ),
         ("stamp_backwards", lambda: pose(f.stamp_ns - 300 * MS, world_T_cam=far)),  # a pose older than the last one
     ]
 
@@ -105,7 +117,9 @@ def test_malformed_messages_are_counted_and_skipped(start_node, make_harness, fa
         gt = harness.gt_at(by_stamp[stamp].depth_hw, rec.depth_hw.shape)
         l1_pred.append(compute_metrics(rec.depth_hw, gt).l1_rel)
         l1_const.append(compute_metrics(np.full(gt.shape, np.nanmedian(gt), np.float32), gt).l1_rel)
-    print(f"after bad input: {len(after)} depth maps, L1-rel {np.mean(l1_pred):.3f} vs constant {np.mean(l1_const):.3f}")
+    print(
+        f"after bad input: {len(after)} depth maps, L1-rel {np.mean(l1_pred):.3f} vs constant {np.mean(l1_const):.3f}"
+    )
     assert np.mean(l1_pred) < 0.75 * np.mean(l1_const)
     log = node.stderr
     for kind in set(bad_kinds):

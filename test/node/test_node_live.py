@@ -61,8 +61,10 @@ def test_depth_stream(output_resolution, start_node, make_harness, fast_params, 
         if not camera:
             assert rec.points_header == header
             np.testing.assert_array_equal(rec.points_hw3[..., 2], rec.depth_hw)
-    print(f"{output_resolution}: {len(outputs)} depth maps, L1-rel {np.mean(l1_pred):.3f} vs constant median "
-          f"{np.mean(l1_const):.3f}; inference {diag['inference_latency_mean_ms']} ms")
+    print(
+        f"{output_resolution}: {len(outputs)} depth maps, L1-rel {np.mean(l1_pred):.3f} vs constant median "
+        f"{np.mean(l1_const):.3f}; inference {diag['inference_latency_mean_ms']} ms"
+    )
     assert np.mean(l1_pred) < 0.75 * np.mean(l1_const), (np.mean(l1_pred), np.mean(l1_const))
     assert node.stop() == 0 and "Traceback" not in node.stderr, node.stderr
 

@@ -64,19 +64,23 @@ def _run_load(duration_s, warmup_s, input_qos, start_node, make_harness, fast_pa
     assert node.alive(), node.stderr
 
     outputs = harness.outputs()
-    latencies_ms = np.array([(r.depth_t_s - harness.published_s[s]) * 1e3 for s, r in outputs.items() if s >= warm_stamp])
+    latencies_ms = np.array(
+        [(r.depth_t_s - harness.published_s[s]) * 1e3 for s, r in outputs.items() if s >= warm_stamp]
+    )
     inference_ms = float(diag["inference_latency_mean_ms"])
     p95_ms = float(np.percentile(latencies_ms, 95))
     per_s = int(RATE_HZ) // 5
-    envelope_mb = [max(rss_mb[i:i + per_s]) for i in range(0, len(rss_mb) - per_s + 1, per_s)]  # per-second peaks
+    envelope_mb = [max(rss_mb[i : i + per_s]) for i in range(0, len(rss_mb) - per_s + 1, per_s)]  # per-second peaks
     quarter = max(1, len(envelope_mb) // 4)
     growth_mb = float(np.median(envelope_mb[-quarter:]) - np.median(envelope_mb[:quarter]))
-    print(f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, depth {diag['frames_out']} "
-          f"({diag['output_rate_hz']} Hz), dropped busy {diag['dropped.busy']}, "
-          f"no_neighbours {diag['dropped.no_neighbours']}; inference mean {inference_ms:.1f} ms, "
-          f"p95 {diag['inference_latency_p95_ms']} ms; end-to-end latency mean {latencies_ms.mean():.1f} ms "
-          f"p95 {p95_ms:.1f} ms; RSS {warm_rss_mb:.1f} MB after warm-up, growth {growth_mb:+.1f} MB "
-          f"(peak {max(rss_mb):.1f} MB)")
+    print(
+        f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, depth {diag['frames_out']} "
+        f"({diag['output_rate_hz']} Hz), dropped busy {diag['dropped.busy']}, "
+        f"no_neighbours {diag['dropped.no_neighbours']}; inference mean {inference_ms:.1f} ms, "
+        f"p95 {diag['inference_latency_p95_ms']} ms; end-to-end latency mean {latencies_ms.mean():.1f} ms "
+        f"p95 {p95_ms:.1f} ms; RSS {warm_rss_mb:.1f} MB after warm-up, growth {growth_mb:+.1f} MB "
+        f"(peak {max(rss_mb):.1f} MB)"
+    )
 
     received = int(diag["frames_in"])
     assert received >= 0.25 * n, diag

@@ -28,8 +28,9 @@ PROFILE = REPO / "config" / "fastdds_large_images.xml"
 PUBLISHER = Path(__file__).with_name("stream_publisher.py")
 CAMERA_HW = (480, 640)
 # An orbit (about 0.25 m/s, looking at a point): the default baselines find neighbours from about the 5th frame.
-STREAM = SyntheticConfig(width=CAMERA_HW[1], height=CAMERA_HW[0], frames=45, seed=3, trajectory="orbit", fps=15.0,
-                         low_texture_fraction=0.0)
+STREAM = SyntheticConfig(
+    width=CAMERA_HW[1], height=CAMERA_HW[0], frames=45, seed=3, trajectory="orbit", fps=15.0, low_texture_fraction=0.0
+)
 MODES = {"raw": {}, "compressed": {"image_transport": "compressed"}, "tf": {"pose_source": "tf", "world_frame": "map"}}
 
 
@@ -45,8 +46,13 @@ def stream(tmp_path_factory) -> tuple[Path, np.ndarray]:
 def _publish(sequence: Path, *args: str) -> list[int]:
     """Run stream_publisher.py to the end; the image stamps it published."""
     env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}
-    res = subprocess.run([sys.executable, str(PUBLISHER), "--sequence", str(sequence), *args], env=env,
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, str(PUBLISHER), "--sequence", str(sequence), *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -60,8 +66,9 @@ def _check_pairs(outputs, K_33) -> None:
         for info in (rec.info, rec.confidence_info):
             assert (info.header.stamp.sec * 10**9 + info.header.stamp.nanosec, info.header.frame_id) == rec.depth_header
             assert (info.height, info.width) == shape
-            np.testing.assert_allclose(np.asarray(info.k).reshape(3, 3), scale_intrinsics(K_33, CAMERA_HW, shape),
-                                       atol=1e-9)
+            np.testing.assert_allclose(
+                np.asarray(info.k).reshape(3, 3), scale_intrinsics(K_33, CAMERA_HW, shape), atol=1e-9
+            )
 
 
 @pytest.mark.timeout(180)
@@ -73,17 +80,27 @@ def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node,
     node = start_node(MODES[mode], DOMAIN)  # config/maskmvs.yaml: the defaults
     harness = make_harness(DOMAIN)
     harness.wait_for_node(node, inputs=[])
-    stamps = _publish(stream[0], "--rate", "15", "--pose-delay", "0.05",
-                      "--transport", MODES[mode].get("image_transport", "raw"),
-                      "--pose-source", MODES[mode].get("pose_source", "topic"))
+    stamps = _publish(
+        stream[0],
+        "--rate",
+        "15",
+        "--pose-delay",
+        "0.05",
+        "--transport",
+        MODES[mode].get("image_transport", "raw"),
+        "--pose-source",
+        MODES[mode].get("pose_source", "topic"),
+    )
     diag = harness.wait_idle(len(stamps))
     outputs = harness.outputs()
     busy = int(diag["dropped.busy"])  # only frames after the first job can be replaced by a newer one
     summary = {k: v for k, v in diag.items() if k.startswith(("frames", "dropped", "bad")) and v != "0"}
     assert outputs, summary
     after_first = [s for s in stamps if s >= min(outputs)]
-    print(f"{mode}: {len(outputs)} depth maps of {len(stamps)} frames ({len(after_first)} from the first one on), "
-          f"{busy} busy; {summary}")
+    print(
+        f"{mode}: {len(outputs)} depth maps of {len(stamps)} frames ({len(after_first)} from the first one on), "
+        f"{busy} busy; {summary}"
+    )
     assert int(diag["frames_in"]) == len(stamps), summary
     assert int(diag["dropped.no_pose"]) == 0 and int(diag["bad_message.total"]) == 0, summary
     assert len(after_first) >= len(stamps) - 10, "no depth for the first 10 frames"
@@ -93,8 +110,9 @@ def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node,
 
 
 @pytest.mark.timeout(120)
-def test_pose_published_just_before_its_image_is_never_late(stream, start_node, make_harness, monkeypatch,
-                                                            fast_params) -> None:
+def test_pose_published_just_before_its_image_is_never_late(
+    stream, start_node, make_harness, monkeypatch, fast_params
+) -> None:
     """The issue's case: pose, camera_info, then the 640x480 image with the same stamp, back to back, reliable."""
     monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
     node = start_node(fast_params, DOMAIN)

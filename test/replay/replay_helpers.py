@@ -17,16 +17,24 @@ from maskmvs_ros.msgs.image import image_to_depth
 
 H, W = 64, 80
 NET_H, NET_W = 32, 40  # exactly half: nearest-neighbour GT reduction is gt[::2, ::2]
-FAST = {"method": "planesweep", "device": "cpu", "threads": 1, "network_height": NET_H, "network_width": NET_W,
-        "num_planes": 12, "min_baseline": 0.05}  # short synthetic scans: keep the 5 cm floor
+FAST = {
+    "method": "planesweep",
+    "device": "cpu",
+    "threads": 1,
+    "network_height": NET_H,
+    "network_width": NET_W,
+    "num_planes": 12,
+    "min_baseline": 0.05,
+}  # short synthetic scans: keep the 5 cm floor
 TS = get_typestore(Stores.ROS2_JAZZY)
 
 
 @functools.lru_cache(maxsize=2)
 def sequence(frames: int = 10) -> tuple[SequenceFrame, ...]:
     """A textured sideways scan, 80x64 px, 10 Hz (seed 3): most frames find neighbours."""
-    cfg = SyntheticConfig(width=W, height=H, frames=frames, seed=3, trajectory="sideways", fps=10.0,
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=W, height=H, frames=frames, seed=3, trajectory="sideways", fps=10.0, low_texture_fraction=0.0
+    )
     return tuple(generate_sequence(cfg))
 
 
@@ -51,14 +59,19 @@ def read_mcap(path: Path) -> dict[str, list[tuple[int, Any]]]:
     return out
 
 
-def depth_by_stamp(messages: dict[str, list[tuple[int, Any]]], topic: str = "/camera/depth/image_rect") -> dict[int, np.ndarray]:
+def depth_by_stamp(
+    messages: dict[str, list[tuple[int, Any]]], topic: str = "/camera/depth/image_rect"
+) -> dict[int, np.ndarray]:
     """Depth images of ``topic`` keyed by header stamp (ns)."""
-    return {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: image_to_depth(m).copy()
-            for _, m in messages.get(topic, [])}
+    return {
+        m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: image_to_depth(m).copy()
+        for _, m in messages.get(topic, [])
+    }
 
 
-def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "camera_optical_frame",
-                   compressed: bool = False):
+def frame_messages(
+    frames, types=None, pose_delay_ns: int = 0, frame_id: str = "camera_optical_frame", compressed: bool = False
+):
     """(topic, log_time_ns, msgtype, msg) of a sequence bag's four topics, in write order per frame.
 
     With ``pose_delay_ns`` each pose is stamped and logged that much after its image. ``compressed`` writes
@@ -82,10 +95,18 @@ def frame_messages(frames, types=None, pose_delay_ns: int = 0, frame_id: str = "
         out.append(("/camera/camera_info", f.stamp_ns, INFO, camera_info_from_K(f.K_33, w, h, header, types)))
         if np.all(np.isfinite(f.world_T_cam)):
             t = f.stamp_ns + pose_delay_ns
-            out.append(("/camera/pose", t, POSE, pose_stamped_from_matrix(f.world_T_cam, make_header(t, "world", types),
-                                                                          types)))
+            out.append(
+                (
+                    "/camera/pose",
+                    t,
+                    POSE,
+                    pose_stamped_from_matrix(f.world_T_cam, make_header(t, "world", types), types),
+                )
+            )
         if compressed:
-            out.append(("/camera/depth_gt", f.stamp_ns, COMPRESSED, compressed_depth_from_depth(f.depth_hw, header, types)))
+            out.append(
+                ("/camera/depth_gt", f.stamp_ns, COMPRESSED, compressed_depth_from_depth(f.depth_hw, header, types))
+            )
         else:
             out.append(("/camera/depth_gt", f.stamp_ns, IMAGE, depth_to_image(f.depth_hw, header, types)))
     return out

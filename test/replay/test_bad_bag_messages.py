@@ -58,13 +58,16 @@ def test_an_undecodable_image_is_skipped_and_nothing_else_is_lost(case, storage,
     bad_at = images[BAD_INDEX]
     pose = next(r[3] for r in raw if r[0] == "/camera/pose")
     topic, t, msgtype, good = raw[bad_at]
-    bad = [*raw[:bad_at], (topic, t, msgtype, _bad_payload(case, good, pose)), *raw[bad_at + 1:]]
+    bad = [*raw[:bad_at], (topic, t, msgtype, _bad_payload(case, good, pose)), *raw[bad_at + 1 :]]
     src = _write_raw_rosbag2(tmp_path / "bad", bad, storage)
-    ref = _write_raw_rosbag2(tmp_path / "ref", raw[:bad_at] + raw[bad_at + 1:], storage)  # the bad message absent
+    ref = _write_raw_rosbag2(tmp_path / "ref", raw[:bad_at] + raw[bad_at + 1 :], storage)  # the bad message absent
     result = _replay(params, src, tmp_path / "out")
     want = _replay(params, ref, tmp_path / "want")
     assert result.stopped is None
-    got_depth, want_depth = depth_by_stamp(read_rosbags(tmp_path / "out")), depth_by_stamp(read_rosbags(tmp_path / "want"))
+    got_depth, want_depth = (
+        depth_by_stamp(read_rosbags(tmp_path / "out")),
+        depth_by_stamp(read_rosbags(tmp_path / "want")),
+    )
     assert len(want_depth) >= 5
     np.testing.assert_equal(got_depth, want_depth)  # every frame before and after it, byte for byte
     assert result.frames_out == want.frames_out
@@ -103,7 +106,7 @@ def test_a_chunk_with_a_crc_mismatch_loses_only_its_own_messages(frames, params,
     victim = chunks[len(chunks) // 2]
     data = bytearray(src.read_bytes())
     middle = victim.chunk_start_offset + victim.chunk_length // 2
-    data[middle:middle + 16] = bytes(16)  # zeroed bytes inside the chunk's records: CRC mismatch
+    data[middle : middle + 16] = bytes(16)  # zeroed bytes inside the chunk's records: CRC mismatch
     src.write_bytes(bytes(data))
     lost = [r for r in raw if victim.message_start_time <= r[1] <= victim.message_end_time]
     ref = _write_chunked_mcap(tmp_path / "ref.mcap", [r for r in raw if r not in lost])
@@ -115,8 +118,9 @@ def test_a_chunk_with_a_crc_mismatch_loses_only_its_own_messages(frames, params,
     result = _replay(params, src, tmp_path / "out")
     _replay(params, ref, tmp_path / "want")
     assert result.stopped is None and result.bad_messages[BadMessage.UNDECODABLE] == 1
-    np.testing.assert_equal(depth_by_stamp(read_rosbags(tmp_path / "out")),
-                            depth_by_stamp(read_rosbags(tmp_path / "want")))
+    np.testing.assert_equal(
+        depth_by_stamp(read_rosbags(tmp_path / "out")), depth_by_stamp(read_rosbags(tmp_path / "want"))
+    )
 
 
 def test_a_bag_cut_off_mid_chunk_keeps_every_frame_before_the_cut(frames, params, tmp_path) -> None:
@@ -150,8 +154,23 @@ def test_cli_skips_bad_messages_and_exits_2_keeping_the_output_when_cut_off(fram
         last = max(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     src = tmp_path / "cut.mcap"
     src.write_bytes(full.read_bytes()[: last.chunk_start_offset + 20])
-    fast = ["--method", "planesweep", "--set", "network_height=32", "--set", "network_width=40", "--set", "threads=1",
-            "--set", "num_planes=12", "--set", "min_baseline=0.05", "--device", "cpu", "--quiet"]
+    fast = [
+        "--method",
+        "planesweep",
+        "--set",
+        "network_height=32",
+        "--set",
+        "network_width=40",
+        "--set",
+        "threads=1",
+        "--set",
+        "num_planes=12",
+        "--set",
+        "min_baseline=0.05",
+        "--device",
+        "cpu",
+        "--quiet",
+    ]
     code = main(["replay", str(src), "--out", str(tmp_path / "out"), "--metrics", str(tmp_path / "m.json"), *fast])
     err = capsys.readouterr().err
     assert code == 2 and "corrupt or truncated" in err and "kept" in err

@@ -27,19 +27,41 @@ def bag640(tmp_path_factory) -> Path:
 def _replay(bag: Path, root: Path, method: str, perturb: str, omp: str) -> bytes:
     env = {**os.environ, "MALLOC_PERTURB_": perturb, "OMP_NUM_THREADS": omp}
     out = root / "out"  # the same final name in every run: the mcap file name is part of the bytes
-    cmd = [sys.executable, "-m", "maskmvs_ros.cli.main", "replay", str(bag), "--out", str(out), "--quiet",
-           "--method", method, "--device", "cpu", "--set", "threads=2"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "maskmvs_ros.cli.main",
+        "replay",
+        str(bag),
+        "--out",
+        str(out),
+        "--quiet",
+        "--method",
+        method,
+        "--device",
+        "cpu",
+        "--set",
+        "threads=2",
+    ]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return (out / "out.mcap").read_bytes() + (out / "metadata.yaml").read_bytes()
 
 
-@pytest.mark.parametrize("method", [
-    pytest.param("planesweep", marks=pytest.mark.xfail(
-        strict=False, reason="issue 15: planesweep differs run to run now and then (ULP-level in low-texture "
-        "regions, a few argmin flips); failed once in a fresh-clone CI run, cause not found yet")),
-    "maskmvs",
-])
+@pytest.mark.parametrize(
+    "method",
+    [
+        pytest.param(
+            "planesweep",
+            marks=pytest.mark.xfail(
+                strict=False,
+                reason="issue 15: planesweep differs run to run now and then (ULP-level in low-texture "
+                "regions, a few argmin flips); failed once in a fresh-clone CI run, cause not found yet",
+            ),
+        ),
+        "maskmvs",
+    ],
+)
 def test_output_bytes_do_not_depend_on_heap_contents_or_omp_defaults(method, bag640, tmp_path) -> None:
     if method == "maskmvs" and not default_weights_path().is_file():
         pytest.skip("no shipped weights in this install")

@@ -19,12 +19,22 @@ from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.msgs.flavours import stamp_ns
 from maskmvs_ros.msgs.frames import FrameDecoder
 from replay_helpers import (
-    NET_H, NET_W, depth_by_stamp, frame_messages, read_mcap, read_rosbags, write_plain_mcap, write_rosbag2,
+    NET_H,
+    NET_W,
+    depth_by_stamp,
+    frame_messages,
+    read_mcap,
+    read_rosbags,
+    write_plain_mcap,
+    write_rosbag2,
 )
 
-OUT_TOPICS = {"/camera/depth/image_rect": "sensor_msgs/msg/Image", "/camera/depth/camera_info": "sensor_msgs/msg/CameraInfo",
-              "/camera/confidence/image_rect": "sensor_msgs/msg/Image",
-              "/camera/confidence/camera_info": "sensor_msgs/msg/CameraInfo"}
+OUT_TOPICS = {
+    "/camera/depth/image_rect": "sensor_msgs/msg/Image",
+    "/camera/depth/camera_info": "sensor_msgs/msg/CameraInfo",
+    "/camera/confidence/image_rect": "sensor_msgs/msg/Image",
+    "/camera/confidence/camera_info": "sensor_msgs/msg/CameraInfo",
+}
 
 
 def _replay(params, src: Path, out: Path, **options):
@@ -62,7 +72,7 @@ def test_round_trip_read_back_with_rosbags_and_mcap(seq_bag, params, frames, tmp
     metadata = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     for entry in metadata["topics_with_message_count"]:
         qos = entry["topic_metadata"]["offered_qos_profiles"]
-        assert (qos[0]["reliability"] if isinstance(qos, list) else "reliability: reliable" in qos)
+        assert qos[0]["reliability"] if isinstance(qos, list) else "reliability: reliable" in qos
 
 
 @pytest.mark.parametrize("kind", ["sqlite3", "rosbag2-mcap", "plain-mcap", "db3-file"])
@@ -117,16 +127,28 @@ def test_images_wait_for_a_pose_logged_after_them(frames, params, tmp_path) -> N
     assert waited.frames_out >= 5
     hurried, _ = _replay(params.replace(pose_wait=0.001), src, tmp_path / "hurried")  # the pose (30 ms) is too late
     assert hurried.drops[DropReason.NO_POSE] == len(frames)
-    assert hurried.drop_details == {f"no_pose/{PoseRefusal.EMPTY.value}": 1,
-                                    f"no_pose/{PoseRefusal.TOO_NEW.value}": len(frames) - 1}
+    assert hurried.drop_details == {
+        f"no_pose/{PoseRefusal.EMPTY.value}": 1,
+        f"no_pose/{PoseRefusal.TOO_NEW.value}": len(frames) - 1,
+    }
 
 
 def test_copy_inputs_copies_every_input_topic(seq_bag, params, tmp_path) -> None:
-    _replay(params, seq_bag, tmp_path / "out", copy_inputs=True, gt_depth_topic="/camera/depth_gt",
-            output_namespace="/maskmvs")
+    _replay(
+        params,
+        seq_bag,
+        tmp_path / "out",
+        copy_inputs=True,
+        gt_depth_topic="/camera/depth_gt",
+        output_namespace="/maskmvs",
+    )
     got, src = read_mcap(tmp_path / "out"), read_rosbags(seq_bag)
-    assert set(got) == set(src) | {"/maskmvs/depth/image_rect", "/maskmvs/depth/camera_info", "/maskmvs/confidence/image_rect",
-                                    "/maskmvs/confidence/camera_info"}
+    assert set(got) == set(src) | {
+        "/maskmvs/depth/image_rect",
+        "/maskmvs/depth/camera_info",
+        "/maskmvs/confidence/image_rect",
+        "/maskmvs/confidence/camera_info",
+    }
     for topic, messages in src.items():
         assert [t for t, _ in got[topic]] == [t for t, _ in messages]
     np.testing.assert_equal(depth_by_stamp(got, "/camera/depth_gt"), depth_by_stamp(src, "/camera/depth_gt"))
@@ -173,8 +195,9 @@ def test_realtime_drops_frames_while_busy(step_s, seq_bag, params, tmp_path) -> 
     if step_s == 0.0:
         assert not dropped
         _replay(params, seq_bag, tmp_path / "det")
-        np.testing.assert_equal(depth_by_stamp(read_rosbags(tmp_path / "rt")),
-                                depth_by_stamp(read_rosbags(tmp_path / "det")))
+        np.testing.assert_equal(
+            depth_by_stamp(read_rosbags(tmp_path / "rt")), depth_by_stamp(read_rosbags(tmp_path / "det"))
+        )
     else:
         assert len(dropped) >= 2 and len(ran) >= 2
 
@@ -223,10 +246,25 @@ def test_replay_equals_the_live_node_over_dds(seq_bag, params, tmp_path) -> None
     replayed = depth_by_stamp(read_rosbags(tmp_path / "replayed"))
 
     repo = Path(__file__).resolve().parents[2]
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(NODE_DOMAIN),
-           "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")]), "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "maskmvs_ros.node", "--ros-args", "--params-file", str(repo / "config" / "maskmvs.yaml"),
-           "-r", "__ns:=/camera", "-r", "image:=image_raw"]
+    env = {
+        **os.environ,
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(NODE_DOMAIN),
+        "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")]),
+        "PYTHONUNBUFFERED": "1",
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "maskmvs_ros.node",
+        "--ros-args",
+        "--params-file",
+        str(repo / "config" / "maskmvs.yaml"),
+        "-r",
+        "__ns:=/camera",
+        "-r",
+        "image:=image_raw",
+    ]
     for name, value in FAST.items():
         cmd += ["-p", f"{name}:={value}"]
     log = (tmp_path / "node.log").open("wb")

@@ -9,7 +9,12 @@ import pytest
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.replay.preview import (
-    PreviewCollector, colourise, depth_range_m, write_contact_sheet, write_preview, write_strip,
+    PreviewCollector,
+    colourise,
+    depth_range_m,
+    write_contact_sheet,
+    write_preview,
+    write_strip,
 )
 from maskmvs_ros.replay.report import MetricsCollector
 
@@ -22,7 +27,8 @@ def collected(seq_bag, tmp_path_factory):
     every_other, metrics = PreviewCollector(every=2, max_frames=2), MetricsCollector()
     outcomes = []
     ReplayHarness(validate_params(FAST), ReplayOptions(gt_depth_topic="/camera/depth_gt")).run(
-        seq_bag, tmp_path_factory.mktemp("prev") / "out", [every_other, metrics, outcomes.append])
+        seq_bag, tmp_path_factory.mktemp("prev") / "out", [every_other, metrics, outcomes.append]
+    )
     return every_other, metrics, outcomes
 
 
@@ -70,8 +76,9 @@ def test_write_preview_files(collected, tmp_path) -> None:
 def test_strip_has_four_panels_with_gt_and_three_without(collected, tmp_path) -> None:
     frame = collected[0].frames[0]
     with_gt = cv2.imread(str(write_strip(tmp_path / "a.png", frame, 0.5, 5.0)))
-    without = cv2.imread(str(write_strip(tmp_path / "b.png", type(frame)(**{**frame.__dict__, "gt_hw": None}),
-                                         0.5, 5.0)))
+    without = cv2.imread(
+        str(write_strip(tmp_path / "b.png", type(frame)(**{**frame.__dict__, "gt_hw": None}), 0.5, 5.0))
+    )
     assert with_gt.shape[1] == pytest.approx(4 / 3 * without.shape[1], rel=0.02)
 
 

@@ -13,8 +13,9 @@ from replay_helpers import FAST, depth_by_stamp, frame_messages, read_rosbags, w
 
 @pytest.fixture(scope="module")
 def vga_frames():
-    cfg = SyntheticConfig(width=640, height=480, frames=10, seed=3, trajectory="sideways", fps=10.0,
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=640, height=480, frames=10, seed=3, trajectory="sideways", fps=10.0, low_texture_fraction=0.0
+    )
     return list(generate_sequence(cfg))
 
 

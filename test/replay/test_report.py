@@ -43,8 +43,9 @@ def evaluated(seq_bag, tmp_path_factory):
     for conf in (0.0, 0.4):
         out = tmp_path_factory.mktemp("report") / "out"
         collector = MetricsCollector()
-        harness = ReplayHarness(validate_params({**FAST, "min_confidence": conf}),
-                                ReplayOptions(gt_depth_topic="/camera/depth_gt"))
+        harness = ReplayHarness(
+            validate_params({**FAST, "min_confidence": conf}), ReplayOptions(gt_depth_topic="/camera/depth_gt")
+        )
         result = harness.run(seq_bag, out, [collector])
         runs[conf] = (out, result, collector, build_report(result, collector))
     return runs
@@ -74,8 +75,11 @@ def test_metrics_match_a_hand_computation(evaluated, seq_bag) -> None:
     for row, hand in zip(report0["frames"], rows0):
         assert row["l1_rel"] == pytest.approx(hand["l1_rel"], rel=1e-9)
     # one depth bin by hand: 1-2 m, frames with pixels there
-    bin_rows = [_hand_metrics(dense[s], gt[s][::2, ::2], dense[s], 1.0, 2.0) for s in sorted(dense)
-                if np.any((gt[s][::2, ::2] >= 1.0) & (gt[s][::2, ::2] < 2.0))]
+    bin_rows = [
+        _hand_metrics(dense[s], gt[s][::2, ::2], dense[s], 1.0, 2.0)
+        for s in sorted(dense)
+        if np.any((gt[s][::2, ::2] >= 1.0) & (gt[s][::2, ::2] < 2.0))
+    ]
     (b12,) = [b for b in report0["depth_bins"] if (b["min_m"], b["max_m"]) == (1.0, 2.0)]
     assert b12["frames"] == len(bin_rows) > 0
     assert b12["l1_rel"] == pytest.approx(np.mean([r["l1_rel"] for r in bin_rows]), rel=1e-9)
@@ -83,8 +87,21 @@ def test_metrics_match_a_hand_computation(evaluated, seq_bag) -> None:
 
 def test_report_document_and_table(evaluated, tmp_path) -> None:
     _, result, _, report = evaluated[0.0]
-    for key in ("frames_in", "frames_out", "frames_evaluated", *METRIC_KEYS, "method", "weights", "planes", "params",
-                "averaging", "oracle_median", "depth_bins", "frames", "error_vs_depth"):
+    for key in (
+        "frames_in",
+        "frames_out",
+        "frames_evaluated",
+        *METRIC_KEYS,
+        "method",
+        "weights",
+        "planes",
+        "params",
+        "averaging",
+        "oracle_median",
+        "depth_bins",
+        "frames",
+        "error_vs_depth",
+    ):
         assert key in report, key
     assert report["averaging"] == "per-frame mean" and report["method"] == "planesweep"
     assert report["frames_in"] == 10 and report["frames_out"] == result.frames_out
@@ -98,8 +115,9 @@ def test_report_document_and_table(evaluated, tmp_path) -> None:
     assert lines[0].startswith("method planesweep (weights: none); frames in 10")
     method_row = next(line for line in lines if line.startswith("planesweep "))
     assert f"{report['l1_rel']:8.3f}" in method_row
-    assert any(line.startswith("oracle median") and f"{report['oracle_median']['l1_rel']:8.3f}" in line
-               for line in lines)
+    assert any(
+        line.startswith("oracle median") and f"{report['oracle_median']['l1_rel']:8.3f}" in line for line in lines
+    )
     assert "8-50 m" not in table  # no GT there: the empty bin is left out of the table (null in the JSON)
     assert next(b for b in report["depth_bins"] if b["min_m"] == 8)["l1_rel"] is None
 

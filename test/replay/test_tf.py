@@ -93,10 +93,14 @@ def _tf_bag(path, frames, offset_ns: int = 0):
     images and camera_info of ``frames``; no pose topic."""
     messages = [m for m in frame_messages(frames) if m[0] != "/camera/pose"]
     t0 = frames[0].stamp_ns
-    static = TS.types[TF_MSGTYPE](transforms=[
-        transform_stamped_from_matrix(WORLD_T_ODOM, make_header(t0, "world", TYPES), "odom", TYPES),
-        transform_stamped_from_matrix(BASE_T_CAM, make_header(t0, "base_link", TYPES), "camera_optical_frame", TYPES),
-    ])
+    static = TS.types[TF_MSGTYPE](
+        transforms=[
+            transform_stamped_from_matrix(WORLD_T_ODOM, make_header(t0, "world", TYPES), "odom", TYPES),
+            transform_stamped_from_matrix(
+                BASE_T_CAM, make_header(t0, "base_link", TYPES), "camera_optical_frame", TYPES
+            ),
+        ]
+    )
     tf_messages = [("/tf_static", t0, TF_MSGTYPE, static)]
     for f in frames:
         odom_T_base = np.linalg.inv(WORLD_T_ODOM) @ f.world_T_cam @ np.linalg.inv(BASE_T_CAM)

@@ -70,8 +70,17 @@ class TestNodeStats:
             assert values[f"dropped.{reason.value}"] == "0"
         for kind in BadInputReason:
             assert values[f"bad_message.{kind.value}"] == "0"
-        for key in ("frames_in", "frames_out", "input_rate_hz", "output_rate_hz", "inference_latency_mean_ms",
-                    "inference_latency_p95_ms", "output_latency_mean_ms", "output_latency_p95_ms", "inference_errors"):
+        for key in (
+            "frames_in",
+            "frames_out",
+            "input_rate_hz",
+            "output_rate_hz",
+            "inference_latency_mean_ms",
+            "inference_latency_p95_ms",
+            "output_latency_mean_ms",
+            "output_latency_p95_ms",
+            "inference_errors",
+        ):
             assert key in values
 
     def test_counts_drops_with_details_and_bad_messages_by_topic(self):

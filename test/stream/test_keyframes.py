@@ -190,8 +190,7 @@ def test_prefers_candidates_that_see_the_reference_centre():
     # further from the centre, relative to the half-size, in the shorter (vertical) image axis
     above = pose((0.0, 0.15, 0.0))
     beside = pose((0.15, 0.0, 0.0))
-    selection = select_neighbours(pose(), int(1e9), _candidates(looking_away, above, beside), n=3,
-                                  median_depth_m=2.0)
+    selection = select_neighbours(pose(), int(1e9), _candidates(looking_away, above, beside), n=3, median_depth_m=2.0)
     assert selection.indices == [2, 1] and selection.penalties[0] < selection.penalties[1]
     assert selection.rejected == {NoNeighbourReason.NO_OVERLAP: 1}
 

@@ -154,8 +154,13 @@ def test_is_jump_floors_the_time_step():
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("max_poses", 1), ("max_pose_dt_s", 0.0), ("max_speed_m_s", -1.0), ("max_speed_deg_s", float("nan")),
-     ("min_speed_dt_s", -0.1)],
+    [
+        ("max_poses", 1),
+        ("max_pose_dt_s", 0.0),
+        ("max_speed_m_s", -1.0),
+        ("max_speed_deg_s", float("nan")),
+        ("min_speed_dt_s", -0.1),
+    ],
 )
 def test_config_validation_names_field_and_value(field, value):
     with pytest.raises(ConfigError, match=f"PoseBufferConfig.{field}={value}"):

@@ -12,6 +12,7 @@ import pytest
 
 from maskmvs_ros.stream.worker import LatestSlot
 
+
 def test_put_replaces_and_returns_the_waiting_item() -> None:
     slot = LatestSlot()
     assert slot.put("a") is None
@@ -77,6 +78,8 @@ def test_fast_producer_slow_consumer_keeps_only_the_latest() -> None:
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc mallopt / malloc_trim")
 def test_malloc_helpers_apply_on_glibc_without_rclpy() -> None:
-    code = ("import sys; from maskmvs_ros.stream.worker import tune_malloc, trim_heap; "
-            "ok = tune_malloc() is True and isinstance(trim_heap(), bool); sys.exit(0 if ok and 'rclpy' not in sys.modules else 1)")
+    code = (
+        "import sys; from maskmvs_ros.stream.worker import tune_malloc, trim_heap; "
+        "ok = tune_malloc() is True and isinstance(trim_heap(), bool); sys.exit(0 if ok and 'rclpy' not in sys.modules else 1)"
+    )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -36,7 +36,12 @@ def _reprojection_error(ref_hw3, src_hw3, depth_hw, K_33, src_T_ref_44) -> float
 
 def test_flipped_tuple_reprojects_as_well_as_the_original(store: FrameStore) -> None:
     i, j = 5, 8
-    images, depth, K, poses = [store.images[i], store.images[j]], store.depths[i], store.Ks[i], [store.poses[i], store.poses[j]]
+    images, depth, K, poses = (
+        [store.images[i], store.images[j]],
+        store.depths[i],
+        store.Ks[i],
+        [store.poses[i], store.poses[j]],
+    )
     plain = _reprojection_error(images[0], images[1], depth, K, relative_pose(poses[0], poses[1]))
     f_images, f_depth, f_K, f_poses = _flip_tuple(images, depth, K, poses)
     flipped = _reprojection_error(f_images[0], f_images[1], f_depth, f_K, relative_pose(f_poses[0], f_poses[1]))
@@ -61,7 +66,12 @@ def test_sampler_flip_probability(store: FrameStore) -> None:
 
 def test_scaled_tuple_reprojects_as_well_as_the_original(store: FrameStore) -> None:
     i, j = 2, 11  # far apart, so a wrong scale shows
-    images, depth, K, poses = [store.images[i], store.images[j]], store.depths[i], store.Ks[i], [store.poses[i], store.poses[j]]
+    images, depth, K, poses = (
+        [store.images[i], store.images[j]],
+        store.depths[i],
+        store.Ks[i],
+        [store.poses[i], store.poses[j]],
+    )
     plain = _reprojection_error(images[0], images[1], depth, K, relative_pose(poses[0], poses[1]))
     s_depth, s_poses = _scale_tuple(depth, poses, 0.5)
     scaled = _reprojection_error(images[0], images[1], s_depth, K, relative_pose(s_poses[0], s_poses[1]))
@@ -81,8 +91,12 @@ def test_sampler_scale_range(store: FrameStore) -> None:
         scaled = TupleSampler([store], [1.0], 2, jitter=0.0, scale_range=(0.5, 2.0), seed=seed).batch(1)
         ratio = float(np.nanmedian((scaled.depth_b1hw / plain.depth_b1hw).numpy()))
         # The neighbour positions scale with the depths; the images are untouched.
-        np.testing.assert_allclose(scaled.src_T_ref_bn44[..., :3, 3].numpy(),
-                                   plain.src_T_ref_bn44[..., :3, 3].numpy() * ratio, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(
+            scaled.src_T_ref_bn44[..., :3, 3].numpy(),
+            plain.src_T_ref_bn44[..., :3, 3].numpy() * ratio,
+            rtol=1e-5,
+            atol=1e-9,
+        )
         np.testing.assert_array_equal(scaled.ref_b3hw.numpy(), plain.ref_b3hw.numpy())
         ratios.append(ratio)
     assert min(ratios) >= 0.5 - 1e-6 and max(ratios) <= 2.0 + 1e-6 and np.ptp(ratios) > 0.3, ratios

@@ -30,8 +30,10 @@ def test_shipped_training_config_is_valid(path: Path) -> None:
 
 
 def test_cosine_schedule_decays_within_each_stage() -> None:
-    cfg = load_train_config(REPO / "config" / "train_w025_ft4_scale.yaml",
-                            {"masknet_steps": 11, "dispnet_steps": 5, "joint_steps": 0, "lr_min_ratio": 0.1})
+    cfg = load_train_config(
+        REPO / "config" / "train_w025_ft4_scale.yaml",
+        {"masknet_steps": 11, "dispnet_steps": 5, "joint_steps": 0, "lr_min_ratio": 0.1},
+    )
     assert cfg.lr_schedule == "cosine"
     assert cfg.lr_at(0) == pytest.approx(cfg.lr_masknet)
     assert cfg.lr_at(5) == pytest.approx(cfg.lr_masknet * 0.55)  # half way: mean of the two ends

@@ -103,13 +103,26 @@ def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
 
 def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    assert main(["train", "run", "--config", str(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)),
-                 "--run-dir", str(run), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "run",
+                "--config",
+                str(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)),
+                "--run-dir",
+                str(run),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     w = tmp_path / "w.safetensors"
     assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
     source = load_weights(w)
-    cfg = load_train_config(_config(tmp_path, plane_min_depth_m=1.0, plane_max_depth_m=4.0, masknet_steps=1,
-                                    dispnet_steps=0, joint_steps=0))
+    cfg = load_train_config(
+        _config(tmp_path, plane_min_depth_m=1.0, plane_max_depth_m=4.0, masknet_steps=1, dispnet_steps=0, joint_steps=0)
+    )
     t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True, planes_from_config=True)
     np.testing.assert_allclose(t.model.config.planes_m, resolve_planes("inverse", 1.0, 4.0, 16))
     assert t.model.config.plane_set == "inverse" and t.model.config.planes_m != source.config.planes_m
@@ -119,7 +132,15 @@ def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_pat
 
 
 def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    args = ["train", "run", "--config", str(_config(tmp_path)), "--run-dir", str(tmp_path / "r"), "--planes-from-config"]
+    args = [
+        "train",
+        "run",
+        "--config",
+        str(_config(tmp_path)),
+        "--run-dir",
+        str(tmp_path / "r"),
+        "--planes-from-config",
+    ]
     assert main(args) == 2
     assert "--planes-from-config" in capsys.readouterr().err
 
@@ -176,9 +197,23 @@ def test_ddp_with_torchrun_two_gloo_processes(tmp_path: Path) -> None:
     cfg_path = _config(tmp_path, masknet_steps=2, dispnet_steps=1, joint_steps=0, eval_every=100)
     run = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MASTER_ADDR": "127.0.0.1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
-           "--master_port=29731", "-m", "maskmvs_ros", "train", "run", "--config", str(cfg_path),
-           "--run-dir", str(run), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node=2",
+        "--master_addr=127.0.0.1",
+        "--master_port=29731",
+        "-m",
+        "maskmvs_ros",
+        "train",
+        "run",
+        "--config",
+        str(cfg_path),
+        "--run-dir",
+        str(run),
+        "--quiet",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=230)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-4000:]
     state = torch.load(run / "checkpoint.pt", weights_only=True)
@@ -187,8 +222,10 @@ def test_ddp_with_torchrun_two_gloo_processes(tmp_path: Path) -> None:
 
 
 def test_a_source_scale_range_reaches_its_stores() -> None:
-    sources = [DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=5, scale_range=[1.0, 1.0]),
-               DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=6)]
+    sources = [
+        DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=5, scale_range=[1.0, 1.0]),
+        DataSource(kind="synthetic", sequences=1, frames_per_sequence=6, seed=6),
+    ]
     stores, _ = build_stores([s.validate() for s in sources], 32, 48)
     assert [st.scale_range for st in stores] == [(1.0, 1.0), None]
 

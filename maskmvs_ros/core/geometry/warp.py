@@ -88,11 +88,14 @@ def _grid_constants(height: int, width: int, device: torch.device) -> tuple[torc
       (align_corners=False: -1 is the left edge of pixel 0, ``g = (2 u + 1) / size - 1``);
     - (2,) float32 grid coordinates of the outermost pixel centres.
     """
-    ys, xs = torch.meshgrid(torch.arange(height, dtype=torch.float32), torch.arange(width, dtype=torch.float32),
-                            indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(height, dtype=torch.float32), torch.arange(width, dtype=torch.float32), indexing="ij"
+    )
     pix_p3 = torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(height * width)], dim=1)
-    to_grid_33 = torch.tensor([[2.0 / width, 0.0, 1.0 / width - 1.0], [0.0, 2.0 / height, 1.0 / height - 1.0],
-                               [0.0, 0.0, 1.0]], dtype=torch.float64)
+    to_grid_33 = torch.tensor(
+        [[2.0 / width, 0.0, 1.0 / width - 1.0], [0.0, 2.0 / height, 1.0 / height - 1.0], [0.0, 0.0, 1.0]],
+        dtype=torch.float64,
+    )
     lim_2 = torch.tensor([1.0 - 1.0 / width, 1.0 - 1.0 / height])
     return pix_p3.to(device), to_grid_33.to(device), lim_2.to(device)
 

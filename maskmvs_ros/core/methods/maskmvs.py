@@ -57,10 +57,17 @@ class MaskMVSMethod:
 
     name = "maskmvs"
 
-    def __init__(self, model: MaskMVSModel, precision: Precision = Precision.FP32,
-                 device: torch.device | None = None, compile: bool = False) -> None:
+    def __init__(
+        self,
+        model: MaskMVSModel,
+        precision: Precision = Precision.FP32,
+        device: torch.device | None = None,
+        compile: bool = False,
+    ) -> None:
         if precision is Precision.AUTO:
-            raise ValueError("MaskMVSMethod: resolve Precision.AUTO first (maskmvs_ros.core.precision.resolve_precision)")
+            raise ValueError(
+                "MaskMVSMethod: resolve Precision.AUTO first (maskmvs_ros.core.precision.resolve_precision)"
+            )
         self.precision = precision
         self.device = device or next(model.parameters()).device
         self.source_model = model
@@ -73,7 +80,9 @@ class MaskMVSMethod:
             self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)
 
     def _autocast(self) -> torch.autocast:
-        return torch.autocast(self.device.type, dtype=self.precision.dtype, enabled=self.precision is not Precision.FP32)
+        return torch.autocast(
+            self.device.type, dtype=self.precision.dtype, enabled=self.precision is not Precision.FP32
+        )
 
     def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor:
         """Neighbour-averaged MaskNet masks (B, D, H, W) in the method's precision."""

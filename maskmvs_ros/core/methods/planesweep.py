@@ -72,7 +72,9 @@ class PlaneSweepMethod:
         valid = valid_bndhw.to(per_view.dtype)
         n_valid = valid.sum(dim=1)
         # Uncovered pixels get a cost above every real one (a tensor, so no host sync).
-        worst = torch.full_like(n_valid, 2.0) if self.cost is PhotoCost.ZNCC else (per_view.amax() + 1.0).expand_as(n_valid)
+        worst = (
+            torch.full_like(n_valid, 2.0) if self.cost is PhotoCost.ZNCC else (per_view.amax() + 1.0).expand_as(n_valid)
+        )
         cost = torch.where(n_valid > 0, (per_view * valid).sum(dim=1) / n_valid.clamp_min(1), worst)
         B, D, H, W = cost.shape
         best = cost.argmin(dim=1, keepdim=True)  # B 1 H W

@@ -51,8 +51,12 @@ def fold_batchnorm(module: nn.Module) -> nn.Module:
     becomes an identity, which saves one pass over every activation.
     """
     for seq in module.modules():
-        if isinstance(seq, nn.Sequential) and len(seq) == 3 and isinstance(seq[0], nn.Conv2d) \
-                and isinstance(seq[1], nn.BatchNorm2d):
+        if (
+            isinstance(seq, nn.Sequential)
+            and len(seq) == 3
+            and isinstance(seq[0], nn.Conv2d)
+            and isinstance(seq[1], nn.BatchNorm2d)
+        ):
             seq[0] = nn.utils.fusion.fuse_conv_bn_eval(seq[0].eval(), seq[1].eval())
             seq[1] = nn.Identity()
     return module

@@ -217,8 +217,7 @@ def read_intrinsics_file(path: Path) -> np.ndarray:
         K_33 = K_from_fx_fy_cx_cy(*values)
     else:
         raise DataError(
-            f"intrinsics file {str(path)!r} must hold 9 (3x3 K) or 4 (fx fy cx cy) numbers, "
-            f"got {values.size}"
+            f"intrinsics file {str(path)!r} must hold 9 (3x3 K) or 4 (fx fy cx cy) numbers, got {values.size}"
         )
     if not np.all(np.isfinite(K_33)) or K_33[0, 0] <= 0 or K_33[1, 1] <= 0:
         raise DataError(f"intrinsics file {str(path)!r} holds an invalid K: {K_33.tolist()!r}")

@@ -64,9 +64,7 @@ def _glob(root: Path, pattern: str, suffixes: Iterable[str]) -> list[Path]:
     return sorted(found, key=_natural_key)
 
 
-def read_poses_file(
-    path: Path, fmt: PoseFormat = PoseFormat.AUTO
-) -> tuple[np.ndarray, list[int] | None]:
+def read_poses_file(path: Path, fmt: PoseFormat = PoseFormat.AUTO) -> tuple[np.ndarray, list[int] | None]:
     """Read camera-to-world poses (N, 4, 4, metres) and, for TUM lines, stamps (ns).
 
     Blank lines and '#' comments are skipped. Non-finite poses become all-NaN.
@@ -199,4 +197,3 @@ def load_generic(
     ]
     chosen = records if frames is None else records[frames]
     return FrameSequence(chosen, K, depth_scale=depth_scale, depth_invalid=depth_invalid, size=size)
-

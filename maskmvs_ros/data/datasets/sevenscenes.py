@@ -65,19 +65,13 @@ def load_sevenscenes(
     root = Path(path)
     if not root.is_dir():
         raise DataError(f"7-Scenes folder {str(root)!r} does not exist or is not a directory")
-    colours = sorted(
-        (int(m.group(1)), p) for p in root.iterdir() if (m := _COLOR_RE.match(p.name))
-    )
+    colours = sorted((int(m.group(1)), p) for p in root.iterdir() if (m := _COLOR_RE.match(p.name)))
     if not colours:
         raise DataError(f"7-Scenes folder {str(root)!r} has no frame-NNNNNN.color.jpg files")
 
     if K_33 is None:
         intrinsics_path = root / "camera-intrinsics.txt"
-        K_33 = (
-            read_intrinsics_file(intrinsics_path)
-            if intrinsics_path.exists()
-            else SEVENSCENES_DEFAULT_K
-        )
+        K_33 = read_intrinsics_file(intrinsics_path) if intrinsics_path.exists() else SEVENSCENES_DEFAULT_K
 
     chosen = colours if frames is None else colours[frames]
     records: list[FrameRecord] = []
@@ -101,4 +95,3 @@ def load_sevenscenes(
         depth_invalid=DEPTH_INVALID_MM,
         size=size,
     )
-

@@ -93,10 +93,7 @@ def read_tum_lines(path: Path, min_fields: int) -> list[list[str]]:
         if not fields or fields[0].startswith("#"):
             continue
         if len(fields) < min_fields:
-            raise DataError(
-                f"{str(path)!r} line {number} has {len(fields)} fields, "
-                f"expected {min_fields}: {line!r}"
-            )
+            raise DataError(f"{str(path)!r} line {number} has {len(fields)} fields, expected {min_fields}: {line!r}")
         rows.append(fields)
     return rows
 
@@ -181,16 +178,12 @@ def _standard_records(root: Path, max_dt_s: float, max_pose_gap_s: float) -> lis
             continue
         records.append(FrameRecord(t_ns, root / rgb_file, depth_path, world_T_cam, index))
     for reason, count in dropped.items():
-        _log.warning(
-            "TUM %s: dropped %d of %d rgb frames: %s", root, count, len(rgb_rows), reason.value
-        )
+        _log.warning("TUM %s: dropped %d of %d rgb frames: %s", root, count, len(rgb_rows), reason.value)
     return records
 
 
 def _indexed_records(root: Path) -> list[FrameRecord]:
-    images = sorted(
-        (int(m.group(1)), p) for p in (root / "rgb").iterdir() if (m := _INDEX_RE.match(p.name))
-    )
+    images = sorted((int(m.group(1)), p) for p in (root / "rgb").iterdir() if (m := _INDEX_RE.match(p.name)))
     if not images:
         raise DataError(f"TUM folder {str(root)!r}: rgb/ holds no NNNN.jpg / NNNN.png files")
     gt_stamps, gt_poses = _read_groundtruth(root / "groundtruth.txt")
@@ -278,4 +271,3 @@ def load_tum(
     K = _intrinsics(root, layout) if K_33 is None else K_33
     chosen = records if frames is None else records[frames]
     return FrameSequence(chosen, K, depth_scale=TUM_DEPTH_SCALE, depth_invalid=(0,), size=size)
-

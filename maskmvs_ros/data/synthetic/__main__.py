@@ -12,5 +12,7 @@ for profile in DepthProfile:
         for blur in (0.0, 0.5):
             config = SyntheticConfig(frames=61, profile=profile, trajectory=kind, seed=1, motion_blur=blur)
             fps = measure_fps(config)
-            print(f"{profile.value:8s} {kind.value:9s} motion_blur={blur:.1f} {fps:6.1f} frames/s "
-                  f"at {config.width}x{config.height}, one thread")
+            print(
+                f"{profile.value:8s} {kind.value:9s} motion_blur={blur:.1f} {fps:6.1f} frames/s "
+                f"at {config.width}x{config.height}, one thread"
+            )

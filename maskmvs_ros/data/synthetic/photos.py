@@ -65,11 +65,13 @@ def photo_tile(path: Path, rng: np.random.Generator, size: int) -> np.ndarray:
     h, w = rgb.shape[:2]
     half = size // 2
     if size % 2 or min(h, w) < half:
-        raise DataError(f"photo_tile: tile size {size} needs an even size and a photograph of at least "
-                        f"{half} px a side, got {w}x{h} ({str(path)!r})")
+        raise DataError(
+            f"photo_tile: tile size {size} needs an even size and a photograph of at least "
+            f"{half} px a side, got {w}x{h} ({str(path)!r})"
+        )
     side = int(rng.integers(max(half, int(0.4 * min(h, w))), min(h, w) + 1))
     y0, x0 = int(rng.integers(0, h - side + 1)), int(rng.integers(0, w - side + 1))
-    crop = cv2.resize(rgb[y0:y0 + side, x0:x0 + side], (half, half), interpolation=cv2.INTER_AREA)
+    crop = cv2.resize(rgb[y0 : y0 + side, x0 : x0 + side], (half, half), interpolation=cv2.INTER_AREA)
     block = np.concatenate([crop, crop[:, ::-1]], axis=1)
     tile = np.concatenate([block, block[::-1]], axis=0)
     return tile.astype(np.float32) / np.float32(255.0)

@@ -110,8 +110,14 @@ class Sphere:
 
 
 def rect_facing(
-    name: str, center_3, normal_3, half_u: float, half_v: float, material: int,
-    one_sided: bool = False, up_3=(0.0, 0.0, 1.0),
+    name: str,
+    center_3,
+    normal_3,
+    half_u: float,
+    half_v: float,
+    material: int,
+    one_sided: bool = False,
+    up_3=(0.0, 0.0, 1.0),
 ) -> Rect:
     """Rectangle at ``center_3`` whose normal is ``normal_3``; ``v`` is as close to ``-up`` as possible."""
     n = np.asarray(normal_3, dtype=np.float64)
@@ -122,8 +128,16 @@ def rect_facing(
         u = np.cross((1.0, 0.0, 0.0), n) if abs(n[0]) < 0.9 else np.cross((0.0, 1.0, 0.0), n)
     u = u / np.linalg.norm(u)
     v = np.cross(n, u)
-    return Rect(name, tuple(map(float, center_3)), tuple(map(float, u)), tuple(map(float, v)),
-                float(half_u), float(half_v), int(material), one_sided)
+    return Rect(
+        name,
+        tuple(map(float, center_3)),
+        tuple(map(float, u)),
+        tuple(map(float, v)),
+        float(half_u),
+        float(half_v),
+        int(material),
+        one_sided,
+    )
 
 
 def _box_faces(name: str, center_3, R_33: np.ndarray, half_3, materials: list[int]) -> list[Rect]:
@@ -137,8 +151,18 @@ def _box_faces(name: str, center_3, R_33: np.ndarray, half_3, materials: list[in
             u = R_33[:, a1] * sign
             v = R_33[:, a2]
             fc = c + sign * h[axis] * R_33[:, axis]
-            faces.append(Rect(f"{name}.{'+-'[sign < 0]}{'xyz'[axis]}", tuple(fc), tuple(u), tuple(v),
-                              float(h[a1]), float(h[a2]), materials[len(faces)], True))
+            faces.append(
+                Rect(
+                    f"{name}.{'+-'[sign < 0]}{'xyz'[axis]}",
+                    tuple(fc),
+                    tuple(u),
+                    tuple(v),
+                    float(h[a1]),
+                    float(h[a2]),
+                    materials[len(faces)],
+                    True,
+                )
+            )
     return faces
 
 
@@ -210,7 +234,10 @@ class Scene:
         return {
             "tex_size": size,
             "atlas": np.ascontiguousarray(np.concatenate(tiles, axis=0)),
-            "rect_c": rc, "rect_u": ru, "rect_v": rv, "rect_n": rn,
+            "rect_c": rc,
+            "rect_u": ru,
+            "rect_v": rv,
+            "rect_n": rn,
             "rect_half": np.array([(r.half_u, r.half_v) for r in self.rects], dtype=np.float64).reshape(n_rect, 2),
             "rect_one_sided": one_sided,
             "sph_c": np.array([s.center_3 for s in self.spheres], dtype=np.float64).reshape(-1, 3),
@@ -264,8 +291,9 @@ class Scene:
                 rects[i] = new
             else:
                 spheres[i - len(rects)] = new
-        return dataclasses.replace(self, rects=tuple(rects), spheres=tuple(spheres),
-                                   materials=tuple(materials), textures=tuple(textures))
+        return dataclasses.replace(
+            self, rects=tuple(rects), spheres=tuple(spheres), materials=tuple(materials), textures=tuple(textures)
+        )
 
     # ----- sampling ----------------------------------------------------------------------
     @classmethod
@@ -302,10 +330,12 @@ class Scene:
         try:
             profile = DepthProfile(profile)
         except ValueError as err:
-            raise DataError(f"profile: unknown profile {profile!r}; choose one of "
-                            f"{[p.value for p in DepthProfile]}") from err
-        return _SceneSampler(rng, profile, low_texture_fraction, min_depth, max_depth,
-                             texture_size, photos, photo_fraction).sample(keep_out_n3, n_objects)
+            raise DataError(
+                f"profile: unknown profile {profile!r}; choose one of {[p.value for p in DepthProfile]}"
+            ) from err
+        return _SceneSampler(
+            rng, profile, low_texture_fraction, min_depth, max_depth, texture_size, photos, photo_fraction
+        ).sample(keep_out_n3, n_objects)
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -313,11 +343,13 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     w, x, y, z = rng.standard_normal(4)
     n = np.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _yaw(angle_rad: float) -> np.ndarray:
@@ -347,15 +379,18 @@ class _SceneSampler:
 
     PHOTO_TILES = 8  # photo tiles in a scene's bank when photographs are given
 
-    def __init__(self, rng, profile, low_fraction, min_depth, max_depth, texture_size, photos=(),
-                 photo_fraction=0.0) -> None:
+    def __init__(
+        self, rng, profile, low_fraction, min_depth, max_depth, texture_size, photos=(), photo_fraction=0.0
+    ) -> None:
         spec = PROFILES[profile]
         self.rng, self.profile, self.spec = rng, profile, spec
         self.min_depth = spec.min_depth if min_depth is None else float(min_depth)
         self.max_depth = spec.max_depth if max_depth is None else float(max_depth)
         if not (0.0 < self.min_depth < self.max_depth) or not np.isfinite(self.max_depth):
-            raise DataError(f"depth range: need 0 < min_depth < max_depth, got min_depth={self.min_depth}, "
-                            f"max_depth={self.max_depth}")
+            raise DataError(
+                f"depth range: need 0 < min_depth < max_depth, got min_depth={self.min_depth}, "
+                f"max_depth={self.max_depth}"
+            )
         if not 0.0 <= float(low_fraction) <= 1.0:
             raise DataError(f"low_texture_fraction: must be in [0, 1], got {low_fraction}")
         if int(texture_size) < 16:
@@ -364,8 +399,10 @@ class _SceneSampler:
         self.size = int(texture_size)
         self.clearance = self.min_depth / 0.7
         if not 0.0 <= float(photo_fraction) <= 1.0 or (photo_fraction > 0 and not photos):
-            raise DataError(f"photo_fraction: must be in [0, 1] and needs photographs, got {photo_fraction} "
-                            f"with {len(photos)} photographs")
+            raise DataError(
+                f"photo_fraction: must be in [0, 1] and needs photographs, got {photo_fraction} "
+                f"with {len(photos)} photographs"
+            )
         self.photo_fraction = float(photo_fraction)
         self.textures = [make_texture(k, rng, self.size) for k in (*TEXTURED_KINDS, *TEXTURED_KINDS)]
         self.n_procedural = len(self.textures)
@@ -403,8 +440,9 @@ class _SceneSampler:
     def _add_box(self, name, c_3, R_33, half_3, low: bool) -> None:
         dist = float(np.linalg.norm(c_3 - np.array([0.0, 0.0, self.spec.eye_height])))
         first = self._material(low, dist)
-        mats = [first] + [self._material(low, dist, self.materials[first].tint_3, self.materials[first].texture)
-                          for _ in range(5)]
+        mats = [first] + [
+            self._material(low, dist, self.materials[first].tint_3, self.materials[first].texture) for _ in range(5)
+        ]
         self.rects.extend(_box_faces(name, c_3, R_33, half_3, mats))
 
     def _room(self) -> tuple[np.ndarray, np.ndarray]:
@@ -507,9 +545,11 @@ class _SceneSampler:
             P = P[np.all(np.isfinite(P), axis=1)]
             margin = self.min_depth
             if P.size and (np.any(P.min(0) < lo + margin) or np.any(P.max(0) > hi - margin)):
-                raise DataError(f"keep_out_n3: camera path spans {P.min(0).round(2).tolist()} .. "
-                                f"{P.max(0).round(2).tolist()} m, outside the scene bounds "
-                                f"{lo.round(2).tolist()} .. {hi.round(2).tolist()} m less {margin:.2f} m")
+                raise DataError(
+                    f"keep_out_n3: camera path spans {P.min(0).round(2).tolist()} .. "
+                    f"{P.max(0).round(2).tolist()} m, outside the scene bounds "
+                    f"{lo.round(2).tolist()} .. {hi.round(2).tolist()} m less {margin:.2f} m"
+                )
         if n_objects is None:
             n_objects = int(self.rng.integers(self.spec.n_objects[0], self.spec.n_objects[1] + 1))
         elif int(n_objects) < 0:
@@ -518,9 +558,16 @@ class _SceneSampler:
             for _ in range(40):
                 if self._try_object(i, lo, hi, P, self.clearance + extra):
                     break
-        return Scene(tuple(self.rects), tuple(self.spheres), tuple(self.materials), tuple(self.textures),
-                     profile=self.profile, min_depth=self.min_depth, max_depth=self.max_depth,
-                     light_3=tuple(_unit3(self.rng.uniform((-0.5, -0.5, 0.7), (0.5, 0.5, 1.0)))))
+        return Scene(
+            tuple(self.rects),
+            tuple(self.spheres),
+            tuple(self.materials),
+            tuple(self.textures),
+            profile=self.profile,
+            min_depth=self.min_depth,
+            max_depth=self.max_depth,
+            light_3=tuple(_unit3(self.rng.uniform((-0.5, -0.5, 0.7), (0.5, 0.5, 1.0)))),
+        )
 
 
 def _unit3(v: np.ndarray) -> np.ndarray:
@@ -562,4 +609,3 @@ def fronto_parallel_plane_scene(
     # u = camera x, v = camera y, normal = x cross y = +z faces away; use -z facing the camera
     rect = Rect("plane", tuple(center), tuple(T[:3, 1]), tuple(T[:3, 0]), half, half, 0, True)
     return Scene((rect,), (), (mat,), (tile,), min_depth=0.05 * depth_m, max_depth=max(100.0, 10.0 * depth_m))
-

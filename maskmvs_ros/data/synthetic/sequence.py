@@ -117,8 +117,10 @@ class SyntheticConfig:
     def depth_range(self) -> tuple[float, float]:
         """(min_depth, max_depth) in m after applying the profile defaults."""
         spec = PROFILES[DepthProfile(self.profile)]
-        return (spec.min_depth if self.min_depth is None else float(self.min_depth),
-                spec.max_depth if self.max_depth is None else float(self.max_depth))
+        return (
+            spec.min_depth if self.min_depth is None else float(self.min_depth),
+            spec.max_depth if self.max_depth is None else float(self.max_depth),
+        )
 
     def K_33(self) -> np.ndarray:
         """Intrinsics in pixels for ``width`` x ``height``."""
@@ -128,8 +130,9 @@ class SyntheticConfig:
         """Raise :class:`DataError` naming the first bad field and its value; return self."""
         for name, enum in (("profile", DepthProfile), ("trajectory", TrajectoryKind)):
             if not isinstance(getattr(self, name), enum):
-                raise DataError(f"{name}: unknown value {getattr(self, name)!r}; "
-                                f"choose one of {[e.value for e in enum]}")
+                raise DataError(
+                    f"{name}: unknown value {getattr(self, name)!r}; choose one of {[e.value for e in enum]}"
+                )
         for name in ("width", "height", "frames", "motion_blur_samples", "texture_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -211,11 +214,18 @@ def sequence_setup(config: SyntheticConfig) -> tuple[Scene, Trajectory, np.ndarr
     dense_t = np.arange(4 * config.frames + 1) / (4.0 * config.fps) - 0.5 / config.fps
     keep_out = traj.poses_at(dense_t)[:, :3, 3]
     lo, hi = config.depth_range
-    scene = Scene.sample(np.random.default_rng([int(config.seed), 1]), config.profile, keep_out_n3=keep_out,
-                         low_texture_fraction=config.low_texture_fraction, n_objects=config.n_objects,
-                         min_depth=lo, max_depth=hi, texture_size=config.texture_size,
-                         photos=list_photos(config.texture_photos) if config.photo_fraction > 0 else (),
-                         photo_fraction=config.photo_fraction)
+    scene = Scene.sample(
+        np.random.default_rng([int(config.seed), 1]),
+        config.profile,
+        keep_out_n3=keep_out,
+        low_texture_fraction=config.low_texture_fraction,
+        n_objects=config.n_objects,
+        min_depth=lo,
+        max_depth=hi,
+        texture_size=config.texture_size,
+        photos=list_photos(config.texture_photos) if config.photo_fraction > 0 else (),
+        photo_fraction=config.photo_fraction,
+    )
     if not config.shading:
         scene = dataclasses.replace(scene, ambient=1.0)
     return scene, traj, config.K_33()

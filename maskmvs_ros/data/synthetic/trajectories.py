@@ -58,9 +58,12 @@ def camera_poses(pos_n3: np.ndarray, yaw_n: np.ndarray, pitch_n: np.ndarray, rol
     cp, sp = np.cos(pitch_n), np.sin(pitch_n)
     cr, sr = np.cos(roll_n), np.sin(roll_n)
     n = len(yaw_n)
-    Rz = np.zeros((n, 3, 3)); Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = cy, -sy, sy, cy, 1
-    Ry = np.zeros((n, 3, 3)); Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 2, 0], Ry[:, 2, 2], Ry[:, 1, 1] = cp, sp, -sp, cp, 1
-    Rx = np.zeros((n, 3, 3)); Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2], Rx[:, 0, 0] = cr, -sr, sr, cr, 1
+    Rz = np.zeros((n, 3, 3))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = cy, -sy, sy, cy, 1
+    Ry = np.zeros((n, 3, 3))
+    Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 2, 0], Ry[:, 2, 2], Ry[:, 1, 1] = cp, sp, -sp, cp, 1
+    Rx = np.zeros((n, 3, 3))
+    Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2], Rx[:, 0, 0] = cr, -sr, sr, cr, 1
     T = np.tile(np.eye(4), (n, 1, 1))
     T[:, :3, :3] = Rz @ Ry @ Rx @ BODY_R_CAM
     T[:, :3, 3] = pos_n3
@@ -114,8 +117,12 @@ class Trajectory:
         elif self.kind is TrajectoryKind.ORBIT:
             phi = p["phi0"] + p["dir"] * p["omega"] * t
             r = p["radius"]
-            pos = np.stack([p["center"][0] + r * np.cos(phi), p["center"][1] + r * np.sin(phi),
-                            p["z0"] + p["jz"](t)], axis=1) + eye
+            pos = (
+                np.stack(
+                    [p["center"][0] + r * np.cos(phi), p["center"][1] + r * np.sin(phi), p["z0"] + p["jz"](t)], axis=1
+                )
+                + eye
+            )
             yaw = phi + np.pi + p["yaw"](t)
             pitch = np.arctan2(pos[:, 2] - p["target_z"], r) + p["pitch"](t)
             return camera_poses(pos, yaw, pitch, p["roll"](t))
@@ -149,13 +156,15 @@ def make_trajectory(
     try:
         kind = TrajectoryKind(kind)
     except ValueError as err:
-        raise DataError(f"trajectory: unknown kind {kind!r}; choose one of "
-                        f"{[k.value for k in TrajectoryKind]}") from err
+        raise DataError(
+            f"trajectory: unknown kind {kind!r}; choose one of {[k.value for k in TrajectoryKind]}"
+        ) from err
     try:
         profile = DepthProfile(profile)
     except ValueError as err:
-        raise DataError(f"profile: unknown profile {profile!r}; choose one of "
-                        f"{[p.value for p in DepthProfile]}") from err
+        raise DataError(
+            f"profile: unknown profile {profile!r}; choose one of {[p.value for p in DepthProfile]}"
+        ) from err
     if not np.isfinite(fps) or fps <= 0:
         raise DataError(f"fps: must be positive, got {fps}")
     rng = np.random.default_rng([int(seed), 7])
@@ -164,40 +173,74 @@ def make_trajectory(
     p: dict = {"pitch": _Wave.draw(rng, 0.03, 0.05, 0.3), "roll": _Wave.draw(rng, 0.02, 0.05, 0.3)}
     if kind is TrajectoryKind.FORWARD:
         a, b = 0.85 * wx, 0.85 * wy
-        p.update(axes=(a, b), omega=(1.3 if outdoor else 0.5) / (0.5 * (a + b)), phi0=rng.uniform(0, 2 * np.pi),
-                 dir=float(rng.choice([-1.0, 1.0])), bob=_Wave.draw(rng, 0.015, 1.6, 2.0, 1),
-                 yaw=_Wave.draw(rng, 0.05, 0.1, 0.5), pitch0=rng.uniform(0.0, 0.15))
+        p.update(
+            axes=(a, b),
+            omega=(1.3 if outdoor else 0.5) / (0.5 * (a + b)),
+            phi0=rng.uniform(0, 2 * np.pi),
+            dir=float(rng.choice([-1.0, 1.0])),
+            bob=_Wave.draw(rng, 0.015, 1.6, 2.0, 1),
+            yaw=_Wave.draw(rng, 0.05, 0.1, 0.5),
+            pitch0=rng.uniform(0.0, 0.15),
+        )
     elif kind is TrajectoryKind.SIDEWAYS:
         span = 0.9 * wy
         facing = float(rng.choice([-1.0, 1.0]))
-        p.update(span=span, omega=(0.8 if outdoor else 0.3) / span, phi0=rng.uniform(0, 2 * np.pi),
-                 x0=-0.6 * wx * facing, yaw0=0.0 if facing > 0 else np.pi,
-                 jx=_Wave.draw(rng, 0.03, 0.05, 0.3), jz=_Wave.draw(rng, 0.03, 0.05, 0.3),
-                 yaw=_Wave.draw(rng, 0.08, 0.03, 0.2), pitch0=rng.uniform(0.0, 0.15))
+        p.update(
+            span=span,
+            omega=(0.8 if outdoor else 0.3) / span,
+            phi0=rng.uniform(0, 2 * np.pi),
+            x0=-0.6 * wx * facing,
+            yaw0=0.0 if facing > 0 else np.pi,
+            jx=_Wave.draw(rng, 0.03, 0.05, 0.3),
+            jz=_Wave.draw(rng, 0.03, 0.05, 0.3),
+            yaw=_Wave.draw(rng, 0.08, 0.03, 0.2),
+            pitch0=rng.uniform(0.0, 0.15),
+        )
     elif kind is TrajectoryKind.HANDHELD:
         amp = np.array([0.25, 0.2, 0.08])
         center = rng.uniform(-1.0, 1.0, 3) * (np.array([wx, wy, wz]) - amp - 0.005)
         center[2] += PROFILES[profile].eye_height
         trans = [_Wave.draw(rng, a, 0.05, 0.3) for a in amp]
         tremor = [_Wave.draw(rng, 0.0015, 1.0, 3.0, 2) for _ in amp]
-        p.update(center=center, trans=[_sum(w, j) for w, j in zip(trans, tremor)], yaw0=rng.uniform(0, 2 * np.pi),
-                 pan=0.35, pan_period=rng.uniform(12.0, 20.0), phi0=rng.uniform(0, 2 * np.pi),
-                 yaw=_Wave.draw(rng, 0.05, 0.1, 1.0), pitch0=rng.uniform(0.0, 0.2))
+        p.update(
+            center=center,
+            trans=[_sum(w, j) for w, j in zip(trans, tremor)],
+            yaw0=rng.uniform(0, 2 * np.pi),
+            pan=0.35,
+            pan_period=rng.uniform(12.0, 20.0),
+            phi0=rng.uniform(0, 2 * np.pi),
+            yaw=_Wave.draw(rng, 0.05, 0.1, 1.0),
+            pitch0=rng.uniform(0.0, 0.2),
+        )
         p["pitch"] = _Wave.draw(rng, 0.12, 0.03, 0.5)
         p["roll"] = _Wave.draw(rng, 0.05, 0.05, 0.5)
     elif kind is TrajectoryKind.ORBIT:
         radius = rng.uniform(2.0, 3.5) if outdoor else rng.uniform(0.6, 1.0)
         room = np.array([max(wx - radius, 0.0), max(wy - radius, 0.0)])
-        p.update(radius=radius, center=rng.uniform(-1.0, 1.0, 2) * room, z0=rng.uniform(-1.0, 1.0) * (wz - 0.03),
-                 jz=_Wave.draw(rng, 0.03, 0.05, 0.3), omega=(0.6 if outdoor else 0.25) / radius,
-                 phi0=rng.uniform(0, 2 * np.pi), dir=float(rng.choice([-1.0, 1.0])),
-                 target_z=rng.uniform(0.3, 1.2 if outdoor else 1.0), yaw=_Wave.draw(rng, 0.05, 0.05, 0.3))
+        p.update(
+            radius=radius,
+            center=rng.uniform(-1.0, 1.0, 2) * room,
+            z0=rng.uniform(-1.0, 1.0) * (wz - 0.03),
+            jz=_Wave.draw(rng, 0.03, 0.05, 0.3),
+            omega=(0.6 if outdoor else 0.25) / radius,
+            phi0=rng.uniform(0, 2 * np.pi),
+            dir=float(rng.choice([-1.0, 1.0])),
+            target_z=rng.uniform(0.3, 1.2 if outdoor else 1.0),
+            yaw=_Wave.draw(rng, 0.05, 0.05, 0.3),
+        )
     else:  # ROTATION
         center = rng.uniform(-1.0, 1.0, 3) * (np.array([wx, wy, wz]) - 0.01)
         center[2] += PROFILES[profile].eye_height
-        p.update(center=center, trans=[_Wave.draw(rng, 0.001, 0.05, 0.5) for _ in range(3)],
-                 yaw0=rng.uniform(0, 2 * np.pi), pan=0.7, pan_period=rng.uniform(12.0, 16.0),
-                 phi0=rng.uniform(0, 2 * np.pi), yaw=_Wave.draw(rng, 0.1, 0.05, 0.3), pitch0=rng.uniform(0.0, 0.15))
+        p.update(
+            center=center,
+            trans=[_Wave.draw(rng, 0.001, 0.05, 0.5) for _ in range(3)],
+            yaw0=rng.uniform(0, 2 * np.pi),
+            pan=0.7,
+            pan_period=rng.uniform(12.0, 16.0),
+            phi0=rng.uniform(0, 2 * np.pi),
+            yaw=_Wave.draw(rng, 0.1, 0.05, 0.3),
+            pitch0=rng.uniform(0.0, 0.15),
+        )
         p["pitch"] = _Wave.draw(rng, 0.15, 0.03, 0.2)
     return Trajectory(kind, int(seed), float(fps), profile, p)
 
@@ -212,8 +255,14 @@ class _sum:
         return self.a(t_s) + self.b(t_s)
 
 
-def trajectory_poses(kind: TrajectoryKind | str, n_frames: int, seed: int, *, fps: float = 10.0,
-                     profile: DepthProfile | str = DepthProfile.INDOOR) -> np.ndarray:
+def trajectory_poses(
+    kind: TrajectoryKind | str,
+    n_frames: int,
+    seed: int,
+    *,
+    fps: float = 10.0,
+    profile: DepthProfile | str = DepthProfile.INDOOR,
+) -> np.ndarray:
     """Camera-to-world poses (N, 4, 4) of ``n_frames`` frames of a ``kind`` trajectory."""
     if int(n_frames) < 1:
         raise DataError(f"n_frames: must be >= 1, got {n_frames}")
@@ -260,7 +309,7 @@ def tracking_lost_mask(n_frames: int, segments: Sequence[tuple[int, int]]) -> np
             raise DataError(f"tracking_loss[{k}]: expected (start, length) integers, got {seg!r}") from err
         if start < 0 or length < 1:
             raise DataError(f"tracking_loss[{k}]: need start >= 0 and length >= 1, got {seg!r}")
-        lost[start:start + length] = True
+        lost[start : start + length] = True
     return lost
 
 

@@ -218,7 +218,9 @@ class TestWarpToPlanes:
         out, valid = warp_to_planes(src, *_as_batch(K640, src_T_ref), torch.as_tensor(depths, dtype=torch.float32))
         for i, d in enumerate(depths):
             u_exp, v_exp, _ = _project(K640, src_T_ref, K640, d, h, w)
-            interior = valid[0, 0, i].numpy().ravel() & (u_exp >= 0) & (u_exp <= w - 1) & (v_exp >= 0) & (v_exp <= h - 1)
+            interior = (
+                valid[0, 0, i].numpy().ravel() & (u_exp >= 0) & (u_exp <= w - 1) & (v_exp >= 0) & (v_exp <= h - 1)
+            )
             assert interior.mean() > 0.6
             np.testing.assert_allclose(out[0, 0, i, 0].numpy().ravel()[interior], u_exp[interior], rtol=0, atol=1e-3)
             np.testing.assert_allclose(out[0, 0, i, 1].numpy().ravel()[interior], v_exp[interior], rtol=0, atol=1e-3)

@@ -12,15 +12,30 @@ from maskmvs_ros.stream.keyframes import select_neighbours
 from maskmvs_ros.core.methods import PlaneSweepMethod
 from maskmvs_ros.core.metrics import compute_metrics
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
-from maskmvs_ros.data.synthetic import SyntheticConfig, fronto_parallel_plane_scene, generate_sequence, pinhole_K, render_views
+from maskmvs_ros.data.synthetic import (
+    SyntheticConfig,
+    fronto_parallel_plane_scene,
+    generate_sequence,
+    pinhole_K,
+    render_views,
+)
 from maskmvs_ros.types import PosedImage
 
 H, W = 96, 128
 
 
 def _estimator(cost: str, d_min: float, d_max: float) -> DepthEstimator:
-    cfg = EstimatorConfig(method="planesweep", planes="inverse", plane_min_depth_m=d_min, plane_max_depth_m=d_max,
-                          num_planes=16, height=H, width=W, cost=cost, device="cpu")
+    cfg = EstimatorConfig(
+        method="planesweep",
+        planes="inverse",
+        plane_min_depth_m=d_min,
+        plane_max_depth_m=d_max,
+        num_planes=16,
+        height=H,
+        width=W,
+        cost=cost,
+        device="cpu",
+    )
     return DepthEstimator.from_config(cfg)
 
 

@@ -69,9 +69,7 @@ class TestShapes:
         assert inv.shape == (1, 1, h, w)
         assert torch.all(inv >= 0), "ReLU head: inverse depth is non-negative"
 
-    @pytest.mark.parametrize(
-        ("width", "h", "w"), [(0.25, 240, 320), (0.25, 97, 131), (1.0, 97, 131)]
-    )
+    @pytest.mark.parametrize(("width", "h", "w"), [(0.25, 240, 320), (0.25, 97, 131), (1.0, 97, 131)])
     def test_training_output_every_scale(self, nets, width: float, h: int, w: int) -> None:
         net = nets[width].train()
         ref, masks = _inputs(h, w)

@@ -70,9 +70,7 @@ class TestShapes:
         assert masks.shape == (1, D, h, w)
         assert torch.all((masks >= 0) & (masks <= 1)), "sigmoid masks"
 
-    @pytest.mark.parametrize(
-        ("width", "h", "w"), [(0.25, 240, 320), (0.25, 97, 131), (1.0, 97, 131)]
-    )
+    @pytest.mark.parametrize(("width", "h", "w"), [(0.25, 240, 320), (0.25, 97, 131), (1.0, 97, 131)])
     def test_training_output_every_scale(self, nets, width: float, h: int, w: int) -> None:
         net = nets[width].train()
         ref, warped = _inputs(h, w)

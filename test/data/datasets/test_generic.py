@@ -28,9 +28,7 @@ def _pose(i: int) -> np.ndarray:
     return T
 
 
-def _folder(
-    root: Path, images: str = "rgb", depth: str | None = "depth", ext: str = ".png"
-) -> Path:
+def _folder(root: Path, images: str = "rgb", depth: str | None = "depth", ext: str = ".png") -> Path:
     (root / images).mkdir(parents=True)
     if depth:
         (root / depth).mkdir()

@@ -24,7 +24,7 @@ def photo_dir(tmp_path: Path) -> Path:
     (folder / "sub").mkdir(parents=True)
     for k, name in enumerate(("a.jpg", "b.png", "sub/c.JPG")):
         img = cv2.resize(rng.integers(0, 256, (12, 16, 3), dtype=np.uint8), (160, 120), interpolation=cv2.INTER_CUBIC)
-        img[40 + 10 * k:, 30:] //= 2
+        img[40 + 10 * k :, 30:] //= 2
         cv2.imwrite(str(folder / name), img)
     (folder / "notes.txt").write_text("not a photograph")
     return folder
@@ -93,8 +93,11 @@ def test_scene_scale_scales_depth_and_positions_not_images() -> None:
 
 @pytest.mark.parametrize(
     ("changes", "field"),
-    [({"photo_fraction": 0.5}, "texture_photos"), ({"photo_fraction": 1.5}, "photo_fraction"),
-     ({"scene_scale": 0.0}, "scene_scale")],
+    [
+        ({"photo_fraction": 0.5}, "texture_photos"),
+        ({"photo_fraction": 1.5}, "photo_fraction"),
+        ({"scene_scale": 0.0}, "scene_scale"),
+    ],
 )
 def test_bad_photo_and_scale_settings_name_the_field(changes: dict, field: str) -> None:
     with pytest.raises(DataError, match=field):

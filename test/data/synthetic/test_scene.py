@@ -18,8 +18,20 @@ TEXTURED_ENERGY_DN2 = 5.0
 
 def _scene_arrays(scene: Scene) -> list[np.ndarray]:
     t = scene.tables
-    return [*scene.textures, t["rect_c"], t["rect_u"], t["rect_v"], t["rect_half"], t["sph_c"], t["sph_r"],
-            t["factor"], t["density"], t["off_u"], t["off_v"], t["row0"]]
+    return [
+        *scene.textures,
+        t["rect_c"],
+        t["rect_u"],
+        t["rect_v"],
+        t["rect_half"],
+        t["sph_c"],
+        t["sph_r"],
+        t["factor"],
+        t["density"],
+        t["off_u"],
+        t["off_v"],
+        t["row0"],
+    ]
 
 
 def _views(z: float = 1.4) -> np.ndarray:
@@ -90,8 +102,12 @@ def test_camera_path_outside_the_room_is_an_error() -> None:
 
 @pytest.mark.parametrize(
     "kwargs,field",
-    [({"min_depth": 2.0, "max_depth": 2.0}, "depth range"), ({"min_depth": -1.0}, "depth range"),
-     ({"low_texture_fraction": 1.5}, "low_texture_fraction"), ({"n_objects": -2}, "n_objects")],
+    [
+        ({"min_depth": 2.0, "max_depth": 2.0}, "depth range"),
+        ({"min_depth": -1.0}, "depth range"),
+        ({"low_texture_fraction": 1.5}, "low_texture_fraction"),
+        ({"n_objects": -2}, "n_objects"),
+    ],
 )
 def test_bad_scene_parameters_are_clear_errors(kwargs: dict, field: str) -> None:
     with pytest.raises(DataError, match=field):

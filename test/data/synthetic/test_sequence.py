@@ -70,8 +70,14 @@ def test_noise_exposure_and_white_balance_change_the_image_not_the_depth() -> No
 
 def test_motion_blur_smears_the_image_but_keeps_the_exact_depth() -> None:
     sharp = _frames(trajectory="rotation", noise_sigma=0.0, exposure_jitter=0.0, white_balance_jitter=0.0)
-    blurred = _frames(trajectory="rotation", noise_sigma=0.0, exposure_jitter=0.0, white_balance_jitter=0.0,
-                      motion_blur=1.0, motion_blur_samples=5)
+    blurred = _frames(
+        trajectory="rotation",
+        noise_sigma=0.0,
+        exposure_jitter=0.0,
+        white_balance_jitter=0.0,
+        motion_blur=1.0,
+        motion_blur_samples=5,
+    )
     g_sharp = np.abs(np.diff(sharp[2].image_hw3.astype(float), axis=1)).mean()
     g_blur = np.abs(np.diff(blurred[2].image_hw3.astype(float), axis=1)).mean()
     assert g_blur < 0.95 * g_sharp
@@ -105,23 +111,26 @@ def test_config_coerces_names_to_enums() -> None:
     assert config.depth_range == (1.0, 80.0)
 
 
-@pytest.mark.parametrize("changes,field", [
-    ({"frames": 0}, "frames"),
-    ({"focal_px": -100.0}, "focal_px"),
-    ({"focal_px": float("nan")}, "focal_px"),
-    ({"min_depth": 5.0, "max_depth": 5.0}, "depth range"),
-    ({"min_depth": 6.0, "max_depth": 2.0}, "depth range"),
-    ({"profile": "underwater"}, "profile"),
-    ({"trajectory": "spiral"}, "trajectory"),
-    ({"width": 0}, "width"),
-    ({"width": 32.5}, "width"),
-    ({"fps": 0.0}, "fps"),
-    ({"noise_sigma": -0.1}, "noise_sigma"),
-    ({"motion_blur": 2.0}, "motion_blur"),
-    ({"low_texture_fraction": 1.1}, "low_texture_fraction"),
-    ({"tracking_loss": ((10, 2),)}, "tracking_loss"),
-    ({"tracking_loss": ((1, 0),)}, "tracking_loss"),
-])
+@pytest.mark.parametrize(
+    "changes,field",
+    [
+        ({"frames": 0}, "frames"),
+        ({"focal_px": -100.0}, "focal_px"),
+        ({"focal_px": float("nan")}, "focal_px"),
+        ({"min_depth": 5.0, "max_depth": 5.0}, "depth range"),
+        ({"min_depth": 6.0, "max_depth": 2.0}, "depth range"),
+        ({"profile": "underwater"}, "profile"),
+        ({"trajectory": "spiral"}, "trajectory"),
+        ({"width": 0}, "width"),
+        ({"width": 32.5}, "width"),
+        ({"fps": 0.0}, "fps"),
+        ({"noise_sigma": -0.1}, "noise_sigma"),
+        ({"motion_blur": 2.0}, "motion_blur"),
+        ({"low_texture_fraction": 1.1}, "low_texture_fraction"),
+        ({"tracking_loss": ((10, 2),)}, "tracking_loss"),
+        ({"tracking_loss": ((1, 0),)}, "tracking_loss"),
+    ],
+)
 def test_bad_parameters_are_clear_errors(changes: dict, field: str) -> None:
     config = dataclasses.replace(SMALL, **changes)
     with pytest.raises(DataError, match=field) as info:

@@ -131,14 +131,17 @@ def test_tracking_loss_gives_nan_segments() -> None:
     assert np.isnan(apply_tracking_loss(poses, [(10, 3)])[10:13]).all()
 
 
-@pytest.mark.parametrize("call,field", [
-    (lambda: trajectory_poses("spiral", 10, 0), "trajectory"),
-    (lambda: trajectory_poses("handheld", 0, 0), "n_frames"),
-    (lambda: trajectory_poses("handheld", 10, 0, fps=-1.0), "fps"),
-    (lambda: trajectory_poses("handheld", 10, 0, profile="moon"), "profile"),
-    (lambda: tracking_lost_mask(10, [(-1, 2)]), "tracking_loss"),
-    (lambda: tracking_lost_mask(10, [(2, 0)]), "tracking_loss"),
-])
+@pytest.mark.parametrize(
+    "call,field",
+    [
+        (lambda: trajectory_poses("spiral", 10, 0), "trajectory"),
+        (lambda: trajectory_poses("handheld", 0, 0), "n_frames"),
+        (lambda: trajectory_poses("handheld", 10, 0, fps=-1.0), "fps"),
+        (lambda: trajectory_poses("handheld", 10, 0, profile="moon"), "profile"),
+        (lambda: tracking_lost_mask(10, [(-1, 2)]), "tracking_loss"),
+        (lambda: tracking_lost_mask(10, [(2, 0)]), "tracking_loss"),
+    ],
+)
 def test_bad_trajectory_parameters_are_clear_errors(call, field: str) -> None:
     with pytest.raises(DataError, match=field):
         call()
