@@ -14,7 +14,7 @@ PACKAGE = "maskmvs_ros"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters", "msg_adapters.*"]),
+    packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*", "msg_adapters"]),
     package_data={f"{PACKAGE}.weights": ["*.safetensors"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
@@ -24,7 +24,18 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "opencv-python-headless", "PyYAML", "safetensors", "torch", "mcap", "rosbags", "tqdm", "matplotlib", "psutil", "ray"],
+    install_requires=[
+        "numpy",
+        "opencv-python-headless",
+        "PyYAML",
+        "safetensors",
+        "torch",
+        "mcap",
+        "rosbags",
+        "tqdm",
+        "matplotlib",
+        "ray",
+    ],
     zip_safe=False,
     python_requires=">=3.10",
     description="Live multi-view metric depth (MaskMVS) for ROS 2",

@@ -27,12 +27,30 @@ def test_package_xml_is_format3_ament_python_with_exec_depends() -> None:
 
 # Third-party modules imported by the installed packages -> their rosdep key (None: a pip install, no key).
 ROSDEP_KEYS = {
-    "rclpy": "rclpy", "rcl_interfaces": "rcl_interfaces", "builtin_interfaces": "builtin_interfaces",
-    "std_msgs": "std_msgs", "sensor_msgs": "sensor_msgs", "geometry_msgs": "geometry_msgs", "nav_msgs": "nav_msgs",
-    "diagnostic_msgs": "diagnostic_msgs", "tf2_msgs": "tf2_msgs", "numpy": "python3-numpy", "cv2": "python3-opencv",
-    "yaml": "python3-yaml", "tqdm": "python3-tqdm", "matplotlib": "python3-matplotlib", "psutil": "python3-psutil",
-    "torch": "python3-pytorch-pip", "rosbags": None, "apsw": None, "mcap": None, "safetensors": None, "ray": None,
-    "launch": "launch", "launch_ros": "launch_ros", "ament_index_python": "ament_index_python",
+    "rclpy": "rclpy",
+    "rcl_interfaces": "rcl_interfaces",
+    "builtin_interfaces": "builtin_interfaces",
+    "std_msgs": "std_msgs",
+    "sensor_msgs": "sensor_msgs",
+    "geometry_msgs": "geometry_msgs",
+    "nav_msgs": "nav_msgs",
+    "diagnostic_msgs": "diagnostic_msgs",
+    "tf2_msgs": "tf2_msgs",
+    "numpy": "python3-numpy",
+    "cv2": "python3-opencv",
+    "yaml": "python3-yaml",
+    "tqdm": "python3-tqdm",
+    "matplotlib": "python3-matplotlib",
+    "psutil": "python3-psutil",
+    "torch": "python3-pytorch-pip",
+    "rosbags": None,
+    "apsw": None,
+    "mcap": None,
+    "safetensors": None,
+    "ray": None,
+    "launch": "launch",
+    "launch_ros": "launch_ros",
+    "ament_index_python": "ament_index_python",
 }
 
 
@@ -59,7 +77,9 @@ def test_package_xml_declares_every_run_dependency_or_documents_the_pip_install(
     package_xml, readme = (REPO / "package.xml").read_text(), (REPO / "README.md").read_text()
     pins = {r.split("==")[0].lower(): r for r in (REPO / "requirements.txt").read_text().split() if "==" in r}
     for module in sorted(m for m in third_party if ROSDEP_KEYS[m] is None):
-        assert pins[module] in package_xml and pins[module] in readme, f"{module}: document `pip install {pins[module]}`"
+        assert pins[module] in package_xml and pins[module] in readme, (
+            f"{module}: document `pip install {pins[module]}`"
+        )
 
 
 def test_params_file_applies_under_any_name_and_namespace() -> None:
@@ -90,12 +110,18 @@ def test_launch_file_passes_the_names_the_node_and_setup_use() -> None:
     assert {"config", "maskmvs.yaml"} <= {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
 
 
-def test_every_requirement_is_pinned_exactly() -> None:
-    lines = [ln.split("#")[0].strip() for ln in (REPO / "requirements.txt").read_text().splitlines()]
+def _pins(name: str) -> set[str]:
+    lines = [ln.split("#")[0].strip() for ln in (REPO / name).read_text().splitlines()]
     reqs = [ln for ln in lines if ln]
     assert reqs and all("==" in r for r in reqs), reqs
-    names = {r.split("==")[0].split("[")[0].lower() for r in reqs}
+    return {r.split("==")[0].split("[")[0].lower() for r in reqs}
+
+
+def test_every_requirement_is_pinned_exactly() -> None:
+    names, dev = _pins("requirements.txt"), _pins("requirements-dev.txt")
     assert {"torch", "ros-jazzy-rclpy", "ros-jazzy-common-interfaces", "rosbags", "mcap", "safetensors"} <= names
+    assert {"pytest", "pytest-timeout", "psutil", "colcon-common-extensions", "ruff", "mypy"} <= dev
+    assert not names & dev, f"pinned twice: {sorted(names & dev)}"
 
 
 def test_pip_console_scripts_exist_and_run() -> None:
@@ -110,7 +136,7 @@ def test_pip_console_scripts_exist_and_run() -> None:
 def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     colcon = BIN / "colcon"
     if not colcon.is_file():
-        pytest.fail("colcon is not installed in the venv (requirements.txt pins colcon-common-extensions)")
+        pytest.fail("colcon is not installed in the venv (requirements-dev.txt pins colcon-common-extensions)")
     ws = tmp_path / "ws"
     ws.mkdir()
     (ws / "src").mkdir()
@@ -118,7 +144,11 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     env = {**os.environ, "COLCON_HOME": str(tmp_path / "colcon_home")}
     res = subprocess.run(
         [str(colcon), "--log-base", "log", "build", "--build-base", "build", "--install-base", "install"],
-        cwd=ws, capture_output=True, text=True, timeout=280, env=env,
+        cwd=ws,
+        capture_output=True,
+        text=True,
+        timeout=280,
+        env=env,
     )
     assert res.returncode == 0, res.stdout + res.stderr
     inst = ws / "install" / "maskmvs_ros"
@@ -131,17 +161,28 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     for script in ("maskmvs", "maskmvs_node"):  # what `ros2 run maskmvs_ros <script>` executes
         assert (inst / "lib/maskmvs_ros" / script).is_file()
     site = next(inst.glob("lib/python3*/site-packages"))
-    assert (site / "maskmvs_ros" / "estimator.py").is_file()
-    assert (site / "msg_adapters" / "image.py").is_file()
+    assert (site / "maskmvs_ros" / "core" / "estimator.py").is_file()
+    assert (site / "maskmvs_ros" / "msgs" / "image.py").is_file()
+    assert (site / "msg_adapters" / "__init__.py").is_file()
     assert (site / "maskmvs_ros" / "weights" / "maskmvs_w025.safetensors").is_file()
     # The installed copy (not the source tree) is what runs from the workspace.
     env_ws = {**os.environ, "PYTHONPATH": str(site)}
     probe = subprocess.run(
         [sys.executable, "-c", "import maskmvs_ros, msg_adapters; print(maskmvs_ros.__file__)"],
-        cwd=tmp_path, capture_output=True, text=True, env=env_ws, timeout=60,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env_ws,
+        timeout=60,
     )
     assert probe.returncode == 0, probe.stderr
     assert Path(probe.stdout.strip()).resolve().is_relative_to(site.resolve())
-    run = subprocess.run([str(inst / "lib/maskmvs_ros/maskmvs"), "--help"], cwd=tmp_path, capture_output=True,
-                         text=True, env=env_ws, timeout=120)
+    run = subprocess.run(
+        [str(inst / "lib/maskmvs_ros/maskmvs"), "--help"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env_ws,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr

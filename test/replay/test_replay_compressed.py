@@ -5,16 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.params import validate_params
+from maskmvs_ros.stream.params import validate_params
 from maskmvs_ros.replay import ReplayHarness, ReplayOptions
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from replay_helpers import FAST, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
 
 
 @pytest.fixture(scope="module")
 def vga_frames():
-    cfg = SyntheticConfig(width=640, height=480, frames=10, seed=3, trajectory="sideways", fps=10.0,
-                          low_texture_fraction=0.0)
+    cfg = SyntheticConfig(
+        width=640, height=480, frames=10, seed=3, trajectory="sideways", fps=10.0, low_texture_fraction=0.0
+    )
     return list(generate_sequence(cfg))
 
 
