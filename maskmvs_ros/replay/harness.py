@@ -2,13 +2,13 @@
 
 :class:`ReplayHarness` reads the image, camera_info and pose (or ``/tf`` +
 ``/tf_static``) topics, plus optional ground-truth depth, in log-time order
-and feeds them through the code the node runs: :class:`maskmvs_ros.ingest.Ingest`
+and feeds them through the code the node runs: :class:`maskmvs_ros.msgs.ingest.Ingest`
 (the wait rule, stamp order and clock resets, bad-input counting, decoding with
-:class:`msg_adapters.frames.FrameDecoder`) and :class:`maskmvs_ros.pipeline.DepthPipeline`
+:class:`maskmvs_ros.msgs.frames.FrameDecoder`) and :class:`maskmvs_ros.stream.pipeline.DepthPipeline`
 (pose association, keyframe buffer, estimator), on bag log time: an image waits
 until its CameraInfo and a pose at or after its stamp have been logged, for at
 most ``pose_wait`` s of bag time, or until the bag ends. It writes the node's
-outputs (:class:`maskmvs_ros.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
+outputs (:class:`maskmvs_ros.msgs.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
 invalid, ``depth/camera_info``, ``confidence/image_rect`` in [0, 1],
 ``confidence/camera_info``) under the output namespace, each with the input
 image's header and log time. Images may be ``sensor_msgs/Image`` or
@@ -51,17 +51,17 @@ import numpy as np
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
 from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
 from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
-from maskmvs_ros.ingest import Ingest, Output, Released, Stream, output_messages
-from maskmvs_ros.params import NodeParams
-from maskmvs_ros.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
 from maskmvs_ros.replay.resume import PartialReplay, input_identity
-from maskmvs_ros.tf_buffer import TF_MSGTYPE
-from msg_adapters.compressed import compressed_depth_to_depth, is_compressed
-from msg_adapters.errors import AdapterError, BadInputReason
-from msg_adapters.flavours import rosbags_types, stamp_ns
-from msg_adapters.frames import POSE_MSGTYPES, FrameDecoder
-from msg_adapters.image import image_to_depth
-from msg_adapters.pose import PoseType
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.msgs.compressed import compressed_depth_to_depth, is_compressed
+from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
+from maskmvs_ros.msgs.flavours import rosbags_types, stamp_ns
+from maskmvs_ros.msgs.frames import POSE_MSGTYPES, FrameDecoder
+from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.pose import PoseType
 
 __all__ = ["ReplayOptions", "FrameOutcome", "ReplayResult", "ReplayHarness", "BadMessage", "output_topics"]
 
@@ -198,8 +198,13 @@ class ReplayHarness:
         clock: wall-clock seconds for timing inference (``time.perf_counter``).
     """
 
-    def __init__(self, params: NodeParams, options: ReplayOptions | None = None,
-                 pipeline: DepthPipeline | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self,
+        params: NodeParams,
+        options: ReplayOptions | None = None,
+        pipeline: DepthPipeline | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.params = params
         self.options = options or ReplayOptions()
         self._pipeline = pipeline
@@ -243,8 +248,10 @@ class ReplayHarness:
         if o.pose_from_tf:
             present = [t for t in (o.tf_topic, o.tf_static_topic) if t in bag.topics()]
             if not present:
-                raise BagError(f"{where} has neither {o.tf_topic!r} nor {o.tf_static_topic!r} for "
-                               f"--pose-from-tf; it has: {', '.join(sorted(bag.topics())) or 'no topics'}")
+                raise BagError(
+                    f"{where} has neither {o.tf_topic!r} nor {o.tf_static_topic!r} for "
+                    f"--pose-from-tf; it has: {', '.join(sorted(bag.topics())) or 'no topics'}"
+                )
             for topic in present:
                 bag.require_topic(topic, TF_MSGTYPE)
             if counts_known and not any(counts.get(t, 0) for t in present):
@@ -252,8 +259,11 @@ class ReplayHarness:
             topics += present
         else:
             kind = PoseType(self.params.pose_type)
-            hint = f" (--pose-type {kind.value}; other types: " + ", ".join(
-                f"{k.value}={t}" for k, t in POSE_MSGTYPES.items() if k is not PoseType.TRANSFORM) + ")"
+            hint = (
+                f" (--pose-type {kind.value}; other types: "
+                + ", ".join(f"{k.value}={t}" for k, t in POSE_MSGTYPES.items() if k is not PoseType.TRANSFORM)
+                + ")"
+            )
             need(o.pose_topic, POSE_MSGTYPES[kind], "pose", f": no poses{hint}")
             topics.append(o.pose_topic)
         if o.gt_depth_topic:
@@ -263,9 +273,14 @@ class ReplayHarness:
 
     # -- the loop -----------------------------------------------------------------
 
-    def run(self, input_path: str | Path, output_path: str | Path,
-            observers: Iterable[Callable[[FrameOutcome], object]] = (),
-            handle_sigint: bool = False, progress: Any = None) -> ReplayResult:
+    def run(
+        self,
+        input_path: str | Path,
+        output_path: str | Path,
+        observers: Iterable[Callable[[FrameOutcome], object]] = (),
+        handle_sigint: bool = False,
+        progress: Any = None,
+    ) -> ReplayResult:
         """Replay ``input_path`` into a new bag at ``output_path``; see the module docstring.
 
         With ``handle_sigint`` a first Ctrl-C stops after the current frame
@@ -286,6 +301,7 @@ class ReplayHarness:
         stop = threading.Event()
         previous = None
         if handle_sigint and threading.current_thread() is threading.main_thread():
+
             def on_sigint(signum: int, frame: Any) -> None:
                 stop.set()
                 signal.signal(signal.SIGINT, previous)
@@ -306,8 +322,9 @@ class ReplayHarness:
                 result.network_hw = (est.height, est.width)
                 result.params = dict(self.params.values)
                 self._partial = self._open_partial(Path(input_path), Path(output_path))
-                writer = BagWriter(output_path, overwrite=o.overwrite, keep_on_interrupt=True,
-                                   partial_dir=self._partial.folder)
+                writer = BagWriter(
+                    output_path, overwrite=o.overwrite, keep_on_interrupt=True, partial_dir=self._partial.folder
+                )
                 with writer:
                     self._loop(bag, topics, writer, result, stop)
                     if stop.is_set():
@@ -326,19 +343,23 @@ class ReplayHarness:
         o, est = self.options, self.pipeline.estimator
         options = {k: v for k, v in dataclasses.asdict(o).items() if k not in ("overwrite", "resume")}
         weights = input_identity(est.weights_path) if est.weights_path else None
-        header = {"input": input_identity(input_path), "weights": weights, "params": self.params.values,
-                  "options": options}
+        header = {
+            "input": input_identity(input_path),
+            "weights": weights,
+            "params": self.params.values,
+            "options": options,
+        }
         partial = PartialReplay(output_path, header, resume=o.resume, overwrite=o.overwrite)
         partial.open()
         return partial
 
-    def _loop(self, bag: BagSource, topics: list[str], writer: BagWriter, result: ReplayResult,
-              stop: threading.Event) -> None:
+    def _loop(
+        self, bag: BagSource, topics: list[str], writer: BagWriter, result: ReplayResult, stop: threading.Event
+    ) -> None:
         o, params = self.options, self.params
         self._result, self._writer = result, writer
         self._types = rosbags_types(writer.typestore)
-        self._ingest = Ingest(params, self.pipeline, FrameDecoder.from_params(params), self,
-                              tf_world=o.pose_from_tf)
+        self._ingest = Ingest(params, self.pipeline, FrameDecoder.from_params(params), self, tf_world=o.pose_from_tf)
         self._out = output_topics(o.output_namespace)
         qos = _OUTPUT_QOS[params.output_qos]
         for output, topic in self._out.items():
@@ -404,7 +425,9 @@ class ReplayHarness:
         empty = [t for t in (o.image_topic, o.camera_info_topic) if seen.get(t) == 0]
         pose_topics = [t for t in seen if t in (o.pose_topic, o.tf_topic, o.tf_static_topic)]
         if empty or not any(seen[t] for t in pose_topics):
-            what = ", ".join(empty + ([] if any(seen[t] for t in pose_topics) else [f"poses ({', '.join(pose_topics)})"]))
+            what = ", ".join(
+                empty + ([] if any(seen[t] for t in pose_topics) else [f"poses ({', '.join(pose_topics)})"])
+            )
             raise BagError(f"bag {str(bag.path)!r} has no messages for {what}")
 
     def _handle(self, topic: str, msg: Any, now: int) -> list[Released]:
@@ -504,8 +527,11 @@ class ReplayHarness:
         msg = self._gt.pop(outcome.stamp_ns, None)
         if msg is not None:
             try:
-                outcome.gt_depth_hw = (compressed_depth_to_depth(msg) if is_compressed(msg)
-                                       else image_to_depth(msg, max_pixels=self.params.max_image_pixels)).copy()
+                outcome.gt_depth_hw = (
+                    compressed_depth_to_depth(msg)
+                    if is_compressed(msg)
+                    else image_to_depth(msg, max_pixels=self.params.max_image_pixels)
+                ).copy()
             except AdapterError:
                 bad = self._result.bad_messages
                 bad[BadMessage.GT_DEPTH] = bad.get(BadMessage.GT_DEPTH, 0) + 1

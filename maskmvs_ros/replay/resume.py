@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
+from maskmvs_ros.core.estimator import DepthResult
 from maskmvs_ros.errors import BagError
-from maskmvs_ros.estimator import DepthResult
 
 __all__ = ["PartialReplay", "input_identity", "partial_dir"]
 
@@ -60,8 +60,11 @@ def input_identity(path: Path) -> dict[str, Any]:
     path = Path(path).resolve()
     files = [p for p in path.rglob("*") if p.is_file()] if path.is_dir() else [path]
     stats = [p.stat() for p in files]
-    return {"path": str(path), "bytes": sum(s.st_size for s in stats),
-            "mtime_ns": max((s.st_mtime_ns for s in stats), default=0)}
+    return {
+        "path": str(path),
+        "bytes": sum(s.st_size for s in stats),
+        "mtime_ns": max((s.st_mtime_ns for s in stats), default=0),
+    }
 
 
 class PartialReplay:
@@ -106,7 +109,8 @@ class PartialReplay:
             else:
                 raise BagError(
                     f"{str(self.folder)!r} holds a replay to {str(self.output)!r} that was killed with "
-                    f"{len(frames)} frames inferred; pass --resume to continue it or --overwrite to start over")
+                    f"{len(frames)} frames inferred; pass --resume to continue it or --overwrite to start over"
+                )
         if not self.folder.exists():
             self.folder.mkdir(parents=True)
             self._lock()
@@ -128,14 +132,16 @@ class PartialReplay:
             with np.load(path, allow_pickle=False) as npz:
                 arrays = {k: npz[k] for k in (*_ARRAYS, "stamp_ns", "inference_s")}
         except (OSError, KeyError, ValueError) as err:
-            raise BagError(f"--resume: journal file {str(path)!r} is unreadable ({err}); "
-                           "pass --overwrite to start over") from err
+            raise BagError(
+                f"--resume: journal file {str(path)!r} is unreadable ({err}); pass --overwrite to start over"
+            ) from err
         if int(arrays["stamp_ns"]) != int(stamp_ns):
-            raise BagError(f"--resume: journal file {str(path)!r} is for stamp {int(arrays['stamp_ns'])} ns, but "
-                           f"image {index} of the input has stamp {stamp_ns} ns; pass --overwrite to start over")
+            raise BagError(
+                f"--resume: journal file {str(path)!r} is for stamp {int(arrays['stamp_ns'])} ns, but "
+                f"image {index} of the input has stamp {stamp_ns} ns; pass --overwrite to start over"
+            )
         depth = arrays["depth_hw"]
-        result = DepthResult(masks_dhw=np.zeros((0, *depth.shape), np.float32),
-                             **{k: arrays[k] for k in _ARRAYS})
+        result = DepthResult(masks_dhw=np.zeros((0, *depth.shape), np.float32), **{k: arrays[k] for k in _ARRAYS})
         return result, float(arrays["inference_s"])
 
     def save(self, index: int, stamp_ns: int, result: DepthResult, inference_s: float) -> None:
@@ -166,8 +172,9 @@ class PartialReplay:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
-            raise BagError(f"another replay is writing {str(self.output)!r} (its folder {str(self.folder)!r} "
-                           "is locked)") from None
+            raise BagError(
+                f"another replay is writing {str(self.output)!r} (its folder {str(self.folder)!r} is locked)"
+            ) from None
         self._lock_fd = fd
 
     def _check_header(self) -> None:
@@ -178,8 +185,10 @@ class PartialReplay:
             raise BagError(f"--resume: {str(path)!r} is unreadable ({err}); pass --overwrite to start over") from err
         changed = sorted(_diff(earlier, self.header))
         if changed:
-            raise BagError(f"--resume: the replay in {str(self.folder)!r} was made with other settings "
-                           f"({', '.join(changed[:5])}); pass --overwrite to start over")
+            raise BagError(
+                f"--resume: the replay in {str(self.folder)!r} was made with other settings "
+                f"({', '.join(changed[:5])}); pass --overwrite to start over"
+            )
 
     def _clear(self) -> None:
         for child in self.folder.iterdir():

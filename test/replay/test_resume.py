@@ -1,7 +1,8 @@
 """A killed replay loses nothing: ``maskmvs replay`` processes SIGKILLed at random points leave an
 ``OUT.partial`` whose mcap reads up to its last complete chunk, a later run refuses it (or a live
 one's lock) with one line, and ``--resume`` ends with the bag and metrics bytes of an uninterrupted
-run, also when the kill (or a power cut) cut a chunk in the middle."""
+run, also when the kill (or a power cut) cut a chunk in the middle.
+"""
 
 from __future__ import annotations
 
@@ -21,25 +22,47 @@ from mcap.stream_reader import StreamReader
 
 from maskmvs_ros.bag import open_bag, write_sequence_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
-ARGS = ["--method", "planesweep", "--device", "cpu", "--set", "threads=1", "--quiet",
-        "--gt-depth-topic", "/camera/depth_gt"]
+ARGS = [
+    "--method",
+    "planesweep",
+    "--device",
+    "cpu",
+    "--set",
+    "threads=1",
+    "--quiet",
+    "--gt-depth-topic",
+    "/camera/depth_gt",
+]
 SMALL = [*ARGS, "--set", "network_height=96", "--set", "network_width=128"]
 
 
-def _bag(root: Path, width: int, height: int, frames: int, seed: int, trajectory: str = "handheld",
-         fps: float = 10.0) -> Path:
-    cfg = SyntheticConfig(width=width, height=height, frames=frames, seed=seed, trajectory=trajectory, fps=fps,
-                          noise_sigma=0.02)
+def _bag(
+    root: Path, width: int, height: int, frames: int, seed: int, trajectory: str = "handheld", fps: float = 10.0
+) -> Path:
+    cfg = SyntheticConfig(
+        width=width, height=height, frames=frames, seed=seed, trajectory=trajectory, fps=fps, noise_sigma=0.02
+    )
     path = root / "in"
     write_sequence_bag(path, generate_sequence(cfg))
     return path
 
 
 def _command(bag: Path, root: Path, args: list[str], *extra: str) -> list[str]:
-    return [sys.executable, "-m", "maskmvs_ros.cli.main", "replay", str(bag), "--out", str(root / "out"),
-            "--metrics", str(root / "m.json"), *args, *extra]
+    return [
+        sys.executable,
+        "-m",
+        "maskmvs_ros.cli.main",
+        "replay",
+        str(bag),
+        "--out",
+        str(root / "out"),
+        "--metrics",
+        str(root / "m.json"),
+        *args,
+        *extra,
+    ]
 
 
 def _outputs(root: Path) -> tuple[bytes, dict]:

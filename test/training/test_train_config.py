@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from maskmvs_ros.model import default_weights_path, read_weights_metadata
-from maskmvs_ros.training.config import load_train_config
+from maskmvs_ros.core.model import default_weights_path, read_weights_metadata
+from maskmvs_ros.training.train_config import load_train_config
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((REPO / "config").glob("train_*.yaml"))
@@ -30,8 +30,10 @@ def test_shipped_training_config_is_valid(path: Path) -> None:
 
 
 def test_cosine_schedule_decays_within_each_stage() -> None:
-    cfg = load_train_config(REPO / "config" / "train_w025_ft4_scale.yaml",
-                            {"masknet_steps": 11, "dispnet_steps": 5, "joint_steps": 0, "lr_min_ratio": 0.1})
+    cfg = load_train_config(
+        REPO / "config" / "train_w025_ft4_scale.yaml",
+        {"masknet_steps": 11, "dispnet_steps": 5, "joint_steps": 0, "lr_min_ratio": 0.1},
+    )
     assert cfg.lr_schedule == "cosine"
     assert cfg.lr_at(0) == pytest.approx(cfg.lr_masknet)
     assert cfg.lr_at(5) == pytest.approx(cfg.lr_masknet * 0.55)  # half way: mean of the two ends
