@@ -56,7 +56,7 @@ from maskmvs_ros.msgs.camera_info import (
 )
 from maskmvs_ros.msgs.compressed import compressed_to_rgb, is_compressed
 from maskmvs_ros.msgs.errors import BadInputReason, CameraInfoAdapterError, PoseAdapterError
-from maskmvs_ros.msgs.image import MAX_IMAGE_PIXELS, image_to_rgb
+from maskmvs_ros.msgs.image import MAX_IMAGE_PIXELS, image_to_rgb, image_view
 from maskmvs_ros.msgs.pose import PoseType, matrix_from_xyz_quat, pose_to_matrix
 
 __all__ = [
@@ -229,6 +229,17 @@ class FrameDecoder:
         self._current_key = key
         self.camera_info_changes += 1
         return self._current.intrinsics
+
+    def check_image(self, msg: Any) -> None:
+        """The checks of :meth:`decode_image` that need neither a CameraInfo nor a copy.
+
+        Raw Images: encoding, size, ``max_image_pixels``, step, data length; CompressedImages pass.
+
+        Raises:
+            ImageAdapterError: as :meth:`decode_image`.
+        """
+        if not is_compressed(msg):
+            image_view(msg, self.max_image_pixels)
 
     def decode_image(self, msg: Any) -> tuple[np.ndarray, np.ndarray]:
         """Rectified uint8 RGB (H, W, 3), C-contiguous, and its ``K_33`` (px).

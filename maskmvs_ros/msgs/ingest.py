@@ -113,6 +113,7 @@ class _Entry:
     stamp_ns: int
     arrival_ns: int
     item: Any
+    counted: bool
 
 
 class PoseWaitQueue:
@@ -120,7 +121,9 @@ class PoseWaitQueue:
 
     Args:
         wait_ns: longest wait of one item, ns (``now - arrival >= wait_ns`` releases it).
-        max_waiting: more items than this waiting releases the oldest at once.
+        max_waiting: more counted items than this waiting releases the oldest at once (items pushed
+            with ``counted=False``, refused images that only keep their place in the order, do not
+            count: a flood of them cannot push a good image out before its pose).
     """
 
     def __init__(self, wait_ns: int, max_waiting: int = MAX_WAITING) -> None:
@@ -129,13 +132,15 @@ class PoseWaitQueue:
         self.wait_ns = int(wait_ns)
         self.max_waiting = int(max_waiting)
         self._entries: collections.deque[_Entry] = collections.deque()
+        self._counted = 0
 
     def __len__(self) -> int:
         return len(self._entries)
 
-    def push(self, stamp_ns: int, arrival_ns: int, item: Any) -> None:
+    def push(self, stamp_ns: int, arrival_ns: int, item: Any, counted: bool = True) -> None:
         """Queue ``item`` (stamped ``stamp_ns``, arrived at ``arrival_ns``)."""
-        self._entries.append(_Entry(int(stamp_ns), int(arrival_ns), item))
+        self._entries.append(_Entry(int(stamp_ns), int(arrival_ns), item, counted))
+        self._counted += counted
 
     def pop_ready(self, now_ns: int, ready: Callable[[int, Any], bool]) -> list[Any]:
         """Remove and return, oldest first, the items for which ``ready(stamp_ns, item)`` or whose wait is over."""
@@ -143,18 +148,20 @@ class PoseWaitQueue:
         while self._entries:
             head = self._entries[0]
             if (
-                len(self._entries) <= self.max_waiting
+                self._counted <= self.max_waiting
                 and now_ns - head.arrival_ns < self.wait_ns
                 and not ready(head.stamp_ns, head.item)
             ):
                 break
-            out.append(self._entries.popleft().item)
+            self._counted -= self._entries.popleft().counted
+            out.append(head.item)
         return out
 
     def pop_all(self) -> list[Any]:
         """Remove and return every item, oldest first."""
         out = [e.item for e in self._entries]
         self._entries.clear()
+        self._counted = 0
         return out
 
 
@@ -265,7 +272,14 @@ class Ingest:
             if self._stamp_ok(Stream.IMAGE, stamp, released)
             else Drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
         )
-        self._queue.push(stamp, now_ns, _Waiting(msg, stamp, token, drop))
+        if drop is None:
+            try:
+                self.decoder.check_image(msg)  # malformed: refused now, so it never waits for a pose
+            except AdapterError as err:
+                self.listener.bad(Stream.IMAGE, err.reason, str(err))
+                drop = Drop(DropReason.BAD_MESSAGE, err.reason)
+        waiting = _Waiting(msg if drop is None else None, stamp, token, drop)
+        self._queue.push(stamp, now_ns, waiting, counted=drop is None)
         return released + self.poll(now_ns)
 
     def poll(self, now_ns: int) -> list[Released]:

@@ -203,3 +203,27 @@ def test_default_output_pairs_and_every_map_has_its_camera_info(frames) -> None:
             (frames[0].K_33[1, 2] + 0.5) * 0.25 - 0.5,
         )
         np.testing.assert_allclose(np.asarray(info.k).reshape(3, 3), K_want, atol=1e-9)
+
+
+def test_a_flood_of_malformed_images_does_not_push_a_waiting_image_out_before_its_pose(frames) -> None:
+    """Malformed images are refused on arrival and do not count against the queue's max_waiting (16)."""
+    from maskmvs_ros.msgs.ingest import MAX_WAITING
+
+    ingest, listener = _ingest(pose_wait=0.5)
+    frame = frames[0]
+    info, pose, image = _msgs(frame)
+    ingest.on_camera_info(info)
+    assert ingest.on_image(image, 0, token="good") == []
+    released = []
+    for k in range(3 * MAX_WAITING):  # truncated 640x480 rgb8 images, stamped after the good one
+        bad = image_from_numpy(
+            np.zeros((480, 640, 3), np.uint8), "rgb8", make_header(frame.stamp_ns + k + 1, "cam", T), T
+        )
+        bad.data = bad.data[:12]
+        released += ingest.on_image(bad, (k + 1) * MS, token=k)
+    assert released == [] and len(listener.bad_seen) == 3 * MAX_WAITING
+    assert set(listener.bad_seen) == {(Stream.IMAGE, BadInputReason.TRUNCATED_DATA)}
+    released = ingest.on_pose(pose, 60 * MS)  # the pose comes: the good image first, then the refused ones
+    assert [r.token for r in released] == ["good", *range(3 * MAX_WAITING)]
+    assert released[0].result.reason is DropReason.NO_NEIGHBOURS  # it had its pose (the first frame: no neighbour)
+    assert all(r.result == Drop(DropReason.BAD_MESSAGE, BadInputReason.TRUNCATED_DATA) for r in released[1:])
