@@ -45,8 +45,11 @@ lint: $(DEV_STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# The soak tests (pytest -m soak): test/node/test_node_soak.py runs the shipped profile for SOAK_S seconds
+# (default 600; e.g. make soak SOAK_S=60), and the 75 s load soak of test/node/test_node_load.py.
+SOAK_S ?= 600
 soak: $(STAMP) $(DEV_STAMP) $(TF2_STAMP)
-	$(BIN)/python -m pytest -m soak -s $(PYTEST_ARGS)
+	MASKMVS_SOAK_S=$(SOAK_S) $(BIN)/python -m pytest -m soak -s $(PYTEST_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/maskmvs bench $(BENCH_ARGS)
