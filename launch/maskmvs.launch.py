@@ -1,4 +1,4 @@
-"""Launch maskmvs_node with the shipped parameters (``ros2 launch maskmvs_ros maskmvs.launch.py``).
+r"""Launch maskmvs_node with the shipped parameters (``ros2 launch maskmvs_ros maskmvs.launch.py``).
 
 Arguments: ``namespace``; the input topics ``image`` (``<image>/compressed`` too, for
 ``image_transport: compressed``), ``camera_info`` and ``pose``; ``params_file`` (default: the installed
@@ -8,22 +8,24 @@ replaying a bag with ``--clock``). Outputs stay relative to the namespace: ``dep
 
 Example::
 
-    ros2 launch maskmvs_ros maskmvs.launch.py namespace:=camera image:=/camera/color/image_raw \\
+    ros2 launch maskmvs_ros maskmvs.launch.py namespace:=camera image:=/camera/color/image_raw \
         camera_info:=/camera/color/camera_info pose:=/orb_slam3/camera_pose
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from launch import LaunchDescription
 
 PACKAGE = "maskmvs_ros"
 
 
 def generate_launch_description() -> LaunchDescription:
+    """The maskmvs_node with its params file and topic remappings."""
     default_params = os.path.join(get_package_share_directory(PACKAGE), "config", "maskmvs.yaml")
     image = LaunchConfiguration("image")
     arguments = [

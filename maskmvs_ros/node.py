@@ -49,12 +49,13 @@ unusable device is one error line and exit code 2.
 from __future__ import annotations
 
 import array
+import enum
 import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import rclpy
@@ -66,17 +67,23 @@ from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEve
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, qos_profile_sensor_data, qos_profile_system_default
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+    qos_profile_system_default,
+)
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 
-from maskmvs_ros.stream.diagnostics import HealthLevel, NodeStats
 from maskmvs_ros.errors import ConfigError, MaskMVSError
+from maskmvs_ros.msgs import AdapterError, BadInputReason, FrameDecoder, Intrinsics, PoseType, rclpy_types
 from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
+from maskmvs_ros.stream.diagnostics import HealthLevel, NodeStats
 from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
 from maskmvs_ros.stream.worker import LatestSlot, trim_heap, tune_malloc
-from maskmvs_ros.msgs import AdapterError, BadInputReason, FrameDecoder, PoseType, rclpy_types
 
 __all__ = ["NODE_NAME", "MaskMVSNode", "qos_profile", "tf_message_class", "main"]
 
@@ -200,7 +207,7 @@ class MaskMVSNode(Node):
 
         qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
-        self._pubs = {
+        self._pubs: dict[Output, Any] = {
             o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
             for o in Output
             if o is not Output.POINTS
@@ -325,7 +332,7 @@ class MaskMVSNode(Node):
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if self._ingest.on_camera_info(msg):
-            raw, K = self._decoder.raw_intrinsics, self._decoder.intrinsics.K_33
+            raw, K = cast(Intrinsics, self._decoder.raw_intrinsics), cast(Intrinsics, self._decoder.intrinsics).K_33
             self.get_logger().info(
                 f"camera_info: {raw.width}x{raw.height} px fx={K[0, 0]:.1f} fy={K[1, 1]:.1f} "
                 f"cx={K[0, 2]:.1f} cy={K[1, 2]:.1f} distortion={raw.model.value or 'none'}"
@@ -355,7 +362,7 @@ class MaskMVSNode(Node):
             if out.reason is DropReason.NO_POSE:
                 self._warn(
                     out.detail,
-                    f"no pose for image at {frame.stamp_ns} ns ({out.detail.value}) on "
+                    f"no pose for image at {frame.stamp_ns} ns ({cast(enum.Enum, out.detail).value}) on "
                     f"{self._pose_topics} after waiting up to {self._params.pose_wait} s",
                 )
             elif out.reason is DropReason.NO_CAMERA_INFO:
@@ -449,7 +456,7 @@ def main(args: list[str] | None = None) -> int:
     try:
         try:
             rclpy.init(args=args)
-        except Exception as err:  # malformed --ros-args or params file
+        except Exception as err:  # noqa: BLE001 - rclpy raises plain Exceptions for bad --ros-args or params
             logger.error(f"ROS arguments: {err}".replace("\n", " "))
             return 2
         node = MaskMVSNode()

@@ -22,16 +22,18 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 
 def qos(name: str) -> QoSProfile:
+    """Keep-last-10 QoS, reliable or best effort."""
     rel = ReliabilityPolicy.RELIABLE if name == "reliable" else ReliabilityPolicy.BEST_EFFORT
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=rel)
 
 
 def publish(args: argparse.Namespace) -> int:
+    """The publisher process: images of ``--size`` at ``--rate``."""
     w, h = (int(v) for v in args.size.split("x"))
     rclpy.init()
     node = rclpy.create_node("dds_delivery_pub")
@@ -64,6 +66,7 @@ def publish(args: argparse.Namespace) -> int:
 
 
 def measure(args: argparse.Namespace) -> int:
+    """Start a publisher and count what arrives."""
     env = dict(os.environ)
     if args.profile:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.path.abspath(args.profile)
@@ -109,7 +112,8 @@ def measure(args: argparse.Namespace) -> int:
     p50 = float(np.median(lat)) if lat.size else float("nan")
     pmax = float(lat.max()) if lat.size else float("nan")
     print(
-        f"{args.size} {args.rate:g} Hz {args.qos} profile={os.path.basename(args.profile) if args.profile else 'default'}: "
+        f"{args.size} {args.rate:g} Hz {args.qos} "
+        f"profile={os.path.basename(args.profile) if args.profile else 'default'}: "
         f"images {lat.size}/{args.frames} (latency p50 {p50:.1f} ms, max {pmax:.1f} ms), "
         f"poses {plat.size}/{args.frames} (max {plat.max() if plat.size else float('nan'):.1f} ms)"
     )
@@ -119,6 +123,7 @@ def measure(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
+    """Command-line entry point."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="640x480")
     parser.add_argument("--rate", type=float, default=15.0)

@@ -9,8 +9,8 @@
 
 from maskmvs_ros.bag.qos import BagQos, qos_profile
 from maskmvs_ros.bag.reader import open_bag
-from maskmvs_ros.bag.source import BagMessage, BagSource, describe_topics
 from maskmvs_ros.bag.sequence import SequenceTopics, write_sequence_bag
+from maskmvs_ros.bag.source import BagMessage, BagSource, describe_topics
 from maskmvs_ros.bag.writer import INTERRUPTED_KEY, BagWriter
 
 __all__ = [

@@ -23,12 +23,12 @@ import struct
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import IO
+from typing import IO, Any
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Message, Schema
-from mcap.data_stream import ReadDataStream
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from maskmvs_ros.bag.source import ReadStopped
@@ -127,12 +127,12 @@ class ChunkedMcap:
     def _scan(self) -> _Index:
         index = _Index()
         for offset, record in self._records():
-            records = [record]
+            records: list[Any] | None = [record]
             if isinstance(record, Chunk):
                 records = self._open_chunk(offset, record)
                 if records is None:
                     continue
-            for r in records:
+            for r in records or ():
                 if isinstance(r, Schema):
                     index.schemas[r.id] = r
                 elif isinstance(r, Channel):
@@ -145,7 +145,7 @@ class ChunkedMcap:
 
     # -- reading --------------------------------------------------------------------
 
-    def _chunk_records(self, chunk_index: ChunkIndex) -> list[object] | str:
+    def _chunk_records(self, chunk_index: ChunkIndex) -> list[Any] | str:
         """The records of one indexed chunk, or why it cannot be read."""
         try:
             self._stream.seek(chunk_index.chunk_start_offset + 1 + 8)

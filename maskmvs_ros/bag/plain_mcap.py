@@ -47,7 +47,7 @@ def _msgtype_name(schema_name: str) -> str:
 
 
 def _types_of_schema(schema: Schema) -> dict[str, Any]:
-    """rosbags type definitions declared by one mcap schema record."""
+    """Rosbags type definitions declared by one mcap schema record."""
     text = schema.data.decode("utf-8")
     name = _msgtype_name(schema.name)
     if schema.encoding == "ros2msg":
@@ -83,8 +83,8 @@ class PlainMcapSource(BagSource):
         self._schemas: dict[int, Schema] = dict(schemas)
         self.typestore = get_typestore(Stores.EMPTY)
         try:
-            for schema in self._schemas.values():
-                self.typestore.register(_types_of_schema(schema))
+            for known in self._schemas.values():
+                self.typestore.register(_types_of_schema(known))
         except (TypesysError, UnicodeDecodeError) as err:
             self._stream.close()
             raise BagError(f"mcap file {str(path)!r} holds an unparsable schema: {err}") from err
@@ -104,9 +104,11 @@ class PlainMcapSource(BagSource):
             self._counts[channel.topic] = self._counts.get(channel.topic, 0) + count
 
     def topics(self) -> dict[str, str]:
+        """Topic name -> message type."""
         return dict(self._topics)
 
     def message_counts(self) -> dict[str, int]:
+        """Topic name -> number of messages."""
         return dict(self._counts)
 
     def _check_decodable(self, topics: list[str]) -> None:
@@ -166,4 +168,5 @@ class PlainMcapSource(BagSource):
         return len(self._mcap.lost)
 
     def close(self) -> None:
+        """Close the file."""
         self._stream.close()

@@ -87,9 +87,11 @@ class RosbagsSource(BagSource):
         self._counts = {name: int(info.msgcount) for name, info in infos.items()}
 
     def topics(self) -> dict[str, str]:
+        """Topic name -> message type."""
         return dict(self._topics)
 
     def message_counts(self) -> dict[str, int]:
+        """Topic name -> number of messages."""
         return dict(self._counts)
 
     def _iter(self, topics: list[str]) -> Iterator[BagMessage]:
@@ -117,6 +119,7 @@ class RosbagsSource(BagSource):
             raise ReadStopped(str(_corrupt(self.path, err)), last) from err
 
     def close(self) -> None:
+        """Close the bag."""
         if self._reader.stack is not None:
             self._reader.close()
 

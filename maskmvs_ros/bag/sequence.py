@@ -19,11 +19,11 @@ import numpy as np
 
 from maskmvs_ros.bag.writer import BagWriter
 from maskmvs_ros.errors import BagError, DataError, MaskMVSError
-from maskmvs_ros.types import SequenceFrame
 from maskmvs_ros.msgs.camera_info import camera_info_from_K
 from maskmvs_ros.msgs.flavours import make_header, rosbags_types
 from maskmvs_ros.msgs.image import depth_to_image, image_from_numpy
 from maskmvs_ros.msgs.pose import pose_stamped_from_matrix
+from maskmvs_ros.types import SequenceFrame
 
 __all__ = ["SequenceTopics", "write_sequence_bag"]
 

@@ -40,13 +40,18 @@ from pathlib import Path
 from typing import Any
 
 from maskmvs_ros.atomic import atomic_output
-from maskmvs_ros.cli.replay import DEFAULT_PREVIEW_MAX, add_param_arguments, add_topic_arguments, params_from_args
-from maskmvs_ros.cli.replay import replay_options
-from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.cli.replay import (
+    DEFAULT_PREVIEW_MAX,
+    add_param_arguments,
+    add_topic_arguments,
+    params_from_args,
+    replay_options,
+)
 from maskmvs_ros.core.metrics import METRIC_KEYS
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.stream.params import NodeParams
 from maskmvs_ros.stream.pipeline import DropReason
-from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 
 __all__ = [
     "register",
@@ -218,12 +223,20 @@ def discover_bags(inputs: Sequence[Path], out: Path) -> list[Path]:
                 )
             found += sorted(inside)
     seen: set[Path] = set()
-    return [p for p in found if not (p.resolve() in seen or seen.add(p.resolve()))]
+    unique = []
+    for p in found:
+        if p.resolve() not in seen:
+            seen.add(p.resolve())
+            unique.append(p)
+    return unique
 
 
 def unique_names(bags: Sequence[Path]) -> list[str]:
-    """Output names: the folder name or file stem, with parent folders prefixed (``robot1_day``) where
-    two bags share one, then ``-2``, ``-3`` where even the whole paths do."""
+    """Output names: the folder name or file stem of each bag, unique.
+
+    Parent folders are prefixed (``robot1_day``) where two bags share a name, then ``-2``, ``-3`` where even
+    the whole paths do.
+    """
     chains = []
     for bag in bags:
         resolved = bag.resolve()

@@ -36,7 +36,6 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import ray
@@ -46,12 +45,12 @@ from tqdm import tqdm
 from maskmvs_ros.cli.batch import BagStatus, BagTask
 from maskmvs_ros.cli.batch_progress import FrameProgress, ProgressSink
 from maskmvs_ros.cli.replay import replay
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.metrics import METRIC_KEYS
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.stream.params import NodeParams, validate_params
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason
-from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 
 __all__ = ["EngineConfig", "BagWorker", "run_batch", "OBJECT_STORE_BYTES", "MAX_ATTEMPTS"]
 
@@ -157,7 +156,9 @@ def _remove_leftovers(task: BagTask) -> None:
 
 def _connect(config: EngineConfig) -> int:
     """Start or join Ray; the number of workers to create."""
-    common = dict(include_dashboard=False, logging_level=logging.WARNING, log_to_driver=not config.quiet)
+    common: dict[str, Any] = dict(
+        include_dashboard=False, logging_level=logging.WARNING, log_to_driver=not config.quiet
+    )
     if config.address is None:
         workers = config.workers or max(1, (os.cpu_count() or 1) // config.threads)
         ray.init(
@@ -251,7 +252,7 @@ def _schedule(
     )
     params_ref, options_ref = ray.put(params.values), ray.put(options)
     idle = [actor_class.remote(params_ref, options_ref) for _ in range(min(workers, len(tasks)))]
-    sink = None if config.quiet else ProgressSink.remote()
+    sink = None if config.quiet else ProgressSink.remote()  # type: ignore[attr-defined]  # a ray.remote class
     queue = collections.deque((task, 1) for task in tasks)
     running: dict[Any, tuple[Any, BagTask, int]] = {}
     bags = tqdm(total=len(tasks), unit="bag", desc="bags", disable=config.quiet, position=0)
@@ -261,7 +262,7 @@ def _schedule(
             while queue and idle:
                 task, attempt = queue.popleft()
                 actor = idle.pop(0)
-                running[actor.run.remote(task, attempt, sink)] = (actor, task, attempt)
+                running[actor.run.remote(task, attempt, sink)] = (actor, task, attempt)  # type: ignore[attr-defined]
             ready, _ = ray.wait(list(running), num_returns=1, timeout=_POLL_S)
             for ref in ready:
                 actor, task, attempt = running.pop(ref)

@@ -24,12 +24,15 @@ class ProgressSink:
         self.done: dict[str, int] = {}
 
     def start(self, name: str) -> None:
+        """A bag started (its total is not known yet)."""
         self.totals[name], self.done[name] = 0, 0
 
     def set_total(self, name: str, frames: int) -> None:
+        """The number of image frames of bag ``name``."""
         self.totals[name] = frames
 
     def add(self, name: str, frames: int) -> None:
+        """``frames`` more frames of bag ``name`` are done."""
         self.done[name] = self.done.get(name, 0) + frames
 
     def snapshot(self) -> tuple[int, int]:
@@ -57,4 +60,5 @@ class FrameProgress:
         """Nothing to draw in a worker."""
 
     def update(self, frames: int = 1) -> None:
+        """Report ``frames`` more frames done (a tqdm-like ``update``)."""
         self._sink.add.remote(self._name, frames)

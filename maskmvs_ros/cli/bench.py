@@ -70,7 +70,8 @@ def _print_profile(r) -> None:
         if t is None:
             continue
         print(
-            f"{label:<10} {t.precision:>9} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} {t.estimate_ms:>8.1f} "
+            f"{label:<10} {t.precision:>9} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} "
+            f"{t.estimate_ms:>8.1f} "
             f"{t.output_ms:>7.2f} | "
             + " ".join(f"{t.stages_ms[s]:>8.1f}" for s in _STAGES)
             + f" {100 * t.stages_ms['warp'] / t.end_to_end_ms:>6.1f}"
@@ -79,7 +80,8 @@ def _print_profile(r) -> None:
         print(f"speedup over the baseline (end to end, same run): {r.speedup:.2f}x")
     peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({v:.0f})" for k, v in r.peaks_gflops.items())
     print(
-        f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}"
+        f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, "
+        f"MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}"
     )
 
 
@@ -88,12 +90,12 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from maskmvs_ros.cli.bench_engine import bench_messages, bench_profile, matmul_peak_gflops, synthetic_messages
-    from maskmvs_ros.core.estimator_config import ModelConfig
     from maskmvs_ros.core.device import resolve_device
+    from maskmvs_ros.core.estimator_config import ModelConfig
     from maskmvs_ros.core.model import MaskMVSModel, save_weights
-    from maskmvs_ros.stream.params import validate_params
     from maskmvs_ros.core.planes import PAPER_HIST16_M
     from maskmvs_ros.core.precision import resolve_precision
+    from maskmvs_ros.stream.params import validate_params
 
     for name in ("neighbours", "frames", "repeats", "peak_n"):
         if getattr(args, name) < 1:

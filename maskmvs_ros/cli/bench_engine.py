@@ -22,6 +22,7 @@ import copy
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -29,13 +30,15 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator_config import ModelConfig
 from maskmvs_ros.core.methods import MaskMVSMethod
 from maskmvs_ros.core.model import MaskMVSModel
-from maskmvs_ros.stream.params import NodeParams
-from maskmvs_ros.stream.pipeline import DepthPipeline, Drop
 from maskmvs_ros.core.precision import Precision
 from maskmvs_ros.data.synthetic.render import render_views
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, sequence_setup
+from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthPipeline, Drop, Job
 
 __all__ = [
     "FrameMessages",
@@ -148,9 +151,9 @@ def baseline_estimator(estimator: DepthEstimator) -> DepthEstimator:
 class FrameMessages:
     """One camera frame as the node receives it: Image, CameraInfo and PoseStamped messages."""
 
-    image: object
-    camera_info: object
-    pose: object
+    image: Any
+    camera_info: Any
+    pose: Any
 
 
 def synthetic_messages(
@@ -168,7 +171,7 @@ def synthetic_messages(
     types = rclpy_types()
     h, w = camera_hw
     # fps 1: the scene keeps its objects clear of the path over ``frames`` seconds.
-    cfg = SyntheticConfig(width=w, height=h, frames=frames, trajectory="sideways", seed=seed, fps=1.0)
+    cfg = SyntheticConfig(width=w, height=h, frames=frames, trajectory=TrajectoryKind.SIDEWAYS, seed=seed, fps=1.0)
     scene, traj, K = sequence_setup(cfg)
     # Render times at equal path length (the scan speeds up and slows down).
     t = np.linspace(0.0, frames - 1.0, 4000)
@@ -210,6 +213,7 @@ class RunTimes:
 
     @property
     def hz(self) -> float:
+        """End-to-end frame rate, Hz."""
         return 1e3 / self.end_to_end_ms
 
 
@@ -230,14 +234,17 @@ class ProfileResult:
 
     @property
     def speedup(self) -> float | None:
+        """Baseline over this run's end-to-end time (None without a baseline)."""
         return None if self.baseline is None else self.baseline.end_to_end_ms / self.run.end_to_end_ms
 
     @property
     def achieved_gflops(self) -> float:
+        """Network GFLOP/s over the MaskNet and DispNet stages."""
         s = self.run.stages_ms
         return self.gflop_per_frame / ((s["masknet"] + s["dispnet"]) / 1e3)
 
     def as_dict(self) -> dict[str, object]:
+        """The profile as plain data (for the JSON report)."""
         d = asdict(self)
         d.update(
             speedup=self.speedup,
@@ -259,7 +266,7 @@ class _Runner:
         self.pipeline = DepthPipeline(params, estimator)
         self.decoder = FrameDecoder.from_params(params)
         self.times: list[tuple[float, float, float]] = []
-        self.last_job = None
+        self.last_job: Job | None = None
 
     def frame(self, msgs: FrameMessages, record: bool) -> None:
         from maskmvs_ros.msgs import camera_info_from_K, depth_to_image, stamp_ns
@@ -289,18 +296,21 @@ class _Runner:
     def result(self, repeats: int) -> RunTimes:
         arr = 1e3 * np.asarray(self.times)
         est = self.pipeline.estimator
+        decode_ms, estimate_ms, output_ms = (float(v) for v in np.median(arr, axis=0))
         return RunTimes(
             est.precision.value,
             float(np.median(arr.sum(axis=1))),
-            *(float(v) for v in np.median(arr, axis=0)),
+            decode_ms,
+            estimate_ms,
+            output_ms,
             stages_ms=_stage_times(est, self.last_job, repeats),
         )
 
 
 def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
-    """ms of the estimator's stages on one job's inputs (median of ``repeats``)."""
+    """Ms of the estimator's stages on one job's inputs (median of ``repeats``)."""
     dev = est.device
-    method = est.method
+    method = cast(MaskMVSMethod, est.method)  # bench profiles need method maskmvs
     ref = est.prepare(job.ref)
     ns = [est.prepare(n) for n in job.neighbours]
     with torch.inference_mode():
@@ -317,7 +327,7 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
 
 def _gflop(est: DepthEstimator, job) -> float:
     """GFLOP of MaskNet + DispNet for one frame, counted on an fp32 copy of the model."""
-    method = est.method
+    method = cast(MaskMVSMethod, est.method)
     fp32 = MaskMVSMethod(method.source_model, Precision.FP32, est.device)
     ns = [est.prepare(n) for n in job.neighbours]
     with torch.inference_mode():
@@ -350,12 +360,12 @@ def bench_profile(
         for r in runners:
             r.frame(msgs, record=i >= warmup)
     results = [r.result(repeats) for r in runners]
-    job = runners[0].last_job
-    mc = est.model_config
+    job = cast(Job, runners[0].last_job)  # set by every timed frame
+    mc = cast(ModelConfig, est.model_config)  # method maskmvs has weights
     return ProfileResult(
         name,
         (est.height, est.width),
-        tuple(job.camera_hw),
+        job.camera_hw,
         len(job.neighbours),
         mc.masknet_width,
         len(messages) - warmup,
@@ -367,7 +377,7 @@ def bench_profile(
 
 
 def bench_messages(repeats: int = 20) -> dict[str, float]:
-    """ms per call of the maskmvs_ros.msgs hot paths at 640x480 (rclpy message classes)."""
+    """Ms per call of the maskmvs_ros.msgs hot paths at 640x480 (rclpy message classes)."""
     from maskmvs_ros.msgs import depth_to_image, image_from_numpy, image_to_rgb, make_header, rclpy_types
 
     types = rclpy_types()

@@ -23,12 +23,14 @@ from typing import Any
 from tqdm import tqdm
 
 from maskmvs_ros.bag import SequenceTopics, write_sequence_bag
-from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.core.model import default_weights_path
 from maskmvs_ros.cli.replay import DEFAULT_PREVIEW_MAX, add_param_arguments, params_from_args, replay
+from maskmvs_ros.core.model import default_weights_path
+from maskmvs_ros.data.synthetic.scene import DepthProfile
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.replay.report import format_table
-from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
 __all__ = ["register", "run", "choose_method", "DEMO_OUTPUTS"]
 
@@ -101,8 +103,8 @@ def run(args: argparse.Namespace) -> int:
         frames=args.frames,
         fps=args.fps,
         seed=args.seed,
-        profile="indoor",
-        trajectory="handheld",
+        profile=DepthProfile.INDOOR,
+        trajectory=TrajectoryKind.HANDHELD,
     ).validate()
     log = (lambda *a: None) if args.quiet else print
     log(f"maskmvs demo: {why}")
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
         ),
     )
-    harness.pipeline  # load the method (and weights) before rendering: a WeightsError comes first
+    _ = harness.pipeline  # load the method (and weights) before rendering: a WeightsError comes first
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=config.frames, unit="frame", desc="render", disable=args.quiet, leave=False) as bar:
         write_sequence_bag(out / "input", generate_sequence(config), overwrite=args.overwrite, progress=bar.update)

@@ -27,15 +27,15 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from tqdm import tqdm
 
 from maskmvs_ros.errors import BagError, ConfigError
-from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
+from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
 
 __all__ = [
     "register",
@@ -248,7 +248,7 @@ def replay(
         from maskmvs_ros.replay.preview import write_preview
 
         curve = collector.curve() if collector is not None else None
-        write_preview(preview_dir, preview, curve, result.method, max_strips=max_strips)
+        write_preview(cast(Path, preview_dir), preview, curve, result.method, max_strips=max_strips)
     return result, report
 
 

@@ -22,15 +22,15 @@ import cv2
 import numpy as np
 import torch
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, resolve_planes
 from maskmvs_ros.core.device import resolve_device
-from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
+from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, resolve_planes
 from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
 from maskmvs_ros.core.model import default_weights_path, load_weights
 from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
 from maskmvs_ros.core.precision import Precision, resolve_precision
+from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.types import PosedImage
 
 __all__ = ["DepthEstimator", "DepthResult", "normalise_image", "normalise_images", "resize_view"]
@@ -233,8 +233,10 @@ class DepthEstimator:
         )
 
     def inputs(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> tuple[torch.Tensor, ...]:
-        """Device tensors for views at network resolution: ``ref_b3hw``, ``src_bn3hw`` (normalised),
-        ``K_b33``, ``K_src_bn33`` (px) and ``src_T_ref_bn44`` (m).
+        """Device tensors for views at network resolution.
+
+        They are ``ref_b3hw``, ``src_bn3hw`` (normalised), ``K_b33``, ``K_src_bn33`` (px) and
+        ``src_T_ref_bn44`` (m).
 
         The uint8 images and the float64 geometry (``K_ref``, every ``K_src``,
         every ``src_T_ref``) go to the device in one copy each, from pinned

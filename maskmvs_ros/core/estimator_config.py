@@ -12,14 +12,13 @@ import enum
 import math
 import numbers
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
 from maskmvs_ros.core.precision import Precision
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.yamlio import load_yaml
 
 __all__ = ["Method", "PhotoCost", "ModelConfig", "EstimatorConfig", "from_dict", "load_yaml", "resolve_planes"]

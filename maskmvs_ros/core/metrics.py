@@ -109,7 +109,7 @@ def compute_metrics(
     )
 
 
-def average_metrics(rows: Iterable[DepthMetrics | Mapping[str, float]]) -> dict[str, float]:
+def average_metrics(rows: Iterable[DepthMetrics | Mapping[str, float] | None]) -> dict[str, float]:
     """Per-frame mean of every metric over ``rows`` (frames with None skipped)."""
     dicts = [r.as_dict() if isinstance(r, DepthMetrics) else dict(r) for r in rows if r is not None]
     if not dicts:

@@ -16,14 +16,13 @@ from pathlib import Path
 
 import torch
 import torch.nn as nn
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
-from safetensors import safe_open
 
 from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.core.estimator_config import ModelConfig, from_dict
-from maskmvs_ros.errors import ConfigError, WeightsError
 from maskmvs_ros.core.networks import DispNet, MaskNet
+from maskmvs_ros.errors import ConfigError, WeightsError
 
 __all__ = [
     "MaskMVSModel",

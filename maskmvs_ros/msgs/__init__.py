@@ -65,6 +65,7 @@ from maskmvs_ros.msgs.image import (
     image_view,
     make_image,
 )
+from maskmvs_ros.msgs.pointcloud import XYZ_FIELDS, depth_to_pointcloud, depth_to_points, pointcloud_to_xyz
 from maskmvs_ros.msgs.pose import (
     BODY_T_OPTICAL,
     PoseType,
@@ -76,7 +77,6 @@ from maskmvs_ros.msgs.pose import (
     quaternion_to_matrix,
     transform_stamped_from_matrix,
 )
-from maskmvs_ros.msgs.pointcloud import XYZ_FIELDS, depth_to_pointcloud, depth_to_points, pointcloud_to_xyz
 
 __all__ = [
     "AdapterError",

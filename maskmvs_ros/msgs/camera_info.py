@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -61,7 +62,7 @@ class Undistorter:
             source has no distortion (then :meth:`__call__` returns its input).
     """
 
-    intrinsics: "Intrinsics"
+    intrinsics: Intrinsics
     map1: np.ndarray | None
     map2: np.ndarray | None
 
@@ -99,7 +100,7 @@ class Intrinsics:
         """True when D has a non-zero coefficient."""
         return self.model is not DistortionModel.NONE and bool(np.any(self.D != 0.0))
 
-    def scaled(self, new_width: int, new_height: int) -> "Intrinsics":
+    def scaled(self, new_width: int, new_height: int) -> Intrinsics:
         """Intrinsics of this image resized to ``new_width`` x ``new_height`` px.
 
         Matches ``cv2.resize`` geometry (pixel centres aligned):

@@ -84,7 +84,7 @@ class MessageTypes:
             flat_u8 = np.frombuffer(buffer, dtype=np.uint8)
         if self.flavour is Flavour.RCLPY:
             packed = array.array("B")
-            packed.frombytes(memoryview(flat_u8))
+            packed.frombytes(flat_u8.data)
             return packed
         return flat_u8
 

@@ -43,8 +43,9 @@ from __future__ import annotations
 
 import enum
 from collections import OrderedDict
+from collections.abc import Sequence
 from types import SimpleNamespace
-from typing import Any, Sequence
+from typing import Any, cast
 
 import numpy as np
 
@@ -159,8 +160,11 @@ class FrameDecoder:
 
     @classmethod
     def from_params(cls, params: Any, rectified: bool = False) -> FrameDecoder:
-        """A decoder for node parameters (anything with ``pose_type``,
-        ``camera_extrinsic`` and ``pose_is_body_frame`` attributes, e.g. NodeParams)."""
+        """A decoder for node parameters.
+
+        ``params`` is anything with ``pose_type``, ``camera_extrinsic`` and ``pose_is_body_frame`` attributes,
+        e.g. NodeParams.
+        """
         return cls(
             max_image_pixels=getattr(params, "max_image_pixels", MAX_IMAGE_PIXELS),
             pose_type=params.pose_type,
@@ -211,7 +215,7 @@ class FrameDecoder:
         """
         key = _calibration_key(msg)
         if key == self._current_key:  # the usual case: the same calibration with every image
-            return self._current.intrinsics
+            return cast(Undistorter, self._current).intrinsics
         cached = self._cache.get(key)
         if cached is None:
             try:

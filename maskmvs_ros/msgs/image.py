@@ -152,6 +152,8 @@ def image_view(msg: Any, max_pixels: int = MAX_IMAGE_PIXELS) -> np.ndarray:
     if dtype.itemsize > 1 and bool(msg.is_bigendian) != _HOST_BIG_ENDIAN:
         dtype = dtype.newbyteorder()
     item = dtype.itemsize
+    shape: tuple[int, ...]
+    strides: tuple[int, ...]
     if enc.channels == 1:
         shape, strides = (height, width), (step, item)
     else:

@@ -36,22 +36,22 @@ import collections
 import enum
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
 from maskmvs_ros.errors import MaskMVSError
-from maskmvs_ros.stream.keyframes import ResetReason
-from maskmvs_ros.stream.params import NodeParams
-from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.stream.pose_buffer import PoseRefusal
-from maskmvs_ros.msgs.tf_buffer import TfBuffer
 from maskmvs_ros.msgs.camera_info import camera_info_from_K
 from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
 from maskmvs_ros.msgs.flavours import MessageTypes, stamp_ns
 from maskmvs_ros.msgs.frames import FrameDecoder, NoCameraInfoError, StampCheck, StampOrder, is_tracking_loss
 from maskmvs_ros.msgs.image import depth_to_image, image_from_numpy
 from maskmvs_ros.msgs.pointcloud import depth_to_pointcloud
+from maskmvs_ros.msgs.tf_buffer import TfBuffer
+from maskmvs_ros.stream.keyframes import ResetReason
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.stream.pose_buffer import PoseRefusal
 
 __all__ = [
     "Stream",
@@ -89,8 +89,11 @@ class Output(enum.Enum):
 
 @dataclass(frozen=True)
 class Released:
-    """An image that left the ingest: the caller's ``token``, its decoded RGB (None if it was not decoded)
-    and a :class:`Job` for inference or the :class:`Drop` that ended it."""
+    """An image that left the ingest.
+
+    It carries the caller's ``token``, its decoded RGB (None if it was not decoded) and a :class:`Job` for
+    inference or the :class:`Drop` that ended it.
+    """
 
     token: Any
     stamp_ns: int
@@ -284,12 +287,14 @@ class Ingest:
         if not self.decoder.has_camera_info:
             return False  # its CameraInfo may come right after it
         if self.tf is not None:
-            return self.tf.ready(self.tf_world, waiting.msg.header.frame_id, stamp)
+            return self.tf.ready(cast(str, self.tf_world), waiting.msg.header.frame_id, stamp)
         return self.newest_pose_ns is not None and self.newest_pose_ns >= stamp
 
     def _stamp_ok(self, stream: Stream, stamp: int, released: list[Released]) -> bool:
-        """False (reported as bad) for a stamp going backwards; a jump back by more than max_gap resets
-        (the cleared frames are appended to ``released``)."""
+        """False (reported as bad) for a stamp going backwards.
+
+        A jump back by more than max_gap resets (the cleared frames are appended to ``released``).
+        """
         order = self._stamps[stream]
         last = order.last_ns
         check = order.check(stamp)
@@ -300,7 +305,7 @@ class Ingest:
             return False
         if check is StampCheck.CLOCK_RESET:
             self.clock_resets += 1
-            self.listener.clock_reset(stream, (last - stamp) * 1e-9)
+            self.listener.clock_reset(stream, (cast(int, last) - stamp) * 1e-9)
             self.pipeline.poses.clear()
             self.pipeline.keyframes.reset(ResetReason.GAP)
             if self.tf is not None:
@@ -328,10 +333,10 @@ class Ingest:
             self.listener.bad(Stream.IMAGE, err.reason, str(err))
             return Released(token, stamp, None, Drop(DropReason.BAD_MESSAGE, err.reason))
         if self.tf is not None:
-            found = self.tf.lookup(self.tf_world, msg.header.frame_id, stamp)
+            found = self.tf.lookup(cast(str, self.tf_world), msg.header.frame_id, stamp)
             if not found.ok:
                 return Released(token, stamp, rgb_hw3, Drop(DropReason.NO_POSE, found.refusal))
-            self.pipeline.add_pose(stamp, found.target_T_source)
+            self.pipeline.add_pose(stamp, cast(np.ndarray, found.target_T_source))
         try:
             result = self.pipeline.prepare(stamp, rgb_hw3, K_33, token=token)
         except MaskMVSError as err:  # e.g. a K that does not fit the image

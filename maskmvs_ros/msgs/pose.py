@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import enum
 import warnings
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -86,11 +87,12 @@ def detect_pose_type(msg: Any) -> PoseType:
     )
 
 
-def quaternion_to_matrix(q_xyzw: Sequence[float], field: str = "orientation") -> np.ndarray:
+def quaternion_to_matrix(q_xyzw: Sequence[float] | np.ndarray, field: str = "orientation") -> np.ndarray:
     """Rotation matrix (3, 3) of a Hamilton quaternion ``(x, y, z, w)``.
 
     Raises:
         PoseAdapterError(BAD_QUATERNION): non-finite or zero-norm quaternion.
+
     Warns:
         QuaternionNormWarning: norm off 1 by more than ``QUATERNION_NORM_TOLERANCE``
             (it is normalised; any small deviation is normalised silently).
@@ -135,8 +137,8 @@ def matrix_to_quaternion(R_33: np.ndarray) -> np.ndarray:
 
 
 def matrix_from_xyz_quat(
-    xyz: Sequence[float],
-    q_xyzw: Sequence[float],
+    xyz: Sequence[float] | np.ndarray,
+    q_xyzw: Sequence[float] | np.ndarray,
     t_field: str = "position",
     q_field: str = "orientation",
 ) -> np.ndarray:

@@ -29,14 +29,14 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from maskmvs_ros.stream.pose_buffer import PoseBuffer, PoseBufferConfig, PoseRefusal
 from maskmvs_ros.msgs.errors import AdapterError
 from maskmvs_ros.msgs.flavours import stamp_ns
 from maskmvs_ros.msgs.pose import PoseType, pose_to_matrix
+from maskmvs_ros.stream.pose_buffer import PoseBuffer, PoseBufferConfig, PoseRefusal
 
 __all__ = ["TfRefusal", "TfLookup", "TfBuffer", "TF_MSGTYPE"]
 
@@ -85,14 +85,14 @@ class _Edge:
             )
 
     def at(self, stamp: int) -> np.ndarray | PoseRefusal:
-        if self.static:
-            return self.matrix
+        if self.samples is None:  # static
+            return cast(np.ndarray, self.matrix)
         found = self.samples.lookup(stamp)
-        return found.world_T_cam if found.ok else found.refusal
+        return cast(np.ndarray, found.world_T_cam) if found.ok else cast(PoseRefusal, found.refusal)
 
     def covers(self, stamp: int) -> bool:
         """True when no later sample can change the value at ``stamp``."""
-        if self.static:
+        if self.samples is None:  # static
             return True
         newest = self.samples.newest_stamp_ns
         return newest is not None and newest >= stamp
@@ -138,7 +138,7 @@ class TfBuffer:
             edge = _Edge(parent, static, self.max_dt_s, self.max_samples)
             self._edges[child] = edge
         matrix = np.asarray(parent_T_child, dtype=np.float64)
-        if static:
+        if edge.samples is None:  # static
             edge.matrix = matrix.copy()
         else:
             edge.samples.add(int(stamp_ns_), matrix)
@@ -213,8 +213,10 @@ class TfBuffer:
         return TfLookup(np.linalg.inv(anc_T_target) @ anc_T_source)
 
     def ready(self, target: str, source: str, stamp_ns_: int) -> bool:
-        """True when the chain exists and every dynamic edge has a sample at or after ``stamp_ns_``,
-        so no transform still to come can change :meth:`lookup` at that stamp."""
+        """True when the chain exists and every dynamic edge has a sample at or after ``stamp_ns_``.
+
+        Then no transform still to come can change :meth:`lookup` at that stamp.
+        """
         found = self.chain(target, source)
         if isinstance(found, TfRefusal):
             return False

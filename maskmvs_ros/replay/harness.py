@@ -39,23 +39,23 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
 from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
-from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
-from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
-from maskmvs_ros.stream.params import NodeParams
-from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.errors import BagError, ConfigError
 from maskmvs_ros.msgs.compressed import compressed_depth_to_depth, is_compressed
 from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
 from maskmvs_ros.msgs.flavours import rosbags_types, stamp_ns
 from maskmvs_ros.msgs.frames import POSE_MSGTYPES, FrameDecoder
 from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.msgs.pose import PoseType
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
 
 __all__ = ["ReplayOptions", "FrameOutcome", "ReplayResult", "ReplayHarness", "BadMessage", "output_topics"]
 
@@ -368,7 +368,7 @@ class ReplayHarness:
             if not stop.is_set():
                 self._advance(None)
         if self._slot is not None:  # interrupted with a frame queued: never inferred
-            self._drop(self._slot.token[0], Drop(DropReason.BUSY))
+            self._drop(cast(tuple, self._slot.token)[0], Drop(DropReason.BUSY))
             self._slot = None
         self._ended = True
         self._emit()
@@ -453,7 +453,7 @@ class ReplayHarness:
                 self._busy_until = now + self._run(job)
             else:
                 if self._slot is not None:
-                    self._drop(self._slot.token[0], Drop(DropReason.BUSY))
+                    self._drop(cast(tuple, self._slot.token)[0], Drop(DropReason.BUSY))
                 self._slot = job
 
     def _advance(self, now: int | None) -> None:
@@ -464,7 +464,7 @@ class ReplayHarness:
 
     def _run(self, job: Job) -> int:
         """Infer, publish into the bag; returns the inference wall time in ns."""
-        outcome, msg = job.token
+        outcome, msg = cast(tuple[FrameOutcome, Any], job.token)
         t0 = self.clock()
         out = self.pipeline.run(job)
         elapsed_s = self.clock() - t0

@@ -23,13 +23,13 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")  # before pyplot: no display, deterministic rendering
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib import colors  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib import colors
 
-from maskmvs_ros.errors import ConfigError  # noqa: E402
-from maskmvs_ros.replay.harness import FrameOutcome  # noqa: E402
-from maskmvs_ros.replay.report import reduce_gt  # noqa: E402
+from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.replay.harness import FrameOutcome
+from maskmvs_ros.replay.report import reduce_gt
 
 __all__ = [
     "PreviewFrame",
@@ -77,6 +77,7 @@ class PreviewCollector:
         self._published = 0
 
     def __call__(self, outcome: FrameOutcome) -> None:
+        """Collect one frame (frames without output or image are skipped)."""
         if outcome.output is None or outcome.image_hw3 is None:
             return
         position = self._published
@@ -146,7 +147,7 @@ def _panel(
 def write_strip(path: Path, frame: PreviewFrame, vmin: float, vmax: float, method: str = "") -> Path:
     """One frame's strip (see the module docstring)."""
     masked = np.ma.masked_invalid
-    panels = [("reference", frame.image_hw3, None, None, None, None)]
+    panels: list[tuple[str, Any, Any, Any, Any, Any]] = [("reference", frame.image_hw3, None, None, None, None)]
     if frame.gt_hw is not None:
         err = np.abs(frame.depth_hw - frame.gt_hw)
         finite = err[np.isfinite(err)]
@@ -265,8 +266,10 @@ def write_preview(
     method: str = "",
     max_strips: int | None = None,
 ) -> list[Path]:
-    """Write the strips (of at most ``max_strips`` frames spread over the collected ones; None = all),
-    the contact sheet and (with ``curve``) the error plot; returns the files written."""
+    """Write the strips, the contact sheet and (with ``curve``) the error plot; returns the files written.
+
+    The strips show at most ``max_strips`` frames spread over the collected ones (None = all).
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     frames = collector.frames

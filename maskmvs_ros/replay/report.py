@@ -25,14 +25,14 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import numpy as np
 
 from maskmvs_ros.atomic import atomic_output
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.metrics import METRIC_KEYS, DepthMetrics, average_metrics, compute_metrics, valid_gt_mask
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.replay.harness import FrameOutcome, ReplayResult
 
 __all__ = [
@@ -101,7 +101,8 @@ def evaluate_frame(
     oracle_hw = np.full(gt.shape, oracle_depth)
     metrics = _with_coverage(compute_metrics(dense_hw, gt, min_depth, max_depth), valid, published_hw)
     oracle = compute_metrics(oracle_hw, gt, min_depth, max_depth)
-    per_bin, oracle_bin = [], []
+    per_bin: list[DepthMetrics | None] = []
+    oracle_bin: list[DepthMetrics | None] = []
     for lo, hi in bins:
         with np.errstate(invalid="ignore"):
             in_bin = valid & (gt >= lo) & (gt < hi)
@@ -149,6 +150,7 @@ class MetricsCollector:
         self._curve = {k: np.zeros(n) for k in ("pixels", "abs_rel", "oracle_abs_rel", "abs_m")}
 
     def __call__(self, outcome: FrameOutcome) -> None:
+        """Add the metrics of one frame (frames without output or GT are skipped)."""
         if outcome.output is None or outcome.gt_depth_hw is None:
             return
         self.frames_with_gt += 1
@@ -191,8 +193,7 @@ class MetricsCollector:
 def _bin_rows(rows: list[FrameEvaluation], bins: Sequence[tuple[float, float]], oracle: bool) -> list[dict[str, Any]]:
     out = []
     for k, (lo, hi) in enumerate(bins):
-        got = [(r.oracle_bins if oracle else r.bins)[k] for r in rows]
-        got = [m for m in got if m is not None]
+        got = [m for r in rows if (m := (r.oracle_bins if oracle else r.bins)[k]) is not None]
         out.append(
             {
                 "min_m": lo,
@@ -262,7 +263,7 @@ def build_report(
             {
                 "index": r.index,
                 "stamp_ns": r.stamp_ns,
-                **r.metrics.as_dict(),
+                **cast(DepthMetrics, r.metrics).as_dict(),
                 "oracle_median": {"depth_m": r.oracle_depth_m, **(r.oracle.as_dict() if r.oracle else {})},
             }
             for r in rows

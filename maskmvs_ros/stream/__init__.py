@@ -1,0 +1,1 @@
+"""The frame stream, ROS-free: pose buffer, keyframes, pipeline, worker helpers, diagnostics, node parameters."""

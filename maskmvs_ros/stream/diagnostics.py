@@ -125,6 +125,7 @@ class StatsSnapshot:
         return list(self.values)
 
     def as_dict(self) -> dict[str, str]:
+        """The key/value pairs as a dict."""
         return dict(self.values)
 
 
@@ -211,6 +212,7 @@ class NodeStats:
         """Summarise the counters at monotonic ``now_s``.
 
         Args:
+            now_s: the monotonic clock now, s.
             extra: node state to append (keyframes, resets, device, ...), formatted with ``str``.
             waiting_for: non-empty while an input has never arrived (makes the level WARN).
         """

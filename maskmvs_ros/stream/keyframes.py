@@ -29,8 +29,9 @@ from __future__ import annotations
 import collections
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class KeyframeConfig:
     short_baseline_weight: float = 5.0
     overlap_weight: float = 0.01
 
-    def validate(self) -> "KeyframeConfig":
+    def validate(self) -> KeyframeConfig:
         """Raise ConfigError naming the first bad field and value; return self."""
         if int(self.max_keyframes) < 1 or int(self.max_keyframes) != self.max_keyframes:
             raise ConfigError(f"KeyframeConfig.max_keyframes={self.max_keyframes} must be an integer >= 1")
@@ -148,6 +149,7 @@ class AddResult:
 
     @property
     def is_keyframe(self) -> bool:
+        """True when the frame became a keyframe."""
         return self.status is AddStatus.KEYFRAME
 
 
@@ -227,8 +229,10 @@ def select_neighbours(
         n: number of neighbours wanted (>= 1).
         median_depth_m: depth of the overlap test point on the reference
             optical axis, m; ``config.default_median_depth_m`` when None.
-        K_33, image_size_hw: candidate camera (px) for the overlap test; when
-            None each candidate's own ``K_33`` and ``image_hw3.shape[:2]``.
+        K_33: candidate camera intrinsics (px) for the overlap test; when None each candidate's own ``K_33``.
+        image_size_hw: candidate image size (px) for the overlap test; when None each candidate's
+            ``image_hw3.shape[:2]``.
+        config: the thresholds (default :class:`KeyframeConfig`).
 
     Raises:
         GeometryError: non-finite reference pose, or n < 1.
@@ -260,13 +264,15 @@ def select_neighbours(
             reason = NoNeighbourReason.ROTATION
         else:
             cand_K_33 = np.asarray(cand.K_33 if K_33 is None else K_33, dtype=np.float64)
-            size_hw = tuple(cand.image_hw3.shape[:2]) if image_size_hw is None else tuple(image_size_hw)
+            h, w = cand.image_hw3.shape[:2] if image_size_hw is None else image_size_hw
+            size_hw = (int(h), int(w))
             radius = _centre_overlap(world_T_ref, world_T_cand, depth_m, cand_K_33, size_hw)
             if radius is None:
                 reason = NoNeighbourReason.NO_OVERLAP
         if reason is not None:
             rejected[reason] += 1
             continue
+        assert radius is not None  # set with reason None
         t_diff = baseline_m - cfg.optimal_baseline
         t_penalty = (cfg.short_baseline_weight if t_diff < 0 else 1.0) * t_diff**2
         r_score = float(np.linalg.norm(ref_T_cand[:3, :3] - np.eye(3))) / math.sqrt(8.0)

@@ -195,6 +195,7 @@ class NodeParams:
             raise AttributeError(name) from err
 
     def estimator_config(self) -> EstimatorConfig:
+        """The estimator's config from these values."""
         v = self.values
         return EstimatorConfig(
             method=v["method"],
@@ -214,6 +215,7 @@ class NodeParams:
         ).validate()
 
     def keyframe_config(self) -> KeyframeConfig:
+        """The keyframe buffer's config from these values."""
         v = self.values
         return KeyframeConfig(
             max_keyframes=v["max_keyframes"],
@@ -229,6 +231,7 @@ class NodeParams:
         ).validate()
 
     def pose_buffer_config(self) -> PoseBufferConfig:
+        """The pose buffer's config from these values."""
         v = self.values
         return PoseBufferConfig(
             max_pose_dt_s=v["max_pose_dt"], max_speed_m_s=v["max_speed"], max_speed_deg_s=v["max_angular_speed"]

@@ -16,6 +16,7 @@ import enum
 import math
 import threading
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -140,7 +141,7 @@ class DepthPipeline:
         """The associated pose at ``stamp_ns`` or the refusal reason."""
         with self._lock:
             found = self.poses.lookup(stamp_ns)
-        return found.world_T_cam if found.ok else found.refusal
+        return cast(np.ndarray, found.world_T_cam) if found.ok else cast(PoseRefusal, found.refusal)
 
     def prepare(self, stamp_ns: int, image_hw3: np.ndarray, K_33: np.ndarray, token: object = None) -> Job | Drop:
         """Associate, resize, select neighbours and update the keyframes for one frame.

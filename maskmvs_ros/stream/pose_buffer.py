@@ -24,6 +24,7 @@ import bisect
 import enum
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import cv2
 import numpy as np
@@ -93,7 +94,7 @@ class PoseBufferConfig:
     max_speed_deg_s: float = 360.0
     min_speed_dt_s: float = 0.01
 
-    def validate(self) -> "PoseBufferConfig":
+    def validate(self) -> PoseBufferConfig:
         """Raise ConfigError naming the first bad field; return self."""
         if int(self.max_poses) < 2:
             raise ConfigError(f"PoseBufferConfig.max_poses={self.max_poses} must be >= 2")
@@ -193,9 +194,9 @@ class PoseBuffer:
 
     def _jumps(self, stamp_ns: int, world_T_cam: np.ndarray, index: int) -> bool:
         cfg = self.config
-        if 0 <= index < len(self._keys) and self._poses[index] is not None:
+        neighbour = self._poses[index] if 0 <= index < len(self._keys) else None
+        if neighbour is not None:
             dt_s = (stamp_ns - self._keys[index][0]) / _NS_PER_S
-            neighbour = self._poses[index]
             return is_jump(neighbour, world_T_cam, dt_s, cfg.max_speed_m_s, cfg.max_speed_deg_s, cfg.min_speed_dt_s)
         return False
 
@@ -243,7 +244,7 @@ class PoseBuffer:
         index = bisect.bisect_left(self._keys, (stamp_ns, _POSE))
         n = len(self._keys)
         if index < n and self._keys[index] == (stamp_ns, _POSE):
-            return PoseLookup(self._poses[index].copy(), LookupMethod.EXACT, None)
+            return PoseLookup(cast(np.ndarray, self._poses[index]).copy(), LookupMethod.EXACT, None)
         left = index - 1 if index > 0 else None
         right = index if index < n else None
         left_pose = self._poses[left] if left is not None else None
@@ -252,13 +253,14 @@ class PoseBuffer:
         dt_right = self._keys[right][0] - stamp_ns if right is not None else None
         if left is not None and left_pose is None and dt_left == 0:
             return PoseLookup(None, None, PoseRefusal.TRACKING_LOST)  # lost exactly at this stamp
-        left_ok = left_pose is not None and dt_left <= self._max_dt_ns
-        right_ok = right_pose is not None and dt_right <= self._max_dt_ns
+        left_ok = left_pose is not None and dt_left is not None and dt_left <= self._max_dt_ns
+        right_ok = right_pose is not None and dt_right is not None and dt_right <= self._max_dt_ns
         if left_ok and right_ok:
-            s = dt_left / (dt_left + dt_right)
-            return PoseLookup(interpolate_pose(left_pose, right_pose, s), LookupMethod.INTERPOLATED, None)
+            s = cast(int, dt_left) / (cast(int, dt_left) + cast(int, dt_right))
+            interpolated = interpolate_pose(cast(np.ndarray, left_pose), cast(np.ndarray, right_pose), s)
+            return PoseLookup(interpolated, LookupMethod.INTERPOLATED, None)
         if left_ok or right_ok:
-            nearest = left_pose if left_ok else right_pose
+            nearest = cast(np.ndarray, left_pose if left_ok else right_pose)
             return PoseLookup(nearest.copy(), LookupMethod.NEAREST, None)
         if (left is not None and left_pose is None) or (right is not None and right_pose is None):
             return PoseLookup(None, None, PoseRefusal.TRACKING_LOST)

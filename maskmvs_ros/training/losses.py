@@ -43,7 +43,7 @@ def mask_bce(
     """
     total = depth_b1hw.new_zeros(())
     for w, m in zip(MASK_SCALE_WEIGHTS, masks):
-        size = tuple(m.shape[-2:])
+        size = (int(m.shape[-2]), int(m.shape[-1]))
         d = downsample_nearest(depth_b1hw, size)
         v = downsample_nearest(valid_b1hw.float(), size) > 0.5
         target = gt_masks(d, planes_d)
@@ -60,7 +60,7 @@ def inv_depth_l1(preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw
     )
     total = depth_b1hw.new_zeros(())
     for w, p in zip(DISP_SCALE_WEIGHTS, preds):
-        size = tuple(p.shape[-2:])
+        size = (int(p.shape[-2]), int(p.shape[-1]))
         g = downsample_nearest(inv_gt, size)
         v = (downsample_nearest(valid_b1hw.float(), size) > 0.5).to(p.dtype)
         total = total + w * ((p - g).abs() * v).sum() / v.sum().clamp_min(1.0)

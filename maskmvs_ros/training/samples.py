@@ -16,9 +16,9 @@ import cv2
 import numpy as np
 import torch
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.core.estimator import normalise_image
 from maskmvs_ros.core.geometry.poses import relative_pose
+from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
@@ -103,7 +103,9 @@ def photometric_jitter(image_hw3: np.ndarray, rng: np.random.Generator, strength
         quality = int(rng.integers(20, 91))
         ok, buf = cv2.imencode(".jpg", out[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
         if ok:
-            out = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1])
+            decoded = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            assert decoded is not None  # the JPEG was just encoded
+            out = np.ascontiguousarray(decoded[:, :, ::-1])
     return out
 
 

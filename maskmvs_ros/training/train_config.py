@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from maskmvs_ros.data.synthetic.scene import DepthProfile
+    from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
+
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from maskmvs_ros.core.estimator_config import ModelConfig, from_dict, load_yaml
 from maskmvs_ros.data.datasets.common import parse_frame_slice
-from maskmvs_ros.errors import ConfigError, DataError
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig
+from maskmvs_ros.errors import ConfigError, DataError
 
 __all__ = ["DataSource", "TrainConfig", "load_train_config"]
 
@@ -58,6 +64,7 @@ class DataSource:
     photo_fraction: float = 0.0
 
     def validate(self) -> DataSource:
+        """Return self, or raise ConfigError naming the bad field."""
         if self.scale_range is not None:
             _check_scale_range(self.scale_range, "data.scale_range")
         if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
@@ -77,8 +84,8 @@ class DataSource:
                 try:
                     SyntheticConfig(
                         frames=self.frames_per_sequence,
-                        profile=self.profile,
-                        trajectory=trajectory,
+                        profile=cast("DepthProfile", self.profile),  # a str: SyntheticConfig converts it
+                        trajectory=cast("TrajectoryKind", trajectory),
                         low_texture_fraction=self.low_texture_fraction,
                         motion_blur=self.motion_blur,
                         texture_photos=tuple(self.texture_photos),
@@ -164,6 +171,7 @@ class TrainConfig:
     precision: str = "fp32"
 
     def validate(self) -> TrainConfig:
+        """Return self, or raise ConfigError naming the bad field."""
         if self.neighbours not in (1, 2):
             raise ConfigError(f"neighbours: expected 1 or 2, got {self.neighbours}")
         for name in ("batch_size", "checkpoint_every", "eval_every", "log_every", "val_tuples"):
@@ -195,6 +203,7 @@ class TrainConfig:
 
     @property
     def total_steps(self) -> int:
+        """Steps of all stages together."""
         return self.masknet_steps + self.dispnet_steps + self.joint_steps
 
     def stage_at(self, step: int) -> tuple[str, int, int, float]:

@@ -10,6 +10,15 @@ and each rank draws its own tuples.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from maskmvs_ros.data.datasets.common import FrameSequence
+
+if TYPE_CHECKING:
+    from maskmvs_ros.data.synthetic.scene import DepthProfile
+    from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
+
 import contextlib
 import json
 import os
@@ -17,7 +26,7 @@ import random
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -26,16 +35,16 @@ from torch.nn.parallel import DistributedDataParallel as DDP
 from tqdm import tqdm
 
 from maskmvs_ros.core.estimator_config import ModelConfig, resolve_planes
-from maskmvs_ros.data.datasets.common import parse_frame_slice
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.metrics import average_metrics, compute_metrics
 from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
-from maskmvs_ros.training.train_config import DataSource, TrainConfig
-from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
+from maskmvs_ros.data.datasets.common import parse_frame_slice
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
+from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
+from maskmvs_ros.training.train_config import DataSource, TrainConfig
 
 __all__ = ["Trainer", "build_stores", "repo_path"]
 
@@ -50,7 +59,12 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
     if src.kind != "synthetic":
         from maskmvs_ros.data.datasets import load_generic, load_sevenscenes, load_tum
 
-        load = {"7scenes": load_sevenscenes, "tum": load_tum, "generic": load_generic}[src.kind]
+        loaders: dict[str, Callable[..., FrameSequence]] = {
+            "7scenes": load_sevenscenes,
+            "tum": load_tum,
+            "generic": load_generic,
+        }
+        load = loaders[src.kind]
         frames = load(repo_path(src.path), frames=parse_frame_slice(src.frames), size=size)
         return [FrameStore(frames, height, width, f"{src.kind}:{src.path}")]
     from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
@@ -62,8 +76,8 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
             height=height,
             focal_px=0.9 * width,
             frames=src.frames_per_sequence,
-            profile=src.profile,
-            trajectory=src.trajectories[k % len(src.trajectories)],
+            profile=cast("DepthProfile", src.profile),  # a str: SyntheticConfig converts it
+            trajectory=cast("TrajectoryKind", src.trajectories[k % len(src.trajectories)]),
             seed=src.seed + k,
             low_texture_fraction=src.low_texture_fraction,
             motion_blur=src.motion_blur,
@@ -80,7 +94,7 @@ def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[li
     for src in sources:
         group = _source_frames(src, height, width)
         for store in group:
-            store.scale_range = tuple(src.scale_range) if src.scale_range else None
+            store.scale_range = cast(tuple[float, float], tuple(src.scale_range)) if src.scale_range else None
         stores += group
         weights += [src.weight / len(group)] * len(group)
     return stores, weights
@@ -141,8 +155,8 @@ class Trainer:
                 self.model = MaskMVSModel(mc)
                 self.model.load_state_dict(state)
         else:
-            planes = self._planes(stores)
-            mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes], "plane_set": config.planes})
+            planes_m = self._planes(stores)
+            mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes_m], "plane_set": config.planes})
             self.model = MaskMVSModel(mc)
         self._install(self.model)
         median = float(np.nanmedian(np.concatenate([s.depths[::4].ravel() for s in stores])))
@@ -153,7 +167,7 @@ class Trainer:
             median_depth_m=median,
             jitter=config.jitter,
             flip=config.flip,
-            scale_range=tuple(config.scale_range),
+            scale_range=cast(tuple[float, float], tuple(config.scale_range)),
             seed=config.seed + 1000 * self.rank,
         )
         self.val = None
@@ -170,7 +184,7 @@ class Trainer:
         c = self.cfg
         self.model = model.to(self.device)
         if c.precision == "bf16":
-            self.model = self.model.to(memory_format=torch.channels_last)
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         self.ref_inv_t = 1.0 / self.planes_t
         self.plane_rng = np.random.default_rng(c.seed + 7 + 1000 * self.rank)
@@ -385,7 +399,7 @@ class Trainer:
                 for k, v in losses.items():
                     acc.setdefault(k, []).append(v)
                 bar.update(1)
-                bar.set_postfix(stage=stage, **{k: f"{v:.4f}" for k, v in losses.items()})
+                bar.set_postfix({"stage": stage, **{k: f"{v:.4f}" for k, v in losses.items()}})
                 if self.step % c.log_every == 0:
                     rec = {
                         "step": self.step,

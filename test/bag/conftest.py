@@ -14,7 +14,8 @@ PERIOD_NS = 33_333_333
 
 def make_frames(n: int = 4, nan_pose_index: int | None = 2, depth: bool = True) -> list[SequenceFrame]:
     """``n`` frames of H x W: a gradient image, a depth plane with a NaN hole, poses
-    translating along x and yawing; frame ``nan_pose_index`` has a NaN pose."""
+    translating along x and yawing; frame ``nan_pose_index`` has a NaN pose.
+    """
     frames = []
     yy, xx = np.mgrid[0:H, 0:W]
     for i in range(n):

@@ -1,5 +1,6 @@
 """open_bag: rosbag2 mcap and sqlite3 bags, single storage files, plain mcap files,
-topic / type checks, and a clear BagError for every kind of bad input."""
+topic / type checks, and a clear BagError for every kind of bad input.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.writer import Writer as McapWriter
-from maskmvs_ros.msgs.image import image_to_rgb
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.bag import open_bag, write_sequence_bag
 from maskmvs_ros.errors import BagError
+from maskmvs_ros.msgs.image import image_to_rgb
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 IMAGE, STRING = "sensor_msgs/msg/Image", "std_msgs/msg/String"

@@ -1,5 +1,6 @@
 """BagWriter / write_sequence_bag: round trip through rosbags and mcap, QoS, determinism,
-atomic output, refusal to clobber, Ctrl-C keeps what was written."""
+atomic output, refusal to clobber, Ctrl-C keeps what was written.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +11,14 @@ import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
-from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
-from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
-from maskmvs_ros.msgs.pose import pose_to_matrix
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.bag import INTERRUPTED_KEY, BagQos, BagWriter, open_bag, write_sequence_bag
 from maskmvs_ros.errors import BagError, DataError
+from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
+from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
+from maskmvs_ros.msgs.pose import pose_to_matrix
 
 TOPICS = {
     "/camera/image_raw": "sensor_msgs/msg/Image",

@@ -71,7 +71,8 @@ def _as_sqlite3(src: Path, dst: Path) -> Path:
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory) -> Path:
     """robot1/day/ (rosbag2 mcap), robot2/day/ (rosbag2 sqlite3), both 80x64; cam640.mcap (one file, 640x480);
-    broken.mcap (truncated)."""
+    broken.mcap (truncated).
+    """
     root = tmp_path_factory.mktemp("batch") / "fleet"
     _bag(root / "robot1" / "day", 80, 64, 8, 3)
     (root / "robot2").mkdir()
@@ -86,7 +87,8 @@ def fleet(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def long_bags(tmp_path_factory) -> tuple[Path, Path]:
     """a.mcap (6 frames) and b/ (16 frames), 320x240, and ``maskmvs replay`` of each with the MaskMVS network
-    (seconds per bag here: long enough to kill a worker or interrupt the batch mid-bag)."""
+    (seconds per bag here: long enough to kill a worker or interrupt the batch mid-bag).
+    """
     root = tmp_path_factory.mktemp("long")
     _bag(root / "tmp" / "a", 320, 240, 6, 5)
     (root / "in").mkdir()

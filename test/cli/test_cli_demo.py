@@ -1,5 +1,6 @@
 """``maskmvs demo``: synthetic bag -> replay -> bag, metrics.json and previews; method choice;
-an existing non-empty --out is refused unless --overwrite."""
+an existing non-empty --out is refused unless --overwrite.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
 """``maskmvs replay``: outputs, parameter precedence, exit 2 with one line (and nothing lost) on
-every kind of bad input, exit 130 on Ctrl-C."""
+every kind of bad input, exit 130 on Ctrl-C.
+"""
 
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.bag import INTERRUPTED_KEY, open_bag, write_sequence_bag
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.stream.pipeline import DepthPipeline
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.stream.pipeline import DepthPipeline
 from maskmvs_ros.types import SequenceFrame
 
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -162,7 +163,8 @@ def _corrupt_db3(path: Path, frames) -> Path:
         ("corrupt-db3", "corrupt or truncated"),
         (
             "topic-absent",
-            "has no topic '/nope' (expected type sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image); it has: /camera/camera_info (",
+            "has no topic '/nope' (expected type sensor_msgs/msg/CompressedImage or sensor_msgs/msg/Image); "
+            "it has: /camera/camera_info (",
         ),
         ("wrong-type", "has type 'sensor_msgs/msg/Image', expected 'sensor_msgs/msg/CameraInfo'"),
         ("pose-type-mismatch", "has type 'geometry_msgs/msg/PoseStamped', expected 'nav_msgs/msg/Odometry'"),

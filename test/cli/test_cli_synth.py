@@ -6,13 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
-from maskmvs_ros.msgs.pose import pose_to_matrix
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
+from maskmvs_ros.msgs.pose import pose_to_matrix
 
 TOPICS = {
     "/camera/image_raw": "sensor_msgs/msg/Image",

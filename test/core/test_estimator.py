@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from geometry.test_warp import FINE_TEXTURE, pinhole, pose, render_plane
-from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
-from maskmvs_ros.errors import EstimatorError, WeightsError
+
 from maskmvs_ros.core.estimator import DepthEstimator, normalise_image, resize_view
+from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
 from maskmvs_ros.core.model import MaskMVSModel, save_weights
 from maskmvs_ros.core.planes import inverse_depth_planes
+from maskmvs_ros.errors import EstimatorError, WeightsError
 from maskmvs_ros.types import PosedImage
 
 H, W = 96, 128

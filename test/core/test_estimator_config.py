@@ -16,8 +16,8 @@ from maskmvs_ros.core.estimator_config import (
     load_yaml,
     resolve_planes,
 )
-from maskmvs_ros.errors import ConfigError, MaskMVSError
 from maskmvs_ros.core.planes import PAPER_HIST16_M
+from maskmvs_ros.errors import ConfigError, MaskMVSError
 
 
 class TestEstimatorConfig:

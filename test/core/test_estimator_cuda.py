@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.precision import Precision
 from maskmvs_ros.types import PosedImage
 

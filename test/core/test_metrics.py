@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import EstimatorError
 from maskmvs_ros.core.metrics import METRIC_KEYS, DepthMetrics, average_metrics, compute_metrics, valid_gt_mask
+from maskmvs_ros.errors import EstimatorError
 
 NAN = float("nan")
 
@@ -44,7 +44,7 @@ class TestComputeMetrics:
         assert m.l1_inv == pytest.approx(np.mean(np.abs(1 / (1.7 * gt) - 1 / gt)))
 
     def test_sc_inv_three_pixels(self) -> None:
-        """z = (log 2, 0, 0): sqrt(mean z^2 - mean(z)^2) = log 2 * sqrt(1/3 - 1/9)."""
+        """Z = (log 2, 0, 0): sqrt(mean z^2 - mean(z)^2) = log 2 * sqrt(1/3 - 1/9)."""
         m = compute_metrics(np.array([2.0, 1.0, 3.0]), np.array([1.0, 1.0, 3.0]))
         assert m.sc_inv == pytest.approx(math.log(2.0) * math.sqrt(2.0 / 9.0))
         assert m.delta_1_25 == pytest.approx(2.0 / 3.0)

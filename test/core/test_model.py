@@ -11,7 +11,6 @@ import torch
 from safetensors.torch import save_file
 
 from maskmvs_ros.core.estimator_config import ModelConfig
-from maskmvs_ros.errors import WeightsError
 from maskmvs_ros.core.model import (
     FORMAT,
     MaskMVSModel,
@@ -20,6 +19,7 @@ from maskmvs_ros.core.model import (
     read_weights_metadata,
     save_weights,
 )
+from maskmvs_ros.errors import WeightsError
 
 CFG = ModelConfig(planes_m=[0.8, 1.5, 3.0, 6.0], masknet_width=0.125, dispnet_width=0.125, height=32, width=48)
 H, W, N = 32, 48, 2

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig, Method
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator_config import EstimatorConfig, Method
 from maskmvs_ros.core.model import default_weights_path
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.planes import inverse_depth_planes, save_planes
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.types import PosedImage
 
 REF_INV = torch.as_tensor(1.0 / inverse_depth_planes(0.5, 10.0, 16), dtype=torch.float32)

@@ -7,10 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.planes import (
-    AdaptivePlanes,
     PAPER_HIST16_M,
+    AdaptivePlanes,
     DepthHistogram,
     check_planes,
     histogram_planes,
@@ -18,6 +17,7 @@ from maskmvs_ros.core.planes import (
     load_planes,
     save_planes,
 )
+from maskmvs_ros.errors import ConfigError
 
 # Fig. 4(a) of the paper (pgfplots coordinates of the vertical lines), metres.
 PAPER_FIG4A_M = (

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import torch
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.errors import ConfigError, DeviceError
 from maskmvs_ros.core.estimator import DepthEstimator
-from maskmvs_ros.stream.params import validate_params
+from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.precision import Precision, _cpuinfo_flags, cpu_bf16_units, resolve_precision
+from maskmvs_ros.errors import ConfigError, DeviceError
+from maskmvs_ros.stream.params import validate_params
 from maskmvs_ros.types import PosedImage
 
 CPU = torch.device("cpu")

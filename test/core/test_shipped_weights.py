@@ -14,13 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.data.datasets.sevenscenes import load_sevenscenes
-from maskmvs_ros.data.datasets.tum import load_tum
 from maskmvs_ros.core.estimator import DepthEstimator
-from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
+from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.metrics import compute_metrics
 from maskmvs_ros.core.model import default_weights_path
+from maskmvs_ros.data.datasets.sevenscenes import load_sevenscenes
+from maskmvs_ros.data.datasets.tum import load_tum
+from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage
 
 

@@ -1,5 +1,6 @@
 """FrameDecoder: image + camera_info -> rectified RGB and K, pose messages -> world_T_cam,
-on both message flavours."""
+on both message flavours.
+"""
 
 from __future__ import annotations
 
@@ -10,13 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
-from maskmvs_ros.stream.params import validate_params
 from maskmvs_ros.msgs.camera_info import camera_info_from_K, camera_info_to_intrinsics
 from maskmvs_ros.msgs.errors import BadInputReason, CameraInfoAdapterError, ImageAdapterError, PoseAdapterError
 from maskmvs_ros.msgs.flavours import make_header
 from maskmvs_ros.msgs.frames import FrameDecoder, NoCameraInfoError, StampCheck, StampOrder, is_tracking_loss
 from maskmvs_ros.msgs.image import image_from_numpy
 from maskmvs_ros.msgs.pose import BODY_T_OPTICAL, PoseType, matrix_from_xyz_quat, pose_stamped_from_matrix
+from maskmvs_ros.stream.params import validate_params
 
 H, W = 24, 32
 K = np.array([[30.0, 0.0, 15.5], [0.0, 29.0, 11.5], [0.0, 0.0, 1.0]])

@@ -1,5 +1,6 @@
 """Hostile sizes: images, camera_infos and point clouds claiming absurd dimensions are refused
-(``BadInputReason.TOO_LARGE``) before anything of that size is allocated."""
+(``BadInputReason.TOO_LARGE``) before anything of that size is allocated.
+"""
 
 from __future__ import annotations
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maskmvs_ros.errors import MaskMVSError
 from maskmvs_ros.msgs.errors import AdapterError, BadInputReason, ImageAdapterError
 from maskmvs_ros.msgs.flavours import Flavour, make_header, rclpy_types, rosbags_types, stamp_ns
 from maskmvs_ros.msgs.image import (
@@ -21,7 +22,6 @@ from maskmvs_ros.msgs.image import (
     image_view,
     make_image,
 )
-from maskmvs_ros.errors import MaskMVSError
 
 H, W = 5, 7
 RNG = np.random.default_rng(0)
@@ -211,7 +211,7 @@ def test_rosbags_cdr_round_trip_of_image():
 
 
 def test_rclpy_serialised_image_reads_back_in_both_flavours(monkeypatch):
-    """rclpy CDR bytes decode in rclpy and in rosbags; both read the same pixels (no DDS)."""
+    """Rclpy CDR bytes decode in rclpy and in rosbags; both read the same pixels (no DDS)."""
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_DOMAIN_ID", "57")
     from rclpy.serialization import deserialize_message, serialize_message

@@ -5,10 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.msgs.ingest import Ingest, Output, PoseWaitQueue, Stream, output_messages
-from maskmvs_ros.stream.params import validate_params
-from maskmvs_ros.stream.pipeline import DepthPipeline, Drop, DropReason, Job, paired_size, pairs_with
-from maskmvs_ros.stream.pose_buffer import PoseRefusal
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from maskmvs_ros.msgs import (
     BadInputReason,
@@ -20,6 +16,10 @@ from maskmvs_ros.msgs import (
     pose_stamped_from_matrix,
     rosbags_types,
 )
+from maskmvs_ros.msgs.ingest import Ingest, Output, PoseWaitQueue, Stream, output_messages
+from maskmvs_ros.stream.params import validate_params
+from maskmvs_ros.stream.pipeline import DepthPipeline, Drop, DropReason, Job, paired_size, pairs_with
+from maskmvs_ros.stream.pose_buffer import PoseRefusal
 
 MS = 1_000_000
 T = rosbags_types()

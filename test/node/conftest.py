@@ -32,10 +32,17 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.types import SequenceFrame
-from maskmvs_ros.msgs import camera_info_from_K, image_from_numpy, image_to_depth, make_header, pose_stamped_from_matrix
-from maskmvs_ros.msgs import rclpy_types, stamp_ns
+from maskmvs_ros.msgs import (
+    camera_info_from_K,
+    image_from_numpy,
+    image_to_depth,
+    make_header,
+    pose_stamped_from_matrix,
+    rclpy_types,
+    stamp_ns,
+)
 from maskmvs_ros.msgs.pointcloud import pointcloud_to_xyz
+from maskmvs_ros.types import SequenceFrame
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "maskmvs.yaml"
@@ -146,7 +153,7 @@ class Received:
 
 @dataclass
 class Harness:
-    """Test-side rclpy node: publishes image / camera_info / pose, records depth, info, confidence, points, diagnostics."""
+    """Test rclpy node: publishes image, camera_info, pose; records depth, infos, confidence, points, diagnostics."""
 
     domain_id: int
     frame_id: str = FRAME_ID
@@ -239,7 +246,8 @@ class Harness:
         self, node: NodeProcess | None = None, timeout: float = 60.0, inputs: Iterable[Any] | None = None
     ) -> None:
         """Block until the node's subscriptions (of ``inputs``, default image, camera_info and pose) and its
-        depth publisher are matched (and it sent diagnostics)."""
+        depth publisher are matched (and it sent diagnostics).
+        """
         inputs = list(inputs) if inputs is not None else [self.pub_image, self.pub_info, self.pub_pose]
 
         def ready() -> bool:

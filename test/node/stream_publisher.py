@@ -23,9 +23,17 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
+from maskmvs_ros.msgs import (
+    BODY_T_OPTICAL,
+    camera_info_from_K,
+    compressed_from_rgb,
+    image_from_numpy,
+    make_header,
+    pose_stamped_from_matrix,
+    rclpy_types,
+    transform_stamped_from_matrix,
+)
 from maskmvs_ros.types import SequenceFrame
-from maskmvs_ros.msgs import BODY_T_OPTICAL, camera_info_from_K, compressed_from_rgb, image_from_numpy, make_header
-from maskmvs_ros.msgs import pose_stamped_from_matrix, rclpy_types, transform_stamped_from_matrix
 
 T = rclpy_types()
 FRAME_ID = "camera_color_optical_frame"

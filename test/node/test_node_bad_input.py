@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import Image
 
 from maskmvs_ros.core.metrics import compute_metrics

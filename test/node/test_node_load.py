@@ -74,7 +74,8 @@ def _run_load(duration_s, warmup_s, input_qos, start_node, make_harness, fast_pa
     quarter = max(1, len(envelope_mb) // 4)
     growth_mb = float(np.median(envelope_mb[-quarter:]) - np.median(envelope_mb[:quarter]))
     print(
-        f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, depth {diag['frames_out']} "
+        f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, "
+        f"depth {diag['frames_out']} "
         f"({diag['output_rate_hz']} Hz), dropped busy {diag['dropped.busy']}, "
         f"no_neighbours {diag['dropped.no_neighbours']}; inference mean {inference_ms:.1f} ms, "
         f"p95 {diag['inference_latency_p95_ms']} ms; end-to-end latency mean {latencies_ms.mean():.1f} ms "

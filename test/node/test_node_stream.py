@@ -3,7 +3,8 @@ at 15 Hz, each pose 50 ms after its image, into maskmvs_node with its default pa
 image/compressed, and poses from /tf. Both processes use the shipped Fast DDS profile
 (config/fastdds_large_images.xml): on the default 512 KB shared-memory segment a 921 KB image recycles the
 buffers of the small messages sent around it before they are read, and a reliable reader then waits for the
-writer's next heartbeat (up to 3 s) for them; measured in the README."""
+writer's next heartbeat (up to 3 s) for them; measured in the README.
+"""
 
 from __future__ import annotations
 
@@ -15,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-
 from conftest import REPO, node_env
-from maskmvs_ros.core.geometry.poses import scale_intrinsics
-from maskmvs_ros.stream.pipeline import pairs_with
-from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from stream_publisher import save_frames
+
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.stream.pipeline import pairs_with
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
 PROFILE = REPO / "config" / "fastdds_large_images.xml"
@@ -75,7 +76,8 @@ def _check_pairs(outputs, K_33) -> None:
 @pytest.mark.parametrize("mode", list(MODES))
 def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node, make_harness, monkeypatch) -> None:
     """From the first depth map on (before it the camera has not moved a baseline), >= 90% of the frames not
-    dropped as busy get depth, each with sibling camera_infos."""
+    dropped as busy get depth, each with sibling camera_infos.
+    """
     monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
     node = start_node(MODES[mode], DOMAIN)  # config/maskmvs.yaml: the defaults
     harness = make_harness(DOMAIN)

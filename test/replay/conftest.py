@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from replay_helpers import FAST, sequence
 
 from maskmvs_ros.bag import write_sequence_bag
 from maskmvs_ros.stream.params import NodeParams, validate_params
 from maskmvs_ros.types import SequenceFrame
-from replay_helpers import FAST, sequence
 
 
 @pytest.fixture(scope="session")
@@ -20,7 +20,7 @@ def frames() -> tuple[SequenceFrame, ...]:
 
 @pytest.fixture
 def params() -> NodeParams:
-    """planesweep at 40x32 px, one thread."""
+    """Planesweep at 40x32 px, one thread."""
     return validate_params(FAST)
 
 

@@ -12,8 +12,8 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.types import SequenceFrame
 from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.types import SequenceFrame
 
 H, W = 64, 80
 NET_H, NET_W = 32, 40  # exactly half: nearest-neighbour GT reduction is gt[::2, ::2]

@@ -1,5 +1,6 @@
 """One bad message (or chunk) loses only itself: real bags with truncated, garbage, empty and wrong-type CDR,
-a chunk with a CRC mismatch in the middle of the file, and a file cut off mid-chunk."""
+a chunk with a CRC mismatch in the middle of the file, and a file cut off mid-chunk.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer as McapWriter
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.replay.harness import BadMessage, ReplayHarness, ReplayOptions
-from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
 
 BAD_INDEX = 4  # the 5th image of the sequence is the bad one
 IMAGE_TOPIC = "/camera/image_raw"

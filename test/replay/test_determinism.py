@@ -1,6 +1,7 @@
 """Same input, same output bytes: replays of a 640x480 bag in fresh processes whose freed and new heap
 memory is filled differently (glibc ``MALLOC_PERTURB_``) and with different OpenMP defaults, for both
-methods, with ``threads`` fixed."""
+methods, with ``threads`` fixed.
+"""
 
 from __future__ import annotations
 

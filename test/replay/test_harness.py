@@ -1,5 +1,6 @@
 """ReplayHarness: bags of every input kind in, a depth bag out, read back with rosbags and mcap;
-determinism, the node's code path, pose waiting, realtime dropping, Ctrl-C."""
+determinism, the node's code path, pose waiting, realtime dropping, Ctrl-C.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
-from maskmvs_ros.bag import INTERRUPTED_KEY, open_bag
-from maskmvs_ros.core.geometry.poses import scale_intrinsics
-from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
-from maskmvs_ros.stream.pose_buffer import PoseRefusal
-from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
-from maskmvs_ros.msgs.flavours import stamp_ns
-from maskmvs_ros.msgs.frames import FrameDecoder
 from replay_helpers import (
     NET_H,
     NET_W,
@@ -28,6 +21,14 @@ from replay_helpers import (
     write_plain_mcap,
     write_rosbag2,
 )
+
+from maskmvs_ros.bag import INTERRUPTED_KEY, open_bag
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.msgs.flavours import stamp_ns
+from maskmvs_ros.msgs.frames import FrameDecoder
+from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
+from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
+from maskmvs_ros.stream.pose_buffer import PoseRefusal
 
 OUT_TOPICS = {
     "/camera/depth/image_rect": "sensor_msgs/msg/Image",
@@ -226,21 +227,23 @@ NODE_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own DDS domain (loca
 @pytest.mark.timeout(120)
 def test_replay_equals_the_live_node_over_dds(seq_bag, params, tmp_path) -> None:
     """maskmvs_node (subprocess) fed the bag's messages over DDS publishes the replay's depth, bit for bit,
-    for every frame both produced (same frames in the same order give the same keyframes and neighbours)."""
+    for every frame both produced (same frames in the same order give the same keyframes and neighbours).
+    """
     import subprocess
     import sys
     import threading
     import time
 
     rclpy = pytest.importorskip("rclpy")
+    from geometry_msgs.msg import PoseStamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message
-    from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import CameraInfo, Image
-    from maskmvs_ros.msgs.image import image_to_depth as to_depth
     from replay_helpers import FAST, TS
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from maskmvs_ros.msgs.image import image_to_depth as to_depth
 
     _replay(params, seq_bag, tmp_path / "replayed")
     replayed = depth_by_stamp(read_rosbags(tmp_path / "replayed"))
@@ -304,7 +307,7 @@ def test_replay_equals_the_live_node_over_dds(seq_bag, params, tmp_path) -> None
         by_stamp: dict[int, dict] = {}
         for m in messages:
             by_stamp.setdefault(stamp_ns(m.msg.header), {})[m.topic] = m
-        for stamp, msgs in sorted(by_stamp.items()):  # a driver's order: camera_info, pose, image; 4 Hz
+        for _stamp, msgs in sorted(by_stamp.items()):  # a driver's order: camera_info, pose, image; 4 Hz
             for topic in ("/camera/camera_info", "/camera/pose", "/camera/image_raw"):
                 m = msgs[topic]
                 pubs[topic].publish(deserialize_message(bytes(TS.serialize_cdr(m.msg, m.msgtype)), types[topic]))

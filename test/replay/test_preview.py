@@ -21,8 +21,9 @@ from maskmvs_ros.replay.report import MetricsCollector
 
 @pytest.fixture(scope="module")
 def collected(seq_bag, tmp_path_factory):
-    from maskmvs_ros.stream.params import validate_params
     from replay_helpers import FAST
+
+    from maskmvs_ros.stream.params import validate_params
 
     every_other, metrics = PreviewCollector(every=2, max_frames=2), MetricsCollector()
     outcomes = []

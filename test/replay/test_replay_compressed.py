@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from maskmvs_ros.stream.params import validate_params
-from maskmvs_ros.replay import ReplayHarness, ReplayOptions
-from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 from replay_helpers import FAST, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
+
+from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.replay import ReplayHarness, ReplayOptions
+from maskmvs_ros.stream.params import validate_params
 
 
 @pytest.fixture(scope="module")

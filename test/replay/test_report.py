@@ -1,5 +1,6 @@
 """Replay metrics against a hand computation from the output bag and the GT, the oracle median,
-depth bins, the JSON document and the printed table."""
+depth bins, the JSON document and the printed table.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +8,12 @@ import json
 
 import numpy as np
 import pytest
+from replay_helpers import depth_by_stamp, read_mcap, read_rosbags
 
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.metrics import METRIC_KEYS
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
 from maskmvs_ros.replay.report import MetricsCollector, build_report, evaluate_frame, format_table, write_json
-from replay_helpers import depth_by_stamp, read_mcap, read_rosbags
 
 
 def _hand_metrics(d: np.ndarray, g: np.ndarray, published: np.ndarray, lo: float, hi: float) -> dict[str, float]:
@@ -36,8 +37,9 @@ def _hand_metrics(d: np.ndarray, g: np.ndarray, published: np.ndarray, lo: float
 @pytest.fixture(scope="module")
 def evaluated(seq_bag, tmp_path_factory):
     """Replay with min_confidence 0 (published = dense) and 0.4 (published filtered), with reports."""
-    from maskmvs_ros.stream.params import validate_params
     from replay_helpers import FAST
+
+    from maskmvs_ros.stream.params import validate_params
 
     runs = {}
     for conf in (0.0, 0.4):

@@ -1,19 +1,20 @@
 """TfBuffer (chains, interpolation, refusals, readiness) and --pose-from-tf replays, which must
-match PoseStamped replays of the same trajectory."""
+match PoseStamped replays of the same trajectory.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
 
 from maskmvs_ros.errors import BagError
-from maskmvs_ros.stream.pipeline import DropReason
-from maskmvs_ros.stream.pose_buffer import PoseRefusal, interpolate_pose
-from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
-from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE, TfBuffer, TfRefusal
 from maskmvs_ros.msgs.flavours import make_header, rosbags_types
 from maskmvs_ros.msgs.pose import BODY_T_OPTICAL, matrix_from_xyz_quat, transform_stamped_from_matrix
-from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags, write_rosbag2
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE, TfBuffer, TfRefusal
+from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions
+from maskmvs_ros.stream.pipeline import DropReason
+from maskmvs_ros.stream.pose_buffer import PoseRefusal, interpolate_pose
 
 MS = 1_000_000
 TYPES = rosbags_types(TS)
@@ -29,7 +30,7 @@ WORLD_T_ODOM = _pose(2.0, 0.3)
 
 @pytest.fixture
 def tf() -> TfBuffer:
-    """world -(static)-> odom -(dynamic, 0 / 100 / 200 ms)-> base_link -(static)-> cam."""
+    """World -(static)-> odom -(dynamic, 0 / 100 / 200 ms)-> base_link -(static)-> cam."""
     tf = TfBuffer(max_dt_s=0.06)
     tf.add_transform("world", "odom", 0, WORLD_T_ODOM, static=True)
     tf.add_transform("/base_link", "cam", 0, BASE_T_CAM, static=True)  # leading slash ignored
@@ -90,7 +91,8 @@ def test_reparenting_and_bad_transforms(tf) -> None:
 
 def _tf_bag(path, frames, offset_ns: int = 0):
     """/tf (world -> odom static, odom -> base_link dynamic) + /tf_static (base_link -> optical frame),
-    images and camera_info of ``frames``; no pose topic."""
+    images and camera_info of ``frames``; no pose topic.
+    """
     messages = [m for m in frame_messages(frames) if m[0] != "/camera/pose"]
     t0 = frames[0].stamp_ns
     static = TS.types[TF_MSGTYPE](

@@ -7,10 +7,10 @@ import threading
 import numpy as np
 import pytest
 
+from maskmvs_ros.msgs.errors import BadInputReason
 from maskmvs_ros.stream.diagnostics import HealthLevel, LatencyWindow, NodeStats, RateMeter
 from maskmvs_ros.stream.pipeline import DropReason
 from maskmvs_ros.stream.pose_buffer import PoseRefusal
-from maskmvs_ros.msgs.errors import BadInputReason
 
 
 class TestRateMeter:

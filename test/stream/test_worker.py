@@ -80,6 +80,7 @@ def test_fast_producer_slow_consumer_keeps_only_the_latest() -> None:
 def test_malloc_helpers_apply_on_glibc_without_rclpy() -> None:
     code = (
         "import sys; from maskmvs_ros.stream.worker import tune_malloc, trim_heap; "
-        "ok = tune_malloc() is True and isinstance(trim_heap(), bool); sys.exit(0 if ok and 'rclpy' not in sys.modules else 1)"
+        "ok = tune_malloc() is True and isinstance(trim_heap(), bool); "
+        "sys.exit(0 if ok and 'rclpy' not in sys.modules else 1)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

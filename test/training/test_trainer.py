@@ -14,9 +14,8 @@ import torch
 import yaml
 
 from maskmvs_ros.cli.main import main
-from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.estimator import DepthEstimator
-from maskmvs_ros.core.estimator_config import resolve_planes
+from maskmvs_ros.core.estimator_config import EstimatorConfig, resolve_planes
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.model import load_weights, read_weights_metadata
 from maskmvs_ros.training.train_config import DataSource, load_train_config

@@ -81,7 +81,7 @@ def plane_homographies(
 
 @functools.lru_cache(maxsize=8)
 def _grid_constants(height: int, width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per image size, made once (so the loop copies nothing from the host):
+    """Per image size, made once (so the loop copies nothing from the host).
 
     - homogeneous pixel centres (H*W, 3) float32, row-major;
     - the float64 (3, 3) map from pixels to ``grid_sample`` coordinates

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from typing import cast
 
 import torch
 
@@ -39,9 +40,9 @@ def inference_model(model: MaskMVSModel, precision: Precision, device: torch.dev
     for p in m.parameters():
         p.requires_grad_(False)
     if precision is not Precision.FP32:
-        m = m.to(dtype=precision.dtype, memory_format=torch.channels_last)
+        m = m.to(dtype=precision.dtype, memory_format=torch.channels_last)  # type: ignore[call-overload]
         m.masknet.memory_format = m.dispnet.memory_format = torch.channels_last
-    return m
+    return cast(MaskMVSModel, m)
 
 
 class MaskMVSMethod:
@@ -76,8 +77,8 @@ class MaskMVSMethod:
         self.ref_inv_d = 1.0 / torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         if compile:
             mode = "reduce-overhead" if self.device.type == "cuda" else None
-            self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)
-            self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)
+            self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)  # type: ignore[assignment]
+            self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)  # type: ignore[assignment]
 
     def _autocast(self) -> torch.autocast:
         return torch.autocast(
@@ -88,7 +89,7 @@ class MaskMVSMethod:
         """Neighbour-averaged MaskNet masks (B, D, H, W) in the method's precision."""
         dtype = self.precision.dtype
         with self._autocast():
-            return self.model.masks(ref_b3hw.to(dtype), warped_bnd3hw.to(dtype))
+            return cast(torch.Tensor, self.model.masks(ref_b3hw.to(dtype), warped_bnd3hw.to(dtype)))  # eval: one scale
 
     def inverse_depth(self, ref_b3hw: torch.Tensor, masks_bdhw: torch.Tensor) -> torch.Tensor:
         """DispNet output (B, 1, H, W): inverse depth in the reference planes' units, in the method's precision."""

@@ -31,7 +31,7 @@ class _Predict(nn.Module):
     def __init__(self, c_in: int, bias_init: float) -> None:
         super().__init__()
         self.conv = nn.Conv2d(c_in, 1, 3, padding=1)
-        nn.init.constant_(self.conv.bias, bias_init)
+        nn.init.constant_(self.conv.bias, bias_init)  # type: ignore[arg-type]  # Conv2d(bias=True) has one
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.relu(self.conv(x))

@@ -20,11 +20,11 @@ from typing import overload
 
 import cv2
 import numpy as np
+
+from maskmvs_ros.core.geometry.poses import scale_intrinsics
+from maskmvs_ros.errors import DataError
 from maskmvs_ros.msgs.errors import AdapterError
 from maskmvs_ros.msgs.pose import matrix_from_xyz_quat
-
-from maskmvs_ros.errors import DataError
-from maskmvs_ros.core.geometry.poses import scale_intrinsics
 from maskmvs_ros.types import SequenceFrame
 
 __all__ = [
@@ -256,7 +256,7 @@ def synthetic_stamp_ns(index: int, rate_hz: float, start_ns: int = SYNTHETIC_STA
     return start_ns + round(index * 1e9 / rate_hz)
 
 
-def pose_from_tum(values: Sequence[float]) -> np.ndarray:
+def pose_from_tum(values: Sequence[float] | np.ndarray) -> np.ndarray:
     """world_T_cam (4, 4, metres) from TUM ``tx ty tz qx qy qz qw`` (camera-to-world)."""
     try:
         return matrix_from_xyz_quat(values[:3], values[3:7])

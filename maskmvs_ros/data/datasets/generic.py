@@ -149,6 +149,7 @@ def load_generic(
         K_33: intrinsics (px) for the images on disk; else read from
             ``intrinsics_file`` or the first of K.txt, intrinsics.txt,
             camera-intrinsics.txt.
+        intrinsics_file: file with the 3x3 K (px), relative to ``path``.
         depth_scale: raw depth units per metre.
         depth_invalid: raw depth values meaning "no measurement".
         rate_hz: synthetic stamp rate when the poses carry no stamps.

@@ -20,9 +20,9 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from maskmvs_ros.errors import GeometryError
 from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose
 from maskmvs_ros.data.synthetic.scene import Scene
+from maskmvs_ros.errors import GeometryError
 
 __all__ = ["RayHits", "raycast", "shade", "render", "render_views", "to_uint8"]
 
@@ -94,7 +94,8 @@ def raycast(scene: Scene, K_33: np.ndarray, world_T_cam: np.ndarray, height: int
         scene: the scene.
         K_33: pinhole intrinsics in pixels.
         world_T_cam: (4, 4) camera-to-world pose, metres.
-        height, width: image size in pixels.
+        height: image height in pixels.
+        width: image width in pixels.
     """
     cam = _camera(K_33, height, width)
     T = check_pose(world_T_cam, "world_T_cam")
@@ -229,8 +230,8 @@ def render_views(
         scene: the scene.
         K_33: intrinsics in pixels.
         poses_n44: (N, 4, 4) camera-to-world poses, metres.
-        height, width: image size (default ``2 cy + 1`` by ``2 cx + 1``, i.e.
-            a centred principal point).
+        height: image height in pixels (default ``2 cy + 1``, a centred principal point).
+        width: image width in pixels (default ``2 cx + 1``).
         as_uint8: quantise RGB to uint8 (else float32 linear RGB in [0, 1]).
 
     Returns:

@@ -17,12 +17,13 @@ import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.photos import photo_tile
 from maskmvs_ros.data.synthetic.textures import TEXTURED_KINDS, TextureKind, make_texture
+from maskmvs_ros.errors import DataError
 
 __all__ = [
     "DepthProfile",
@@ -109,6 +110,11 @@ class Sphere:
     material: int
 
 
+def _vec3(v: Any) -> tuple[float, float, float]:
+    x, y, z = map(float, v)
+    return (x, y, z)
+
+
 def rect_facing(
     name: str,
     center_3,
@@ -130,9 +136,9 @@ def rect_facing(
     v = np.cross(n, u)
     return Rect(
         name,
-        tuple(map(float, center_3)),
-        tuple(map(float, u)),
-        tuple(map(float, v)),
+        _vec3(center_3),
+        _vec3(u),
+        _vec3(v),
         float(half_u),
         float(half_v),
         int(material),
@@ -144,7 +150,7 @@ def _box_faces(name: str, center_3, R_33: np.ndarray, half_3, materials: list[in
     """Six outward-facing one-sided rectangles of an oriented box."""
     c = np.asarray(center_3, dtype=np.float64)
     h = np.asarray(half_3, dtype=np.float64)
-    faces = []
+    faces: list[Rect] = []
     for axis in range(3):
         a1, a2 = (axis + 1) % 3, (axis + 2) % 3  # right-handed: e_a1 x e_a2 = e_axis
         for sign in (1.0, -1.0):
@@ -226,11 +232,15 @@ class Scene:
         one_sided = np.array([r.one_sided for r in self.rects], dtype=bool)
         diffuse = np.where(one_sided, np.maximum(ndl, 0.0), np.abs(ndl))
         shade = np.concatenate([self.ambient + (1.0 - self.ambient) * diffuse, np.ones(len(self.spheres))])
-        mats = [self.materials[s.material] for s in (*self.rects, *self.spheres)]
+        prims: list[Rect | Sphere] = [*self.rects, *self.spheres]
+        mats = [self.materials[s.material] for s in prims]
         tint = np.array([m.tint_3 for m in mats], dtype=np.float64).reshape(-1, 3)
         # one extra row (index n_surfaces) for "no hit": zero factor, so sky is added separately
         factor = np.concatenate([tint * shade[:, None], np.zeros((1, 3))]).astype(np.float32)
-        pad = lambda a, v: np.concatenate([np.asarray(a, np.float32).reshape(-1), [v]]).astype(np.float32)
+
+        def pad(a: Any, v: float) -> np.ndarray:
+            return np.concatenate([np.asarray(a, np.float32).reshape(-1), [v]]).astype(np.float32)
+
         return {
             "tex_size": size,
             "atlas": np.ascontiguousarray(np.concatenate(tiles, axis=0)),
@@ -286,11 +296,10 @@ class Scene:
             prim = rects[i] if i < len(rects) else spheres[i - len(rects)]
             old = materials[prim.material]
             materials.append(dataclasses.replace(old, texture=low_tile, low_texture=True))
-            new = dataclasses.replace(prim, material=len(materials) - 1)
-            if i < len(rects):
-                rects[i] = new
+            if isinstance(prim, Rect):
+                rects[i] = dataclasses.replace(prim, material=len(materials) - 1)
             else:
-                spheres[i - len(rects)] = new
+                spheres[i - len(rects)] = dataclasses.replace(prim, material=len(materials) - 1)
         return dataclasses.replace(
             self, rects=tuple(rects), spheres=tuple(spheres), materials=tuple(materials), textures=tuple(textures)
         )
@@ -322,7 +331,8 @@ class Scene:
                 walkable region.
             low_texture_fraction: probability that a wall / object is low-texture.
             n_objects: number of boxes, spheres and slanted planes (default random).
-            min_depth, max_depth: depth range in m (default: the profile's).
+            min_depth: nearest depth in m (default: the profile's).
+            max_depth: farthest depth in m (default: the profile's).
             texture_size: texture tile side in texels.
             photos: photograph paths for photo tiles (:mod:`maskmvs_ros.data.synthetic.photos`).
             photo_fraction: probability that a textured surface wears a photo tile.
@@ -452,7 +462,7 @@ class _SceneSampler:
         hx, hy, hz = rng.uniform(wx + 1.1, wx + 3.0), rng.uniform(wy + 1.0, wy + 2.2), rng.uniform(2.5, 3.2)
         cx, cy = rng.uniform(-0.3, 0.3) * (hx - wx - 1.1), rng.uniform(-0.3, 0.3) * (hy - wy - 1.0)
         e = 0.01  # overlap at the corners so no ray slips between two walls
-        X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
+        X, Y = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
         nX, nY, nZ = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)
         walls = [
             ("floor", (cx, cy, 0.0), X, Y, hx, hy),
@@ -596,6 +606,7 @@ def fronto_parallel_plane_scene(
             reasonable view of cameras near ``world_T_cam``).
         density: texels per metre (default ``150 / depth_m``, about one texel
             per pixel at 150 px focal length).
+        texture_size: texture tile side in texels.
     """
     if not np.isfinite(depth_m) or depth_m <= 0:
         raise DataError(f"depth_m: must be a positive finite distance in m, got {depth_m}")

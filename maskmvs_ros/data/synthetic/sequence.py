@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.photos import list_photos
 from maskmvs_ros.data.synthetic.render import raycast, shade
 from maskmvs_ros.data.synthetic.scene import PROFILES, DepthProfile, Scene
@@ -27,6 +26,7 @@ from maskmvs_ros.data.synthetic.trajectories import (
     make_trajectory,
     tracking_lost_mask,
 )
+from maskmvs_ros.errors import DataError
 from maskmvs_ros.types import SequenceFrame
 
 __all__ = ["SyntheticConfig", "generate_sequence", "sequence_setup", "pinhole_K", "Photometry", "measure_fps"]

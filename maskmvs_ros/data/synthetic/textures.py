@@ -61,8 +61,8 @@ def fft_noise(
         rng: random source.
         size: tile side S in texels.
         beta: spectral slope (1 = pink-ish, larger = smoother).
-        f_min, f_max: pass band in cycles per tile (``f_max`` defaults to S/6,
-            so the finest detail is about 6 texels).
+        f_min: low end of the pass band, cycles per tile.
+        f_max: high end of the pass band, cycles per tile (default S/6, so the finest detail is about 6 texels).
 
     Returns:
         float32 (S, S), zero mean, unit standard deviation.

@@ -19,8 +19,8 @@ from enum import Enum
 
 import numpy as np
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.scene import PROFILES, DepthProfile
+from maskmvs_ros.errors import DataError
 
 __all__ = [
     "TrajectoryKind",

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import GeometryError, MaskMVSError
 from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, invert_pose, relative_pose, scale_intrinsics
+from maskmvs_ros.errors import GeometryError, MaskMVSError
 
 RNG = np.random.default_rng(3)
 

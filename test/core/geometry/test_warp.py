@@ -208,7 +208,8 @@ class TestWarpToPlanes:
     def test_float32_sample_positions_match_float64_projection(self) -> None:
         """640x480: a source whose channels are its own pixel coordinates (bilinear sampling of a ramp is
         exact) shows where each sample landed; the float32 warp is within 1e-3 px of the float64
-        back-projection (measured: 2e-4 px, the same as the float64 warp before it)."""
+        back-projection (measured: 2e-4 px, the same as the float64 warp before it).
+        """
         h, w = 480, 640
         K640 = pinhole(520.0, h, w)
         v, u = np.mgrid[0:h, 0:w].astype(np.float32)

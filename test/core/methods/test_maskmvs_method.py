@@ -7,12 +7,12 @@ import torch
 import torch.nn as nn
 
 from maskmvs_ros.core.estimator_config import ModelConfig
-from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.core.methods import MaskMVSMethod
 from maskmvs_ros.core.methods.maskmvs import inference_model
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks import DispNet, MaskNet
 from maskmvs_ros.core.precision import Precision, cpu_bf16_units
+from maskmvs_ros.errors import ConfigError
 
 CPU = torch.device("cpu")
 
@@ -44,7 +44,8 @@ def test_padding_multiples_follow_the_stride_2_stages() -> None:
 
 def test_weights_keep_the_padding_they_were_trained_with() -> None:
     """Weights files before ``masknet_pad_multiple`` existed were trained with 64 (measured on TUM
-    cabinet: L1-rel 0.187 with 64, 0.218 with 32 at 160x128)."""
+    cabinet: L1-rel 0.187 with 64, 0.218 with 32 at 160x128).
+    """
     from maskmvs_ros.core.estimator_config import from_dict
 
     assert from_dict(ModelConfig, {}).masknet_pad_multiple == 64

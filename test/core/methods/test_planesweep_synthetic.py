@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.estimator import DepthEstimator
-from maskmvs_ros.stream.keyframes import select_neighbours
+from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.methods import PlaneSweepMethod
 from maskmvs_ros.core.metrics import compute_metrics
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
@@ -19,6 +18,7 @@ from maskmvs_ros.data.synthetic import (
     pinhole_K,
     render_views,
 )
+from maskmvs_ros.stream.keyframes import select_neighbours
 from maskmvs_ros.types import PosedImage
 
 H, W = 96, 128

@@ -7,14 +7,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
-from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
-from maskmvs_ros.msgs.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.data.datasets import PoseFormat, load_generic
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
+from maskmvs_ros.msgs.image import image_to_depth, image_to_rgb
+from maskmvs_ros.msgs.pose import pose_to_matrix
 
 NAMES = ["f10", "f0", "f2", "f1"]  # natural order: f0 f1 f2 f10
 ORDER = [0, 1, 2, 10]

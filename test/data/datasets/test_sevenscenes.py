@@ -7,14 +7,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
-from maskmvs_ros.msgs.image import image_to_depth
-from maskmvs_ros.msgs.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.data.datasets import load_sevenscenes
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
+from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.pose import pose_to_matrix
 
 
 @pytest.fixture

@@ -1,5 +1,6 @@
 """TUM RGB-D reader and converter: the real indexed fr3 cabinet frames and an analytic
-standard-layout folder (timestamp association, pose interpolation, drops)."""
+standard-layout folder (timestamp association, pose interpolation, drops).
+"""
 
 from __future__ import annotations
 
@@ -9,14 +10,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
-from maskmvs_ros.msgs.image import image_to_depth
-from maskmvs_ros.msgs.pose import pose_to_matrix
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.cli.main import main
 from maskmvs_ros.data.datasets import load_tum
 from maskmvs_ros.errors import DataError
+from maskmvs_ros.msgs.camera_info import camera_info_to_intrinsics
+from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.pose import pose_to_matrix
 
 FR3_K = [[535.4, 0, 320.1], [0, 539.2, 247.6], [0, 0, 1]]
 
@@ -83,7 +84,7 @@ def test_convert_real_indexed_frames_to_bag(cabinet: Path, tmp_path: Path) -> No
 
 
 def _yaw_pose_line(t: float) -> str:
-    """groundtruth line at t s: translation (t, 2t, 0) m, yaw t rad about z."""
+    """Groundtruth line at t s: translation (t, 2t, 0) m, yaw t rad about z."""
     return f"{t:.4f} {t:.4f} {2 * t:.4f} 0 0 0 {np.sin(t / 2):.12f} {np.cos(t / 2):.12f}"
 
 

@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.photos import list_photos, photo_tile
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence, sequence_setup
+from maskmvs_ros.errors import DataError
 
 SMALL = SyntheticConfig(width=64, height=48, frames=3, seed=7, texture_size=64)
 

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import GeometryError
 from maskmvs_ros.data.synthetic.render import raycast, render, render_views
 from maskmvs_ros.data.synthetic.scene import Material, Scene, Sphere, fronto_parallel_plane_scene
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, pinhole_K, sequence_setup
 from maskmvs_ros.data.synthetic.textures import TextureKind, make_texture
 from maskmvs_ros.data.synthetic.trajectories import camera_poses
+from maskmvs_ros.errors import GeometryError
 
 
 def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:

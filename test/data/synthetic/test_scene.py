@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.render import raycast, render_views, shade
 from maskmvs_ros.data.synthetic.scene import PROFILES, Scene, fronto_parallel_plane_scene
 from maskmvs_ros.data.synthetic.sequence import pinhole_K
 from maskmvs_ros.data.synthetic.textures import TEXTURED_KINDS, TextureKind, gradient_energy, make_texture
 from maskmvs_ros.data.synthetic.trajectories import camera_poses
+from maskmvs_ros.errors import DataError
 
 LOW_ENERGY_DN2 = 0.5  # mean squared gradient (8-bit DN / px)^2 below which a surface is "low-texture"
 TEXTURED_ENERGY_DN2 = 5.0

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.render import render, to_uint8
 from maskmvs_ros.data.synthetic.scene import DepthProfile
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence, sequence_setup
 from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
+from maskmvs_ros.errors import DataError
 from maskmvs_ros.types import SequenceFrame
 
 SMALL = SyntheticConfig(width=48, height=36, frames=4, seed=7, texture_size=64)

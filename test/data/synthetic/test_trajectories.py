@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.errors import DataError
 from maskmvs_ros.data.synthetic.scene import PROFILES
 from maskmvs_ros.data.synthetic.trajectories import (
     TrajectoryKind,
@@ -20,6 +19,7 @@ from maskmvs_ros.data.synthetic.trajectories import (
     trajectory_poses,
     walking_forward,
 )
+from maskmvs_ros.errors import DataError
 
 # median consecutive baseline at 10 Hz, metres: (low, high), for the indoor / outdoor profile
 BASELINE_M = {
