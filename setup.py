@@ -19,7 +19,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", ["config/maskmvs.yaml"]),  # node parameters; recipes stay in the repo
         (f"share/{PACKAGE}/config/planes", glob("config/planes/*.yaml")),
         (f"share/{PACKAGE}/config", glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),

@@ -158,6 +158,7 @@ def test_colcon_build_installs_an_ament_python_package(tmp_path: Path) -> None:
     assert (inst / "share/maskmvs_ros/config/fastdds_large_images.xml").is_file()
     assert (inst / "share/maskmvs_ros/launch/maskmvs.launch.py").is_file()
     assert (inst / "share/maskmvs_ros/config/planes/paper_hist16.yaml").is_file()
+    assert not list(inst.glob("share/maskmvs_ros/**/train_*.yaml"))  # recipes are not installed
     for script in ("maskmvs", "maskmvs_node"):  # what `ros2 run maskmvs_ros <script>` executes
         assert (inst / "lib/maskmvs_ros" / script).is_file()
     site = next(inst.glob("lib/python3*/site-packages"))

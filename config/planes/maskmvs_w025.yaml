@@ -17,5 +17,5 @@ planes:
 - 10.0
 units: m
 method: inverse
-source: 16 planes uniform in inverse depth over 0.5-10 m (config/train_w025_ft_inverse.yaml)
+source: 16 planes uniform in inverse depth over 0.5-10 m (config/training/train_w025_ft_inverse.yaml)
 note: planes of the shipped weights maskmvs_ros/weights/maskmvs_w025.safetensors

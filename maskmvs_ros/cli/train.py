@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = p.add_subparsers(dest="train_command", metavar="ACTION")
     sub.required = True
     r = sub.add_parser("run", help="train (resumable)")
-    r.add_argument("--config", required=True, help="training YAML (see config/train_*.yaml)")
+    r.add_argument("--config", required=True, help="training YAML (see config/training/, experiments/)")
     r.add_argument("--run-dir", required=True, help="folder for checkpoint.pt and log.jsonl (outside the repo)")
     r.add_argument("--resume", action="store_true", help="continue from <run-dir>/checkpoint.pt")
     r.add_argument("--init-weights", help="start from a safetensors weights file with a fresh optimiser")

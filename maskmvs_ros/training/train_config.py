@@ -104,7 +104,7 @@ TRAIN_PRECISIONS = ("fp32", "bf16")
 
 @dataclass
 class TrainConfig:
-    """Everything a training run needs (see ``config/train_*.yaml``).
+    """Everything a training run needs (see ``config/training/*.yaml``).
 
     Attributes:
         model: the model to train (width, resolution, planes).

@@ -1,24 +1,39 @@
-"""The training configs shipped in config/ load, validate and match the shipped weights' model."""
+"""Training recipes (config/training/: the shipped lineage; experiments/) load, validate and fit the shipped model."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
 
 from maskmvs_ros.core.model import default_weights_path, read_weights_metadata
-from maskmvs_ros.training.train_config import load_train_config
+from maskmvs_ros.training.train_config import DataSource, TrainConfig, load_train_config
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIGS = sorted((REPO / "config").glob("train_*.yaml"))
+LINEAGE = sorted((REPO / "config" / "training").glob("train_*.yaml"))
+EXPERIMENTS = sorted((REPO / "experiments").glob("train_*.yaml"))
 
 
-def test_there_are_shipped_training_configs() -> None:
-    assert len(CONFIGS) >= 4
+def test_config_holds_the_shipped_lineage_and_nothing_else() -> None:
+    assert len(LINEAGE) == 6 and not list((REPO / "config").glob("train_*.yaml"))
 
 
-@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
-def test_shipped_training_config_is_valid(path: Path) -> None:
+@pytest.mark.parametrize("doc", ["experiments/README.md", "README.md"])
+def test_every_recipe_a_document_names_exists(doc: str) -> None:
+    text = (REPO / doc).read_text()
+    named = set(re.findall(r"(?:config/training|experiments)/train_[A-Za-z0-9_]+\.yaml", text))
+    missing = sorted(n for n in named if not (REPO / n).is_file())
+    assert not missing, f"{doc} names recipes that are not there: {missing}"
+
+
+def test_every_experiment_is_in_the_index() -> None:
+    index = (REPO / "experiments" / "README.md").read_text()
+    assert [p.name for p in EXPERIMENTS if p.name not in index] == []
+
+
+@pytest.mark.parametrize("path", LINEAGE + EXPERIMENTS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_training_recipe_is_valid(path: Path) -> None:
     cfg = load_train_config(path)
     assert cfg.total_steps > 0 and cfg.val
     shipped, _ = read_weights_metadata(default_weights_path())
@@ -30,11 +45,10 @@ def test_shipped_training_config_is_valid(path: Path) -> None:
 
 
 def test_cosine_schedule_decays_within_each_stage() -> None:
-    cfg = load_train_config(
-        REPO / "config" / "train_w025_ft4_scale.yaml",
-        {"masknet_steps": 11, "dispnet_steps": 5, "joint_steps": 0, "lr_min_ratio": 0.1},
-    )
-    assert cfg.lr_schedule == "cosine"
+    data = [DataSource(kind="synthetic", sequences=1)]
+    cfg = TrainConfig(
+        data=data, masknet_steps=11, dispnet_steps=5, joint_steps=0, lr_schedule="cosine", lr_min_ratio=0.1
+    ).validate()
     assert cfg.lr_at(0) == pytest.approx(cfg.lr_masknet)
     assert cfg.lr_at(5) == pytest.approx(cfg.lr_masknet * 0.55)  # half way: mean of the two ends
     assert cfg.lr_at(10) == pytest.approx(cfg.lr_masknet * 0.1)
@@ -42,5 +56,5 @@ def test_cosine_schedule_decays_within_each_stage() -> None:
     assert cfg.lr_at(15) == pytest.approx(cfg.lr_dispnet * 0.1)
     rates = [cfg.lr_at(s) for s in range(11)]
     assert all(a > b for a, b in zip(rates, rates[1:]))
-    flat = load_train_config(REPO / "config" / "train_w025_ft4_scale.yaml", {"lr_schedule": "constant"})
+    flat = TrainConfig(data=data, masknet_steps=2000, lr_schedule="constant").validate()
     assert {flat.lr_at(s) for s in (0, 500, 1999)} == {flat.lr_masknet}

@@ -1,7 +1,8 @@
-# Next round (started at the end of session 3, not evaluated yet): the shipped
-# recipe, but the 7-Scenes tuples scaled too, in a narrow range, so the kitchen
-# can improve without teaching its GT scale (run 7 let TUM's scale drift to 1.09):
-#   maskmvs train run --config config/train_w025_ft7_narrow.yaml --run-dir ~/.cache/maskmvs/ft7 \
+# Session 5, issue 12 ablation: one lever. The shipped lineage's data mix (run 6,
+# config/training/train_w025_ft5_mixscale.yaml; 7-Scenes 0-759 is now the re-registered folder)
+# with a random plane set per tuple (plane_ratio_range) and nothing else new; bf16.
+# Compare with run 9 (every lever at once) to see what the plane randomisation costs or gives:
+#   maskmvs train run --config experiments/train_w025_ft10_planes_only.yaml --run-dir ~/.cache/maskmvs/ft10 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
@@ -10,32 +11,36 @@ model:
   width: 160
   min_depth_m: 0.1
   max_depth_m: 100.0
-planes: histogram        # with --init-weights the weights' planes are kept
+planes: inverse          # with --init-weights the weights' planes are kept (the reference planes)
+plane_min_depth_m: 0.5
+plane_max_depth_m: 10.0
+plane_ratio_range: [4.0, 30.0]
 theta_min: 0.02
 theta_max: 1.0
 batch_size: 4
 neighbours: 2
-masknet_steps: 1500
+masknet_steps: 1200
 dispnet_steps: 800
 joint_steps: 0
 dispnet_during_masknet: true
-lr_masknet: 4.0e-5
-lr_dispnet: 2.0e-5
+lr_masknet: 5.0e-5
+lr_dispnet: 3.0e-5
 lr_schedule: cosine
 lr_min_ratio: 0.05
 flip: 0.5
 scale_range: [0.6, 1.6]
-checkpoint_every: 50
-eval_every: 500
+checkpoint_every: 25
+eval_every: 250
 log_every: 10
 val_tuples: 64
-threads: 2
+threads: 1                # one thread: with 2 cores shared, 2 OpenMP threads waited on each other (7-14 s/step against 1.1 s idle)
+precision: bf16
 data:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen
     frames: "0:760"
     weight: 0.45
-    scale_range: [0.85, 1.2]
+    scale_range: [1.0, 1.0]
   - kind: synthetic
     sequences: 48
     frames_per_sequence: 30

@@ -1,9 +1,9 @@
-# Session-3 follow-up to config/train_w025_ft4_scale.yaml: keep the scene-scale
+# Session-3 follow-up to config/training/train_w025_ft4_scale.yaml: keep the scene-scale
 # augmentation on the synthetic sequences (exact geometry) but train 7-Scenes at
 # its own scale (scale_range [1, 1]): its GT depth is only loosely registered to
 # the colour images, so asking parallax to explain its depths pulls the scale.
 # Short (MaskNet 1000 + DispNet 600, cosine), from round 3's weights:
-#   maskmvs train run --config config/train_w025_ft5_mixscale.yaml --run-dir ~/.cache/maskmvs/ft5 \
+#   maskmvs train run --config config/training/train_w025_ft5_mixscale.yaml --run-dir ~/.cache/maskmvs/ft5 \
 #     --init-weights ~/.cache/maskmvs/ft4/ft4.safetensors
 model:
   masknet_width: 0.25

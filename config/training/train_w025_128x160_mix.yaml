@@ -1,8 +1,8 @@
 # Phase 2 of the shipped default weights: the same model, resumed from phase 1
-# (config/train_w025_128x160.yaml) with synthetic sequences and JPEG augmentation
+# (config/training/train_w025_128x160.yaml) with synthetic sequences and JPEG augmentation
 # added to the mix, for scenes other than the 7-Scenes kitchen. Planes stay those
 # of phase 1 (they are part of the checkpoint). Run after phase 1 with:
-#   maskmvs train run --config config/train_w025_128x160_mix.yaml --run-dir ~/.cache/maskmvs/w025 --resume
+#   maskmvs train run --config config/training/train_w025_128x160_mix.yaml --run-dir ~/.cache/maskmvs/w025 --resume
 model:
   masknet_width: 0.25
   dispnet_width: 0.25

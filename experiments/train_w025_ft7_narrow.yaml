@@ -1,9 +1,8 @@
-# Session-2 round 2: continue the better arm of the plane ablation
-# (train_w025_ft_hist.yaml / train_w025_ft_inverse.yaml) with object-scan data
-# added: synthetic orbits that look down at low-texture floors and objects, with
-# motion blur. Starts from that arm's exported weights with fresh optimisers:
-#   maskmvs train run --config config/train_w025_ft2_orbit.yaml --run-dir ~/.cache/maskmvs/ft2 \
-#     --init-weights ~/.cache/maskmvs/ft_hist/ft_hist.safetensors
+# Next round (started at the end of session 3, not evaluated yet): the shipped
+# recipe, but the 7-Scenes tuples scaled too, in a narrow range, so the kitchen
+# can improve without teaching its GT scale (run 7 let TUM's scale drift to 1.09):
+#   maskmvs train run --config experiments/train_w025_ft7_narrow.yaml --run-dir ~/.cache/maskmvs/ft7 \
+#     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
   dispnet_width: 0.25
@@ -17,28 +16,32 @@ theta_max: 1.0
 batch_size: 4
 neighbours: 2
 masknet_steps: 1500
-dispnet_steps: 1000
+dispnet_steps: 800
 joint_steps: 0
 dispnet_during_masknet: true
-lr_masknet: 1.0e-4
-lr_dispnet: 5.0e-5
+lr_masknet: 4.0e-5
+lr_dispnet: 2.0e-5
+lr_schedule: cosine
+lr_min_ratio: 0.05
 flip: 0.5
+scale_range: [0.6, 1.6]
 checkpoint_every: 50
-eval_every: 250
+eval_every: 500
 log_every: 10
-val_tuples: 64        # run 4 logged 16 (too few to select on); validation does not change training
+val_tuples: 64
 threads: 2
 data:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen
     frames: "0:760"
-    weight: 0.5
+    weight: 0.45
+    scale_range: [0.85, 1.2]
   - kind: synthetic
     sequences: 48
     frames_per_sequence: 30
     profile: indoor
     seed: 1000
-    weight: 0.2
+    weight: 0.15
   - kind: synthetic
     sequences: 48
     frames_per_sequence: 30
@@ -47,7 +50,16 @@ data:
     trajectories: [orbit, orbit, handheld]
     low_texture_fraction: 0.5
     motion_blur: 0.3
-    weight: 0.3
+    weight: 0.2
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 5000
+    trajectories: [orbit, handheld]
+    low_texture_fraction: 0.4
+    motion_blur: 0.3
+    weight: 0.2
 val:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen

@@ -1,8 +1,11 @@
-# Session 5, issue 12 ablation: one lever. The shipped lineage's data mix (run 6,
-# config/train_w025_ft5_mixscale.yaml; 7-Scenes 0-759 is now the re-registered folder)
-# with a random plane set per tuple (plane_ratio_range) and nothing else new; bf16.
-# Compare with run 9 (every lever at once) to see what the plane randomisation costs or gives:
-#   maskmvs train run --config config/train_w025_ft10_planes_only.yaml --run-dir ~/.cache/maskmvs/ft10 \
+# Session-3 round: continue the shipped weights (config/training/train_w025_ft2_orbit.yaml)
+# with scene-scale augmentation (scale_range: each tuple's depths and camera
+# positions scaled by one factor, so metric depth must come from parallax: the
+# session-2 weights read TUM cabinet 11% too deep and 7-Scenes 6% too shallow),
+# a longer MaskNet stage, fresh synthetic orbit scenes (seed 5000) and a cosine
+# learning-rate decay in each stage (plain repeats at a constant rate had
+# stopped paying: ft3 = ft2 within noise). Fresh optimisers:
+#   maskmvs train run --config config/training/train_w025_ft4_scale.yaml --run-dir ~/.cache/maskmvs/ft4 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
@@ -11,36 +14,31 @@ model:
   width: 160
   min_depth_m: 0.1
   max_depth_m: 100.0
-planes: inverse          # with --init-weights the weights' planes are kept (the reference planes)
-plane_min_depth_m: 0.5
-plane_max_depth_m: 10.0
-plane_ratio_range: [4.0, 30.0]
+planes: histogram        # with --init-weights the weights' planes are kept
 theta_min: 0.02
 theta_max: 1.0
 batch_size: 4
 neighbours: 2
-masknet_steps: 1200
-dispnet_steps: 800
+masknet_steps: 3000
+dispnet_steps: 1500
 joint_steps: 0
 dispnet_during_masknet: true
-lr_masknet: 5.0e-5
-lr_dispnet: 3.0e-5
+lr_masknet: 1.0e-4
+lr_dispnet: 5.0e-5
 lr_schedule: cosine
 lr_min_ratio: 0.05
 flip: 0.5
 scale_range: [0.6, 1.6]
-checkpoint_every: 25
-eval_every: 250
+checkpoint_every: 50
+eval_every: 500
 log_every: 10
 val_tuples: 64
-threads: 1                # one thread: with 2 cores shared, 2 OpenMP threads waited on each other (7-14 s/step against 1.1 s idle)
-precision: bf16
+threads: 2
 data:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen
     frames: "0:760"
     weight: 0.45
-    scale_range: [1.0, 1.0]
   - kind: synthetic
     sequences: 48
     frames_per_sequence: 30

@@ -1,9 +1,9 @@
 # Session 5, issue 12 ablation: one lever. The shipped lineage's data mix (run 6,
-# config/train_w025_ft5_mixscale.yaml; 7-Scenes 0-759 is the re-registered folder) with
+# config/training/train_w025_ft5_mixscale.yaml; 7-Scenes 0-759 is the re-registered folder) with
 # photo textures (BSDS500 + Urban100; Kodak24 stays held out) on two of its three
 # synthetic sources, and nothing else new (the weights' own planes); bf16, one thread.
 # Compare with run 10 (plane randomisation alone) and run 9 (every lever at once):
-#   maskmvs train run --config config/train_w025_ft11_photos_only.yaml --run-dir ~/.cache/maskmvs/ft11 \
+#   maskmvs train run --config experiments/train_w025_ft11_photos_only.yaml --run-dir ~/.cache/maskmvs/ft11 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25

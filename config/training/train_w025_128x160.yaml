@@ -1,8 +1,8 @@
 # Training config of the shipped default weights (maskmvs_ros/weights/maskmvs_w025.safetensors).
 # Chosen for 2 CPU cores: width 0.25 for both networks, 128x160 px, D = 16,
 # two neighbours per reference. Run with:
-#   maskmvs train run --config config/train_w025_128x160.yaml --run-dir ~/.cache/maskmvs/w025
-# (the shipped weights stopped this phase early and continued with train_w025_128x160_mix.yaml).
+#   maskmvs train run --config config/training/train_w025_128x160.yaml --run-dir ~/.cache/maskmvs/w025
+# (the shipped weights stopped this phase early and continued with config/training/train_w025_128x160_mix.yaml).
 model:
   masknet_width: 0.25
   dispnet_width: 0.25

@@ -1,9 +1,9 @@
-# Session-2 fine-tune of the shipped weights, and the histogram arm of the plane
+# Inverse-depth arm of the plane
 # ablation (README "Plane sets"). Same model, data mix and steps as
-# train_w025_ft_inverse.yaml; only the planes differ. Starts from the shipped
-# weights with fresh optimisers (their planes are kept: histogram, 7-Scenes 0-759):
-#   maskmvs train run --config config/train_w025_ft_hist.yaml --run-dir ~/.cache/maskmvs/ft_hist \
-#     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
+# experiments/train_w025_ft_hist.yaml; only the planes differ. Starts from the shipped
+# weights with fresh optimisers and re-planes them (--planes-from-config):
+#   maskmvs train run --config config/training/train_w025_ft_inverse.yaml --run-dir ~/.cache/maskmvs/ft_inverse \
+#     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors --planes-from-config
 # Later sessions continue it with --resume on the same run dir.
 model:
   masknet_width: 0.25
@@ -12,7 +12,9 @@ model:
   width: 160
   min_depth_m: 0.1
   max_depth_m: 100.0
-planes: histogram        # with --init-weights the weights' histogram planes are kept
+planes: inverse          # 16 planes uniform in 1/depth over 0.5-10 m (the planesweep default)
+plane_min_depth_m: 0.5
+plane_max_depth_m: 10.0
 theta_min: 0.02
 theta_max: 1.0
 batch_size: 4

@@ -1,7 +1,7 @@
 # Session 4: fine-tune the shipped weights on the re-registered 7-Scenes frames
 # (depth on the colour grid, colour K 521.95: now consistent with the colour
 # parallax, so scale augmentation applies to every source) plus the synthetic mix:
-#   maskmvs train run --config config/train_w025_ft8_registered.yaml --run-dir ~/.cache/maskmvs/ft8 \
+#   maskmvs train run --config experiments/train_w025_ft8_registered.yaml --run-dir ~/.cache/maskmvs/ft8 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25

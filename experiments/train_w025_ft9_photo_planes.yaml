@@ -4,7 +4,7 @@
 # scene scale 0.25-2 (near-range scenes down to ~0.1 m), a random plane set per tuple
 # (far/near 4-30, centred on its median: DispNet learns to read depth relative to the
 # planes, as planes: adaptive and user plane ranges need), bf16:
-#   maskmvs train run --config config/train_w025_ft9_photo_planes.yaml --run-dir ~/.cache/maskmvs/ft9 \
+#   maskmvs train run --config experiments/train_w025_ft9_photo_planes.yaml --run-dir ~/.cache/maskmvs/ft9 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25

@@ -1,11 +1,7 @@
-# Session-3 round: continue the shipped weights (config/train_w025_ft2_orbit.yaml)
-# with scene-scale augmentation (scale_range: each tuple's depths and camera
-# positions scaled by one factor, so metric depth must come from parallax: the
-# session-2 weights read TUM cabinet 11% too deep and 7-Scenes 6% too shallow),
-# a longer MaskNet stage, fresh synthetic orbit scenes (seed 5000) and a cosine
-# learning-rate decay in each stage (plain repeats at a constant rate had
-# stopped paying: ft3 = ft2 within noise). Fresh optimisers:
-#   maskmvs train run --config config/train_w025_ft4_scale.yaml --run-dir ~/.cache/maskmvs/ft4 \
+# Session-3 continuation of the shipped weights (config/training/train_w025_ft5_mixscale.yaml's
+# recipe: synthetic tuples scale-augmented, 7-Scenes at its own scale) for another
+# cosine cycle at lower rates, to see whether more steps still pay:
+#   maskmvs train run --config experiments/train_w025_ft6_more.yaml --run-dir ~/.cache/maskmvs/ft6 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
@@ -19,12 +15,12 @@ theta_min: 0.02
 theta_max: 1.0
 batch_size: 4
 neighbours: 2
-masknet_steps: 3000
-dispnet_steps: 1500
+masknet_steps: 1200
+dispnet_steps: 600
 joint_steps: 0
 dispnet_during_masknet: true
-lr_masknet: 1.0e-4
-lr_dispnet: 5.0e-5
+lr_masknet: 4.0e-5
+lr_dispnet: 2.0e-5
 lr_schedule: cosine
 lr_min_ratio: 0.05
 flip: 0.5
@@ -39,6 +35,7 @@ data:
     path: ../shared/data/7scenes-redkitchen
     frames: "0:760"
     weight: 0.45
+    scale_range: [1.0, 1.0]
   - kind: synthetic
     sequences: 48
     frames_per_sequence: 30
@@ -58,7 +55,7 @@ data:
     sequences: 48
     frames_per_sequence: 30
     profile: indoor
-    seed: 5000
+    seed: 7000
     trajectories: [orbit, handheld]
     low_texture_fraction: 0.4
     motion_blur: 0.3
