@@ -86,7 +86,7 @@ eval: eval-data
 	  done; \
 	done
 
-# Any weights file on both held-out sets (the plane ablation rows of the README):
+# Any weights file on both held-out sets (the ablation rows of docs/training.md):
 #   make eval-weights WEIGHTS=path/to.safetensors TAG=inverse
 # writes maskmvs-eval/{7scenes_test,tum_cabinet}_$(TAG).json.
 eval-weights: eval-data
@@ -102,7 +102,7 @@ eval-weights: eval-data
 # scale 0.3: about 0.1-2 m, baselines scaled alike). NAME,TRAJECTORY,SCALE,SEED each.
 # Writes maskmvs-eval/synth_<name>_<run>.json and prints one table (maskmvs table).
 SYNTH_EVAL := room_handheld,handheld,1.0,9101 room_orbit,orbit,1.0,9102 near_orbit,orbit,0.3,9103 near_handheld,handheld,0.3,9104
-NEAR_ARGS := --gt-min-depth 0.1 --set min_baseline=0.024 --set optimal_baseline=0.045 --set max_baseline=0.15 --set keyframe_min_distance=0.03
+NEAR_ARGS := --gt-min-depth 0.1 --set min_baseline_m=0.024 --set optimal_baseline_m=0.045 --set max_baseline_m=0.15 --set keyframe_min_distance=0.03
 eval-synth-data: $(STAMP)
 	mkdir -p $(EVAL)
 	for spec in $(SYNTH_EVAL); do set -- $$(echo $$spec | tr , ' '); \

@@ -17,9 +17,9 @@
     # planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path
     planes: "auto"
     # nearest plane for 'inverse' and 'adaptive' (start), m; e.g. 0.2 for a manipulation bin
-    plane_min_depth: 0.5
+    plane_min_depth_m: 0.5
     # farthest plane for 'inverse' and 'adaptive' (start), m; e.g. 1.5 for a manipulation bin
-    plane_max_depth: 10.0
+    plane_max_depth_m: 10.0
     # planesweep number of planes (maskmvs uses its weights')
     num_planes: 16
     # planesweep photometric cost
@@ -60,30 +60,30 @@
     output_qos: "reliable"
     # longest wait of an image for a pose at or after its stamp (and its camera_info), s;
     # covers SLAM latency (wall time live, bag time in replay)
-    pose_wait: 0.5
+    pose_wait_s: 0.5
     # largest image-to-pose time offset used for association, s
-    max_pose_dt: 0.05
+    max_pose_dt_s: 0.05
     # faster camera translation is a tracking jump, m/s
-    max_speed: 5.0
+    max_speed_m_s: 5.0
     # faster camera rotation is a tracking jump, deg/s
-    max_angular_speed: 360.0
+    max_angular_speed_deg_s: 360.0
     # keyframes kept
     max_keyframes: 30
     # pose distance from the last keyframe that makes a new one [live]
     keyframe_min_distance: 0.1
     # preferred neighbour baseline, m [live]
-    optimal_baseline: 0.15
+    optimal_baseline_m: 0.15
     # shortest neighbour baseline, m (shorter baselines give unreliable depth) [live]
-    min_baseline: 0.08
+    min_baseline_m: 0.08
     # longest neighbour baseline, m [live]
-    max_baseline: 0.5
+    max_baseline_m: 0.5
     # largest neighbour rotation, deg [live]
     max_rotation_deg: 30.0
     # oldest usable keyframe, s [live]
-    max_age: 20.0
+    max_age_s: 20.0
     # a longer pause between frames resets the keyframes, s
-    max_gap: 1.0
+    max_gap_s: 1.0
     # larger images / camera_infos are refused before allocating, px
     max_image_pixels: 16777216
     # period of /diagnostics, s
-    diagnostics_period: 1.0
+    diagnostics_period_s: 1.0

@@ -1,5 +1,5 @@
 # Session-2 fine-tune of the shipped weights, and the histogram arm of the plane
-# ablation (README "Plane sets"). Same model, data mix and steps as
+# ablation (docs/training.md, "Plane sets"). Same model, data mix and steps as
 # config/training/train_w025_ft_inverse.yaml; only the planes differ. Starts from the shipped
 # weights with fresh optimisers (their planes are kept: histogram, 7-Scenes 0-759):
 #   maskmvs train run --config experiments/train_w025_ft_hist.yaml --run-dir ~/.cache/maskmvs/ft_hist \

@@ -15,6 +15,7 @@ __all__ = [
     "DeviceError",
     "DataError",
     "BagError",
+    "DeprecatedParameterWarning",
 ]
 
 
@@ -48,3 +49,10 @@ class DataError(MaskMVSError):
 
 class BagError(MaskMVSError):
     """A rosbag2 / mcap file is missing, corrupt, or lacks a required topic."""
+
+
+class DeprecatedParameterWarning(FutureWarning):
+    """A parameter was given under its old name (``maskmvs_ros.stream.params.RENAMED``).
+
+    A FutureWarning, so that it shows by default (DeprecationWarning is hidden outside ``__main__``).
+    """

@@ -49,11 +49,12 @@ unusable device is one error line and exit code 2.
 from __future__ import annotations
 
 import array
+import contextlib
 import enum
-import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -81,13 +82,23 @@ from maskmvs_ros.errors import ConfigError, MaskMVSError
 from maskmvs_ros.msgs import AdapterError, BadInputReason, FrameDecoder, Intrinsics, PoseType, rclpy_types
 from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.stream.diagnostics import HealthLevel, NodeStats
-from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, ParamSpec, check_value, validate_params
+from maskmvs_ros.stream.params import (
+    PARAMS,
+    PARAMS_BY_NAME,
+    RENAMED,
+    NodeParams,
+    ParamSpec,
+    check_value,
+    upgrade_names,
+    validate_params,
+)
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
 from maskmvs_ros.stream.worker import LatestSlot, trim_heap, tune_malloc
 
-__all__ = ["NODE_NAME", "MaskMVSNode", "qos_profile", "tf_message_class", "main"]
+__all__ = ["NODE_NAME", "MaskMVSNode", "qos_from_param", "tf_message_class", "main"]
 
 NODE_NAME = "maskmvs_node"
+_RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")  # declared by rclpy's Node itself
 WARN_PERIOD_S = 5.0
 _INFO_OUTPUTS = (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
 _TF_QOS = QoSProfile(
@@ -115,8 +126,8 @@ _LEVELS = {
 }
 
 
-def qos_profile(name: str) -> QoSProfile:
-    """The QoS of a ``*_qos`` parameter value (keep last 5 for sensor_data and reliable)."""
+def qos_from_param(name: str) -> QoSProfile:
+    """The rclpy QoS of an ``input_qos`` / ``output_qos`` parameter value (keep last 5 for sensor_data and reliable)."""
     if name == "sensor_data":
         return qos_profile_sensor_data
     if name == "reliable":
@@ -184,7 +195,8 @@ class MaskMVSNode(Node):
     """Subscribes image + camera_info + pose, publishes depth, confidence, points, diagnostics."""
 
     def __init__(self, **node_kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+        # every override (params file, -p) arrives declared, as plain parameters: _declare_parameters checks them
+        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=True, **node_kwargs)
         self._types = rclpy_types()
         self._params = self._declare_parameters()
         p = self._params
@@ -197,7 +209,7 @@ class MaskMVSNode(Node):
         self.get_logger().info(
             f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
             f"output_qos={p.output_qos} image_transport={p.image_transport} pose_source={p.pose_source} "
-            f"pose_wait={p.pose_wait} s publish_points={p.publish_points}"
+            f"pose_wait_s={p.pose_wait_s} publish_points={p.publish_points}"
         )
         self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
         tf_world = p.world_frame if p.pose_source == "tf" else None
@@ -205,7 +217,7 @@ class MaskMVSNode(Node):
         self._warned_s: dict[object, float] = {}
         self._closing = False
 
-        qin, qout = qos_profile(p.input_qos), qos_profile(p.output_qos)
+        qin, qout = qos_from_param(p.input_qos), qos_from_param(p.output_qos)
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
         self._pubs: dict[Output, Any] = {
             o: self.create_publisher(CameraInfo if o in _INFO_OUTPUTS else Image, o.value, qout)
@@ -241,33 +253,42 @@ class MaskMVSNode(Node):
         )
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self.create_timer(p.diagnostics_period, self._on_diagnostics_timer)
-        self.create_timer(max(p.pose_wait / 4, 0.005), lambda: self._prepare(self._ingest.poll(time.monotonic_ns())))
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics_timer)
+        self.create_timer(p.diagnostics_period_s, self._on_heap_trim_timer)
+        self.create_timer(max(p.pose_wait_s / 4, 0.005), lambda: self._prepare(self._ingest.poll(time.monotonic_ns())))
         self._slot = LatestSlot()
         self._worker = threading.Thread(target=self._work, name="maskmvs_inference", daemon=True)
         self._worker.start()
 
     # -- parameters -----------------------------------------------------------------------------
     def _declare_parameters(self) -> NodeParams:
-        """Declare PARAMS with descriptors; refuse unknown or bad overrides with a ConfigError."""
-        overrides = self._parameter_overrides
-        unknown = sorted(
-            n
-            for n in overrides
-            if n not in PARAMS_BY_NAME and not self.has_parameter(n) and not n.startswith("qos_overrides.")
-        )
+        """Declare PARAMS with descriptors; refuse unknown or bad overrides with a ConfigError.
+
+        The overrides were declared as plain parameters (``automatically_declare_parameters_from_overrides``).
+        Each is undeclared and read: an old name of RENAMED stands for its new one (with a warning), one of
+        ours is coerced (e.g. 0 -> 0.0) and range-checked with our own message, anything else is refused.
+        Then every parameter of PARAMS is declared with its descriptor and value.
+        """
+        given = {}
+        for name in self.list_parameters([], 0).names:
+            if name in _RCLPY_PARAMS or name.startswith("qos_overrides."):
+                continue  # rclpy's own
+            given[name] = _plain(self.get_parameter(name).value)
+            self.undeclare_parameter(name)
+        unknown = sorted(n for n in given if n not in PARAMS_BY_NAME and n not in RENAMED)
         if unknown:
             raise ConfigError(
                 f"parameter {unknown[0]}: unknown parameter of {NODE_NAME} "
-                f"(value {_plain(overrides[unknown[0]].value)!r}; the known ones are in config/maskmvs.yaml)"
+                f"(value {given[unknown[0]]!r}; the known ones are in config/maskmvs.yaml)"
             )
+        given, notices = upgrade_names(given)
+        for notice in notices:
+            self.get_logger().warn(notice)
         values = {}
         for spec in PARAMS:
-            if spec.name in overrides:  # coerce (e.g. 0 -> 0.0) and range-check with our own messages
-                value = check_value(spec, _plain(overrides[spec.name].value))
-                overrides[spec.name] = Parameter(spec.name, value=value)
+            value = check_value(spec, given[spec.name]) if spec.name in given else spec.default
             try:
-                param = self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+                param = self.declare_parameter(spec.name, value, _descriptor(spec), ignore_override=True)
             except Exception as err:  # rclpy's ParameterException family
                 raise ConfigError(f"parameter {spec.name}: {err}") from err
             values[spec.name] = _plain(param.value)
@@ -363,7 +384,7 @@ class MaskMVSNode(Node):
                 self._warn(
                     out.detail,
                     f"no pose for image at {frame.stamp_ns} ns ({cast(enum.Enum, out.detail).value}) on "
-                    f"{self._pose_topics} after waiting up to {self._params.pose_wait} s",
+                    f"{self._pose_topics} after waiting up to {self._params.pose_wait_s} s",
                 )
             elif out.reason is DropReason.NO_CAMERA_INFO:
                 self._warn("no_camera_info", f"no camera_info on {self._sub_info.topic_name} yet; dropping images")
@@ -434,6 +455,9 @@ class MaskMVSNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(msg)
+
+    def _on_heap_trim_timer(self) -> None:
+        """Give the freed heap back to the OS (glibc ``malloc_trim``): each frame frees megabytes of buffers."""
         trim_heap()
 
     def close(self) -> None:
@@ -443,40 +467,41 @@ class MaskMVSNode(Node):
         self._worker.join(timeout=10.0)
 
 
-def _sigterm(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt  # also chained to by rclpy's own handler once rclpy.init ran
+@contextlib.contextmanager
+def ros_session(args: list[str] | None) -> Iterator[None]:
+    """``rclpy.init(args=args)`` ... ``rclpy.try_shutdown()``: the ``with rclpy.init(args=args):`` of later rclpy.
+
+    rclpy 7.1 (Jazzy) installs its SIGINT and SIGTERM handlers in ``init`` but does not return a context
+    manager yet. Bad ``--ros-args`` (or a params file rcl cannot parse) raise a ConfigError.
+    """
+    try:
+        rclpy.init(args=args)
+    except Exception as err:  # noqa: BLE001 - rclpy raises plain Exceptions for bad --ros-args or params
+        raise ConfigError(f"ROS arguments: {err}".replace("\n", " ")) from err
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
 
 
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``maskmvs_node``: 0 on Ctrl-C / SIGTERM, 2 on a bad parameter or device."""
-    signal.signal(signal.SIGTERM, _sigterm)
     tune_malloc()
-    node: MaskMVSNode | None = None
-    logger = rclpy.logging.get_logger(NODE_NAME)
     try:
-        try:
-            rclpy.init(args=args)
-        except Exception as err:  # noqa: BLE001 - rclpy raises plain Exceptions for bad --ros-args or params
-            logger.error(f"ROS arguments: {err}".replace("\n", " "))
-            return 2
-        node = MaskMVSNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        with ros_session(args):
+            node = MaskMVSNode()
+            try:
+                executor = SingleThreadedExecutor()
+                executor.add_node(node)
+                executor.spin()
+            finally:
+                node.close()
+                node.destroy_node()
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # Ctrl-C (KeyboardInterrupt) or SIGTERM (rclpy shuts the context down)
     except MaskMVSError as err:
-        logger.error(str(err))
+        rclpy.logging.get_logger(NODE_NAME).error(str(err))
         return 2
-    finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C must not interrupt the clean-up
-            signal.signal(sig, signal.SIG_IGN)
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     return 0
 
 

@@ -1,5 +1,5 @@
 # Inverse-depth arm of the plane
-# ablation (README "Plane sets"). Same model, data mix and steps as
+# ablation (docs/training.md, "Plane sets"). Same model, data mix and steps as
 # experiments/train_w025_ft_hist.yaml; only the planes differ. Starts from the shipped
 # weights with fresh optimisers and re-planes them (--planes-from-config):
 #   maskmvs train run --config config/training/train_w025_ft_inverse.yaml --run-dir ~/.cache/maskmvs/ft_inverse \

@@ -7,7 +7,7 @@
   pose and ground-truth depth topics (:class:`SequenceTopics`).
 """
 
-from maskmvs_ros.bag.qos import BagQos, qos_profile
+from maskmvs_ros.bag.qos import BagQos, offered_qos
 from maskmvs_ros.bag.reader import open_bag
 from maskmvs_ros.bag.sequence import SequenceTopics, write_sequence_bag
 from maskmvs_ros.bag.source import BagMessage, BagSource, describe_topics
@@ -22,6 +22,6 @@ __all__ = [
     "SequenceTopics",
     "describe_topics",
     "open_bag",
-    "qos_profile",
+    "offered_qos",
     "write_sequence_bag",
 ]

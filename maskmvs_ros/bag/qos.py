@@ -18,7 +18,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-__all__ = ["BagQos", "INFINITE", "qos_profile"]
+__all__ = ["BagQos", "INFINITE", "offered_qos"]
 
 INFINITE = QosTime(9223372036, 854775807)
 """RMW_DURATION_INFINITE as ``ros2 bag record`` writes it (sec, nsec)."""
@@ -35,7 +35,7 @@ class BagQos(enum.Enum):
     """reliable, transient_local, keep_last 1: for static topics."""
 
 
-def qos_profile(preset: BagQos = BagQos.RELIABLE, depth: int | None = None) -> Qos:
+def offered_qos(preset: BagQos = BagQos.RELIABLE, depth: int | None = None) -> Qos:
     """The rosbags :class:`Qos` of a preset, optionally with another history depth."""
     reliability, durability, default_depth = {
         BagQos.RELIABLE: (QosReliability.RELIABLE, QosDurability.VOLATILE, 10),

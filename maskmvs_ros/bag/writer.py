@@ -42,14 +42,14 @@ from rosbags.rosbag2 import (
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
 
-from maskmvs_ros.bag.qos import BagQos, qos_profile
+from maskmvs_ros.bag.qos import BagQos, offered_qos
 from maskmvs_ros.errors import BagError
 
 __all__ = [
     "BagQos",
     "BagWriter",
     "INTERRUPTED_KEY",
-    "qos_profile",
+    "offered_qos",
 ]
 
 INTERRUPTED_KEY = "maskmvs.interrupted"
@@ -136,7 +136,7 @@ class BagWriter:
         if msgtype not in self.typestore.types:
             raise BagError(f"message type {msgtype!r} of topic {topic!r} is not in the typestore")
         if isinstance(qos, BagQos):
-            profiles = [qos_profile(qos)]
+            profiles = [offered_qos(qos)]
         elif isinstance(qos, Qos):
             profiles = [qos]
         else:

@@ -87,14 +87,14 @@ def matmul_peak_gflops(
 
 
 def legacy_warp_to_planes(
-    src_bn3hw: torch.Tensor,
+    src_bnchw: torch.Tensor,
     K_b33: torch.Tensor,
     src_T_ref_bn44: torch.Tensor,
     depths_d: torch.Tensor,
     K_src_bn33: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The warp before issue 13, for the baseline only: float64, per pixel and plane, masked afterwards."""
-    B, N, C, H, W = src_bn3hw.shape
+    B, N, C, H, W = src_bnchw.shape
     D = depths_d.numel()
     K = K_b33.to(torch.float64)
     R = src_T_ref_bn44.to(torch.float64)[..., :3, :3]
@@ -118,9 +118,9 @@ def legacy_warp_to_planes(
     valid = (z > 1e-9) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
     gx = torch.where(valid, (u + 0.5) / W * 2.0 - 1.0, torch.full_like(u, -2.0))
     gy = torch.where(valid, (v + 0.5) / H * 2.0 - 1.0, torch.full_like(v, -2.0))
-    grid = torch.stack([gx, gy], dim=-1).to(src_bn3hw.dtype).reshape(B * N, D * H, W, 2)
+    grid = torch.stack([gx, gy], dim=-1).to(src_bnchw.dtype).reshape(B * N, D * H, W, 2)
     warped = F.grid_sample(
-        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border", align_corners=False
+        src_bnchw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="border", align_corners=False
     )
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
     valid = valid.reshape(B, N, D, H, W)

@@ -11,9 +11,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 
-from maskmvs_ros.errors import MaskMVSError
+from maskmvs_ros.errors import DeprecatedParameterWarning, MaskMVSError
 
 __all__ = ["main", "main_exit", "build_parser", "SUBCOMMANDS"]
 
@@ -50,8 +51,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    """A renamed parameter is one line on stderr; other warnings print as Python prints them."""
+    if issubclass(category, DeprecatedParameterWarning):
+        print(f"maskmvs: warning: {message}", file=sys.stderr)
+    else:
+        _PYTHON_SHOWWARNING(message, category, filename, lineno, file, line)
+
+
+_PYTHON_SHOWWARNING = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``maskmvs`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    warnings.showwarning = _show_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

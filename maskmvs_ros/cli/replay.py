@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, cast
 
@@ -35,7 +36,16 @@ from tqdm import tqdm
 from maskmvs_ros.errors import BagError, ConfigError
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
-from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
+from maskmvs_ros.stream.params import (
+    PARAMS,
+    PARAMS_BY_NAME,
+    RENAMED,
+    DeprecatedParameterWarning,
+    NodeParams,
+    check_value,
+    load_params_file,
+    validate_params,
+)
 
 __all__ = [
     "register",
@@ -72,6 +82,13 @@ def _parse_set(text: str) -> tuple[str, Any]:
     name = name.strip()
     if not sep or not name:
         raise ConfigError(f"--set expects NAME=VALUE, got {text!r}")
+    if name in RENAMED:
+        warnings.warn(
+            f"--set {name}: deprecated; use {RENAMED[name]} (same value and unit; the old name will be removed)",
+            DeprecatedParameterWarning,
+            stacklevel=2,
+        )
+        name = RENAMED[name]
     if name not in PARAMS_BY_NAME:
         raise ConfigError(f"--set {name}: unknown parameter (known: {', '.join(p.name for p in PARAMS)})")
     try:

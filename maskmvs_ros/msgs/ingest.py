@@ -6,11 +6,11 @@
 - **The wait rule.** An image waits in a FIFO until it is *ready*: a CameraInfo has arrived and a pose
   at or after its stamp has been seen (``pose_source: topic``), or every TF edge from ``world_frame``
   to the image's ``frame_id`` has a sample at or after it (``tf``), so its pose is interpolated rather
-  than the nearest older one. It leaves unready once it has waited ``pose_wait`` seconds on the
-  caller's clock (``now - arrival >= pose_wait``), or when more than ``max_waiting`` images wait.
+  than the nearest older one. It leaves unready once it has waited ``pose_wait_s`` seconds on the
+  caller's clock (``now - arrival >= pose_wait_s``), or when more than ``max_waiting`` images wait.
   The oldest holds the younger ones, so frames leave in arrival order.
 - **Stamp order.** Image stamps must increase, pose stamps must not decrease; a stamp that goes back
-  is a bad message (``STAMP_BACKWARDS``), unless it goes back by more than ``max_gap``: then it is a
+  is a bad message (``STAMP_BACKWARDS``), unless it goes back by more than ``max_gap_s``: then it is a
   clock reset (bag loop, restarted driver) that clears the pose buffer, the TF buffer, the keyframes
   and the waiting images.
 - **Counting.** Bad messages go to the listener's :meth:`IngestListener.bad`; every image leaves as
@@ -108,7 +108,7 @@ class IngestListener(Protocol):
         """A refused message of ``stream`` (a refused image is also released as a Drop)."""
 
     def clock_reset(self, stream: Stream, back_s: float) -> None:
-        """``stream``'s stamps jumped back by ``back_s`` (> max_gap) s: the buffers were cleared."""
+        """``stream``'s stamps jumped back by ``back_s`` (> max_gap_s) s: the buffers were cleared."""
 
 
 @dataclass(frozen=True)
@@ -173,7 +173,7 @@ class Ingest:
     """One camera's ingest rules (see the module docstring).
 
     Args:
-        params: node parameters (``pose_wait``, ``max_gap``, ``max_pose_dt``).
+        params: node parameters (``pose_wait_s``, ``max_gap_s``, ``max_pose_dt_s``).
         pipeline: the pipeline frames are prepared with (its pose buffer and keyframes).
         decoder: the image / CameraInfo / pose decoder.
         listener: gets bad messages and clock resets.
@@ -192,11 +192,11 @@ class Ingest:
     ) -> None:
         self.pipeline, self.decoder, self.listener = pipeline, decoder, listener
         self.tf_world = tf_world
-        self.tf = TfBuffer(max_dt_s=params.max_pose_dt) if tf_world else None
-        self._queue = PoseWaitQueue(int(round(params.pose_wait * 1e9)), max_waiting)
+        self.tf = TfBuffer(max_dt_s=params.max_pose_dt_s) if tf_world else None
+        self._queue = PoseWaitQueue(int(round(params.pose_wait_s * 1e9)), max_waiting)
         self._stamps = {
-            Stream.IMAGE: StampOrder(params.max_gap, strict=True),
-            Stream.POSE: StampOrder(params.max_gap, strict=False),
+            Stream.IMAGE: StampOrder(params.max_gap_s, strict=True),
+            Stream.POSE: StampOrder(params.max_gap_s, strict=False),
         }
         self.newest_pose_ns: int | None = None
         """Newest pose stamp seen (tracking losses included), ns."""
@@ -272,7 +272,7 @@ class Ingest:
         return released + self.poll(now_ns)
 
     def poll(self, now_ns: int) -> list[Released]:
-        """Release, in order, the images that are ready or have waited ``pose_wait``."""
+        """Release, in order, the images that are ready or have waited ``pose_wait_s``."""
         return [self._release(w) for w in self._queue.pop_ready(int(now_ns), self._ready)]
 
     def flush(self) -> list[Released]:
@@ -293,7 +293,7 @@ class Ingest:
     def _stamp_ok(self, stream: Stream, stamp: int, released: list[Released]) -> bool:
         """False (reported as bad) for a stamp going backwards.
 
-        A jump back by more than max_gap resets (the cleared frames are appended to ``released``).
+        A jump back by more than max_gap_s resets (the cleared frames are appended to ``released``).
         """
         order = self._stamps[stream]
         last = order.last_ns

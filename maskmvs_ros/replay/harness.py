@@ -7,7 +7,7 @@ and feeds them through the code the node runs: :class:`maskmvs_ros.msgs.ingest.I
 :class:`maskmvs_ros.msgs.frames.FrameDecoder`) and :class:`maskmvs_ros.stream.pipeline.DepthPipeline`
 (pose association, keyframe buffer, estimator), on bag log time: an image waits
 until its CameraInfo and a pose at or after its stamp have been logged, for at
-most ``pose_wait`` s of bag time, or until the bag ends. It writes the node's
+most ``pose_wait_s`` s of bag time, or until the bag ends. It writes the node's
 outputs (:class:`maskmvs_ros.msgs.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
 invalid, ``depth/camera_info``, ``confidence/image_rect`` in [0, 1],
 ``confidence/camera_info``) under the output namespace, each with the input
@@ -88,7 +88,7 @@ class ReplayOptions:
             associated with images by exact header stamp.
         copy_inputs: also write every input topic read, unchanged.
 
-    The wait for a later pose is the ``pose_wait`` parameter (bag time here).
+    The wait for a later pose is the ``pose_wait_s`` parameter (bag time here).
     """
 
     image_topic: str = "/camera/image_raw"

@@ -9,16 +9,29 @@ the same ``config/maskmvs.yaml`` (``ros__parameters`` layout) through
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from maskmvs_ros.core.estimator_config import EstimatorConfig, load_yaml
-from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.errors import ConfigError, DeprecatedParameterWarning
 from maskmvs_ros.stream.keyframes import KeyframeConfig
 from maskmvs_ros.stream.pose_buffer import PoseBufferConfig
 
-__all__ = ["ParamSpec", "PARAMS", "PARAMS_BY_NAME", "NodeParams", "validate_params", "load_params_file", "check_value"]
+__all__ = [
+    "RENAMED",
+    "DeprecatedParameterWarning",
+    "upgrade_names",
+    "ParamSpec",
+    "PARAMS",
+    "PARAMS_BY_NAME",
+    "NodeParams",
+    "validate_params",
+    "load_params_file",
+    "check_value",
+]
 
 
 @dataclass(frozen=True)
@@ -49,8 +62,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "planes", "auto", "planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path"
     ),
-    ParamSpec("plane_min_depth", 0.5, "nearest plane for 'inverse' and 'adaptive' (start), m", 0.01, 1000.0),
-    ParamSpec("plane_max_depth", 10.0, "farthest plane for 'inverse' and 'adaptive' (start), m", 0.02, 10000.0),
+    ParamSpec("plane_min_depth_m", 0.5, "nearest plane for 'inverse' and 'adaptive' (start), m", 0.01, 1000.0),
+    ParamSpec("plane_max_depth_m", 10.0, "farthest plane for 'inverse' and 'adaptive' (start), m", 0.02, 10000.0),
     ParamSpec("num_planes", 16, "planesweep number of planes (maskmvs uses its weights')", 2, 256),
     ParamSpec("planesweep_cost", "zncc", "planesweep photometric cost", choices=("zncc", "sad")),
     ParamSpec("planesweep_window", 7, "planesweep cost window, px (odd)", 1, 31),
@@ -115,39 +128,83 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("output_qos", "reliable", "QoS of depth/confidence/points publishers", choices=_Q),
     ParamSpec(
-        "pose_wait",
+        "pose_wait_s",
         0.5,
         "longest wait of an image for a pose at or after its stamp (and its camera_info), s "
         "(wall time live, bag time in replay); covers SLAM latency",
         0.001,
         10.0,
     ),
-    ParamSpec("max_pose_dt", 0.05, "largest image-to-pose time offset used for association, s", 0.0001, 10.0),
-    ParamSpec("max_speed", 5.0, "faster camera translation is a tracking jump, m/s", 0.01, 1000.0),
-    ParamSpec("max_angular_speed", 360.0, "faster camera rotation is a tracking jump, deg/s", 1.0, 100000.0),
+    ParamSpec("max_pose_dt_s", 0.05, "largest image-to-pose time offset used for association, s", 0.0001, 10.0),
+    ParamSpec("max_speed_m_s", 5.0, "faster camera translation is a tracking jump, m/s", 0.01, 1000.0),
+    ParamSpec("max_angular_speed_deg_s", 360.0, "faster camera rotation is a tracking jump, deg/s", 1.0, 100000.0),
     ParamSpec("max_keyframes", 30, "keyframes kept", 1, 1000),
     ParamSpec(
         "keyframe_min_distance", 0.1, "pose distance from the last keyframe that makes a new one", 0.0, 10.0, live=True
     ),
-    ParamSpec("optimal_baseline", 0.15, "preferred neighbour baseline, m", 0.001, 10.0, live=True),
+    ParamSpec("optimal_baseline_m", 0.15, "preferred neighbour baseline, m", 0.001, 10.0, live=True),
     ParamSpec(
-        "min_baseline",
+        "min_baseline_m",
         0.08,
         "shortest neighbour baseline, m (shorter baselines give unreliable depth)",
         0.0,
         10.0,
         live=True,
     ),
-    ParamSpec("max_baseline", 0.5, "longest neighbour baseline, m", 0.001, 100.0, live=True),
+    ParamSpec("max_baseline_m", 0.5, "longest neighbour baseline, m", 0.001, 100.0, live=True),
     ParamSpec("max_rotation_deg", 30.0, "largest neighbour rotation, deg", 0.0, 180.0, live=True),
-    ParamSpec("max_age", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),
-    ParamSpec("max_gap", 1.0, "a longer pause between frames resets the keyframes, s", 0.01, 1e6),
+    ParamSpec("max_age_s", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),
+    ParamSpec("max_gap_s", 1.0, "a longer pause between frames resets the keyframes, s", 0.01, 1e6),
     ParamSpec(
         "max_image_pixels", 4096 * 4096, "larger images / camera_infos are refused before allocating, px", 1, 2**31
     ),
-    ParamSpec("diagnostics_period", 1.0, "period of /diagnostics, s", 0.05, 60.0),
+    ParamSpec("diagnostics_period_s", 1.0, "period of /diagnostics, s", 0.05, 60.0),
 )
 PARAMS_BY_NAME = {p.name: p for p in PARAMS}
+
+RENAMED: dict[str, str] = {
+    "plane_min_depth": "plane_min_depth_m",
+    "plane_max_depth": "plane_max_depth_m",
+    "pose_wait": "pose_wait_s",
+    "max_pose_dt": "max_pose_dt_s",
+    "max_speed": "max_speed_m_s",
+    "max_angular_speed": "max_angular_speed_deg_s",
+    "optimal_baseline": "optimal_baseline_m",
+    "min_baseline": "min_baseline_m",
+    "max_baseline": "max_baseline_m",
+    "max_age": "max_age_s",
+    "max_gap": "max_gap_s",
+    "diagnostics_period": "diagnostics_period_s",
+}
+"""Old parameter names -> the new ones, which carry their unit. The old names are still accepted (params files,
+``-p``, ``--set``) with a :class:`DeprecatedParameterWarning` naming the new one; a later release drops them."""
+
+
+def upgrade_names(values: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """``values`` with each old name of :data:`RENAMED` replaced by its new one, and one notice per replacement.
+
+    Raises:
+        ConfigError: a parameter is given under both its old and its new name.
+    """
+    out: dict[str, Any] = {}
+    notices = []
+    for name, value in values.items():
+        new = RENAMED.get(name)
+        if new is None:
+            out[name] = value
+            continue
+        if new in values:
+            raise ConfigError(f"parameter {name}: the old name of {new}, which is given too; keep only {new}")
+        notices.append(f"parameter {name} is deprecated; use {new} (same value and unit; the old name will be removed)")
+        out[new] = value
+    return out, notices
+
+
+def _upgrade_with_warnings(values: Mapping[str, Any]) -> dict[str, Any]:
+    out, notices = upgrade_names(values)
+    for notice in notices:
+        warnings.warn(notice, DeprecatedParameterWarning, stacklevel=3)
+    return out
 
 
 def check_value(spec: ParamSpec, value: Any) -> Any:
@@ -204,8 +261,8 @@ class NodeParams:
             height=v["network_height"],
             width=v["network_width"],
             planes=v["planes"],
-            plane_min_depth_m=v["plane_min_depth"],
-            plane_max_depth_m=v["plane_max_depth"],
+            plane_min_depth_m=v["plane_min_depth_m"],
+            plane_max_depth_m=v["plane_max_depth_m"],
             num_planes=v["num_planes"],
             cost=v["planesweep_cost"],
             window=v["planesweep_window"],
@@ -220,41 +277,49 @@ class NodeParams:
         return KeyframeConfig(
             max_keyframes=v["max_keyframes"],
             keyframe_min_distance=v["keyframe_min_distance"],
-            optimal_baseline=v["optimal_baseline"],
-            min_baseline=v["min_baseline"],
-            max_baseline=v["max_baseline"],
+            optimal_baseline=v["optimal_baseline_m"],
+            min_baseline=v["min_baseline_m"],
+            max_baseline=v["max_baseline_m"],
             max_rotation_deg=v["max_rotation_deg"],
-            max_age_s=v["max_age"],
-            max_gap_s=v["max_gap"],
-            max_speed_m_s=v["max_speed"],
-            max_speed_deg_s=v["max_angular_speed"],
+            max_age_s=v["max_age_s"],
+            max_gap_s=v["max_gap_s"],
+            max_speed_m_s=v["max_speed_m_s"],
+            max_speed_deg_s=v["max_angular_speed_deg_s"],
         ).validate()
 
     def pose_buffer_config(self) -> PoseBufferConfig:
         """The pose buffer's config from these values."""
         v = self.values
         return PoseBufferConfig(
-            max_pose_dt_s=v["max_pose_dt"], max_speed_m_s=v["max_speed"], max_speed_deg_s=v["max_angular_speed"]
+            max_pose_dt_s=v["max_pose_dt_s"],
+            max_speed_m_s=v["max_speed_m_s"],
+            max_speed_deg_s=v["max_angular_speed_deg_s"],
         ).validate()
 
     def replace(self, **changes: Any) -> NodeParams:
-        """A copy with ``changes`` validated and applied."""
-        return validate_params({**self.values, **changes})
+        """A copy with ``changes`` validated and applied (old names of :data:`RENAMED` warn)."""
+        return validate_params({**self.values, **_upgrade_with_warnings(changes)})
 
 
 def validate_params(values: dict[str, Any] | None = None) -> NodeParams:
-    """Defaults overlaid with ``values``; unknown names and bad values raise :class:`ConfigError`."""
-    values = dict(values or {})
+    """Defaults overlaid with ``values``; unknown names and bad values raise :class:`ConfigError`.
+
+    An old name of :data:`RENAMED` is taken for its new one, with a :class:`DeprecatedParameterWarning`.
+    """
+    values = _upgrade_with_warnings(values or {})
     unknown = sorted(set(values) - set(PARAMS_BY_NAME))
     if unknown:
         raise ConfigError(f"parameter {unknown[0]}: unknown parameter (known: {', '.join(PARAMS_BY_NAME)})")
     out = {p.name: check_value(p, values.get(p.name, p.default)) for p in PARAMS}
     params = NodeParams(out)
-    if out["min_baseline"] >= out["max_baseline"]:
-        raise ConfigError(f"parameter min_baseline: {out['min_baseline']} must be < max_baseline {out['max_baseline']}")
-    if out["plane_min_depth"] >= out["plane_max_depth"]:
+    if out["min_baseline_m"] >= out["max_baseline_m"]:
         raise ConfigError(
-            f"parameter plane_min_depth: {out['plane_min_depth']} must be < plane_max_depth {out['plane_max_depth']}"
+            f"parameter min_baseline_m: {out['min_baseline_m']} must be < max_baseline_m {out['max_baseline_m']}"
+        )
+    if out["plane_min_depth_m"] >= out["plane_max_depth_m"]:
+        raise ConfigError(
+            f"parameter plane_min_depth_m: {out['plane_min_depth_m']} "
+            f"must be < plane_max_depth_m {out['plane_max_depth_m']}"
         )
     params.estimator_config()
     params.keyframe_config()

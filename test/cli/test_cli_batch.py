@@ -41,11 +41,11 @@ FAST = [
     "--set",
     "num_planes=12",
     "--set",
-    "min_baseline=0.05",
+    "min_baseline_m=0.05",
     "--device",
     "cpu",
 ]
-REAL = ["--method", "maskmvs", "--set", "min_baseline=0.05", "--device", "cpu"]  # the shipped weights, 160x128
+REAL = ["--method", "maskmvs", "--set", "min_baseline_m=0.05", "--device", "cpu"]  # the shipped weights, 160x128
 GT = ["--gt-depth-topic", "/camera/depth_gt"]
 LOOPBACK = {"127.0.0.1", "::ffff:127.0.0.1", "::1"}
 TS = get_typestore(Stores.ROS2_JAZZY)

@@ -34,7 +34,7 @@ FAST = [
     "--set",
     "num_planes=12",
     "--set",
-    "min_baseline=0.05",
+    "min_baseline_m=0.05",
     "--device",
     "cpu",
 ]

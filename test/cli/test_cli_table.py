@@ -32,7 +32,7 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 "--set",
                 "network_width=96",
                 "--set",
-                "min_baseline=0.02",
+                "min_baseline_m=0.02",
                 "--gt-depth-topic",
                 "/camera/depth_gt",
                 "--metrics",

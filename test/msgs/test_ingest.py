@@ -29,7 +29,7 @@ FAST = {
     "threads": 1,
     "network_height": 120,
     "network_width": 160,
-    "min_baseline": 0.05,
+    "min_baseline_m": 0.05,
 }
 
 
@@ -83,7 +83,7 @@ def test_wait_queue_releases_on_ready_on_timeout_or_when_full() -> None:
     queue.push(40 * MS, 5100 * MS, "young")
     never = lambda stamp, item: False  # noqa: E731
     assert queue.pop_ready(5199 * MS, never) == []
-    assert queue.pop_ready(5200 * MS, never) == ["old"]  # waited out (>= pose_wait); the younger one still waits
+    assert queue.pop_ready(5200 * MS, never) == ["old"]  # waited out (>= pose_wait_s); the younger one still waits
     for i in range(3):
         queue.push((80 + 40 * i) * MS, 5260 * MS, i)
     assert queue.pop_ready(5270 * MS, never) == ["young"]  # four waiting: the oldest goes at once
@@ -95,7 +95,7 @@ def test_wait_queue_releases_on_ready_on_timeout_or_when_full() -> None:
 
 def test_image_waits_for_its_pose_and_camera_info_that_come_later(frames) -> None:
     """The SLAM case: the pose comes 50 ms (and the camera_info 10 ms) after its image; no frame is lost."""
-    ingest, listener = _ingest(pose_wait=0.5)
+    ingest, listener = _ingest(pose_wait_s=0.5)
     jobs = 0
     for i, frame in enumerate(frames):
         info, pose, image = _msgs(frame)
@@ -113,8 +113,8 @@ def test_image_waits_for_its_pose_and_camera_info_that_come_later(frames) -> Non
     assert jobs >= 2 and listener.bad_seen == [] and ingest.waiting == 0
 
 
-def test_a_pose_later_than_pose_wait_is_too_late(frames) -> None:
-    ingest, _ = _ingest(pose_wait=0.5)
+def test_a_pose_later_than_pose_wait_s_is_too_late(frames) -> None:
+    ingest, _ = _ingest(pose_wait_s=0.5)
     info, pose, image = _msgs(frames[0])
     ingest.on_camera_info(info)
     ingest.on_image(image, 0, token="a")
@@ -124,13 +124,13 @@ def test_a_pose_later_than_pose_wait_is_too_late(frames) -> None:
 
 
 def test_stamps_backwards_are_bad_and_a_big_jump_back_is_a_clock_reset(frames) -> None:
-    ingest, listener = _ingest(max_gap=1.0)
+    ingest, listener = _ingest(max_gap_s=1.0)
     for i, frame in enumerate(frames[:3]):
         info, pose, image = _msgs(frame)
         ingest.on_camera_info(info)
         ingest.on_pose(pose, i * MS)
         ingest.on_image(image, i * MS, token=i)
-    _, _, again = _msgs(frames[1])  # an older stamp, within max_gap: refused, in order
+    _, _, again = _msgs(frames[1])  # an older stamp, within max_gap_s: refused, in order
     (released,) = ingest.on_image(again, 10 * MS, token="again")
     assert released.result == Drop(DropReason.BAD_MESSAGE, BadInputReason.STAMP_BACKWARDS)
     assert listener.bad_seen == [(Stream.IMAGE, BadInputReason.STAMP_BACKWARDS)]

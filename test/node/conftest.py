@@ -55,7 +55,7 @@ FAST = {
     "threads": 1,
     "network_height": 120,
     "network_width": 160,
-    "min_baseline": 0.05,
+    "min_baseline_m": 0.05,
 }
 """Small, CPU-friendly node settings shared by the tests."""
 T = rclpy_types()

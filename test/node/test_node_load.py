@@ -41,7 +41,7 @@ def _vga_frames(frames):
 
 def _run_load(duration_s, warmup_s, input_qos, start_node, make_harness, fast_params, textured_frames):
     # the scan sweeps only ~13 cm: closer keyframes keep every frame supplied with neighbours
-    keyframes = {"keyframe_min_distance": 0.03, "min_baseline": 0.02, "optimal_baseline": 0.06}
+    keyframes = {"keyframe_min_distance": 0.03, "min_baseline_m": 0.02, "optimal_baseline_m": 0.06}
     node = start_node({**fast_params, **keyframes, "input_qos": input_qos}, DOMAIN)
     harness = make_harness(DOMAIN, keep_arrays=False)
     harness.wait_for_node(node)

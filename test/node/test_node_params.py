@@ -91,8 +91,8 @@ def test_live_parameters(start_node, make_harness, fast_params, textured_frames)
     assert not bad.successful and "min_confidence" in bad.reason
     not_live = _set(harness, set_client, "num_planes", 32)
     assert not not_live.successful
-    bad_pair = _set(harness, set_client, "min_baseline", 0.9)  # not below max_baseline 0.5
-    assert not bad_pair.successful and "min_baseline" in bad_pair.reason
+    bad_pair = _set(harness, set_client, "min_baseline_m", 0.9)  # not below max_baseline_m 0.5
+    assert not bad_pair.successful and "min_baseline_m" in bad_pair.reason
     assert _set(harness, set_client, "keyframe_min_distance", 0.05).successful
     good = _set(harness, set_client, "min_confidence", 0.7)
     assert good.successful, good.reason
@@ -108,3 +108,20 @@ def test_live_parameters(start_node, make_harness, fast_params, textured_frames)
         assert low.any(), "the test needs some low-confidence pixels"
         np.testing.assert_array_equal(np.isnan(rec.depth_hw), low)  # the new threshold took effect
     assert node.stop() == 0
+
+
+@pytest.mark.timeout(120)
+def test_old_parameter_names_still_start_the_node_with_a_warning(start_node, make_harness, fast_params, tmp_path):
+    """A params file of an earlier release (``max_age``, ``pose_wait``) applies to the new names."""
+    old = {"max_age": 15.0, "pose_wait": 0.3}
+    node = start_node(fast_params, DOMAIN, _params_file(tmp_path, **old))
+    harness = make_harness(DOMAIN)
+    get_client = harness.node.create_client(GetParameters, "/maskmvs_node/get_parameters")
+    harness.wait_for_node(node)
+    got = _call(harness, get_client, GetParameters.Request(names=["max_age_s", "pose_wait_s"])).values
+    assert [got[0].double_value, got[1].double_value] == [15.0, 0.3]
+    assert node.stop() == 0
+    warned = [line for line in node.stderr.splitlines() if "[WARN]" in line and "is deprecated" in line]
+    assert len(warned) == 2 and "use max_age_s" in warned[0] + warned[1] and "use pose_wait_s" in "".join(warned), (
+        node.stderr
+    )

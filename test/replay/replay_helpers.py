@@ -24,7 +24,7 @@ FAST = {
     "network_height": NET_H,
     "network_width": NET_W,
     "num_planes": 12,
-    "min_baseline": 0.05,
+    "min_baseline_m": 0.05,
 }  # short synthetic scans: keep the 5 cm floor
 TS = get_typestore(Stores.ROS2_JAZZY)
 

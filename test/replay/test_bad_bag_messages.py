@@ -168,7 +168,7 @@ def test_cli_skips_bad_messages_and_exits_2_keeping_the_output_when_cut_off(fram
         "--set",
         "num_planes=12",
         "--set",
-        "min_baseline=0.05",
+        "min_baseline_m=0.05",
         "--device",
         "cpu",
         "--quiet",

@@ -121,12 +121,12 @@ def test_replay_equals_the_node_code_path(seq_bag, params, tmp_path) -> None:
 
 
 def test_images_wait_for_a_pose_logged_after_them(frames, params, tmp_path) -> None:
-    """Poses stamped and logged 30 ms after their image: the image waits (nearest pose within max_pose_dt)."""
+    """Poses stamped and logged 30 ms after their image: the image waits (nearest pose within max_pose_dt_s)."""
     src = write_rosbag2(tmp_path / "late", frame_messages(frames, pose_delay_ns=30_000_000), "mcap")
     waited, _ = _replay(params, src, tmp_path / "waited")
     assert DropReason.NO_POSE not in waited.drops
     assert waited.frames_out >= 5
-    hurried, _ = _replay(params.replace(pose_wait=0.001), src, tmp_path / "hurried")  # the pose (30 ms) is too late
+    hurried, _ = _replay(params.replace(pose_wait_s=0.001), src, tmp_path / "hurried")  # the pose (30 ms) is too late
     assert hurried.drops[DropReason.NO_POSE] == len(frames)
     assert hurried.drop_details == {
         f"no_pose/{PoseRefusal.EMPTY.value}": 1,

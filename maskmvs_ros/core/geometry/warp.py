@@ -101,7 +101,7 @@ def _grid_constants(height: int, width: int, device: torch.device) -> tuple[torc
 
 
 def warp_to_planes(
-    src_bn3hw: torch.Tensor,
+    src_bnchw: torch.Tensor,
     K_b33: torch.Tensor,
     src_T_ref_bn44: torch.Tensor,
     depths_d: torch.Tensor,
@@ -115,7 +115,7 @@ def warp_to_planes(
     gives zero there with no separate masking pass.
 
     Args:
-        src_bn3hw: (B, N, C, H, W) float32 source (neighbour) images.
+        src_bnchw: (B, N, C, H, W) float32 source (neighbour) images, any C (RGB: ``bn3hw``).
         K_b33: (B, 3, 3) intrinsics (px) for this image size.
         src_T_ref_bn44: (B, N, 4, 4) reference-to-source poses (m).
         depths_d: (D,) plane depths (m).
@@ -126,11 +126,11 @@ def warp_to_planes(
         valid_bndhw: (B, N, D, H, W) bool, True where the warp lands inside the
             source image and in front of its camera.
     """
-    if src_bn3hw.dim() != 5:
-        raise ValueError(f"src_bn3hw: expected (B, N, C, H, W), got {tuple(src_bn3hw.shape)}")
-    B, N, C, H, W = src_bn3hw.shape
+    if src_bnchw.dim() != 5:
+        raise ValueError(f"src_bnchw: expected (B, N, C, H, W), got {tuple(src_bnchw.shape)}")
+    B, N, C, H, W = src_bnchw.shape
     D = depths_d.numel()
-    pix_p3, to_grid_33, lim_2 = _grid_constants(H, W, src_bn3hw.device)
+    pix_p3, to_grid_33, lim_2 = _grid_constants(H, W, src_bnchw.device)
     # The pixel -> grid_sample normalisation is folded into the homographies.
     Hm = to_grid_33.to(K_b33) @ plane_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)  # B N D 3 3
     Ht = Hm.reshape(B * N, D, 3, 3).transpose(2, 3).to(torch.float32)
@@ -140,9 +140,9 @@ def warp_to_planes(
     g = proj[..., :2] * inv_z.unsqueeze(-1)  # BN D P 2, the grid layout
     valid = g.abs().amax(dim=-1) <= 1.0  # False for NaN
     g.clamp_(min=-lim_2, max=lim_2).masked_fill_(~valid.unsqueeze(-1), -4.0)
-    grid = g.view(B * N, D * H, W, 2).to(src_bn3hw.dtype)
+    grid = g.view(B * N, D * H, W, 2).to(src_bnchw.dtype)
     warped = F.grid_sample(
-        src_bn3hw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        src_bnchw.reshape(B * N, C, H, W), grid, mode="bilinear", padding_mode="zeros", align_corners=False
     )  # BN C DH W
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
     return warped, valid.reshape(B, N, D, H, W)

@@ -257,7 +257,7 @@ class TestWarpToPlanes:
                 assert torch.equal(valid[b, n], v1[0, 0])
 
     def test_rejects_wrong_rank(self) -> None:
-        with pytest.raises(ValueError, match="src_bn3hw"):
+        with pytest.raises(ValueError, match="src_bnchw"):
             warp_to_planes(
                 torch.zeros(1, 3, 8, 8), torch.eye(3)[None], torch.eye(4)[None, None], torch.tensor([1.0, 2.0])
             )
