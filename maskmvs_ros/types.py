@@ -1,10 +1,21 @@
-"""Plain data records shared by the core, the converters, replay and the node.
+"""Plain data records shared by the core, the converters, replay and the node, and the naming conventions.
 
-Units and frames: poses are ``world_T_cam``, the camera optical frame
-(x right, y down, z forward) expressed in a fixed world frame, in metres.
-Intrinsics ``K_33`` are in pixels for the image they travel with. Depth is
-float32 metres with NaN where invalid (REP 118). Stamps are integer
-nanoseconds.
+Conventions (the whole package follows them; the README repeats them):
+
+- **Shape suffixes.** An array's name ends with its shape, one letter or digit per axis: ``b`` batch,
+  ``n`` neighbour (source) views, ``d`` planes (depth hypotheses), ``c`` channels (any number), ``h`` / ``w``
+  image height / width, ``p`` points (pixels flattened, ``H*W``), a digit that fixed size. So ``image_hw3``
+  is an (H, W, 3) image, ``depth_hw`` an (H, W) map, ``ref_b3hw`` a batch of RGB references,
+  ``warped_bnd3hw`` every neighbour warped onto every plane, ``K_33`` a 3x3 matrix, ``K_b33`` a batch of
+  them, ``poses_n44`` N 4x4 poses, ``xyz_n3`` N points. Scalars and lists carry no suffix.
+- **Frames.** ``a_T_b`` maps coordinates in frame ``b`` to frame ``a`` (4x4, metres): ``world_T_cam`` is
+  the camera's pose in the world, ``src_T_ref`` takes reference-camera points into a source camera.
+  Camera frames are optical frames (REP 103: x right, y down, z forward); a pose is ``world_T_cam``
+  (camera-to-world) unless a parameter says otherwise (``camera_extrinsic``, ``pose_is_body_frame``).
+- **Units.** Metres, seconds, pixels; a name whose unit is not obvious says it (``max_gap_s``,
+  ``plane_min_depth_m``, ``max_rotation_deg``). Intrinsics ``K_33`` are in pixels for the image they
+  travel with. Depth is float32 metres with NaN where invalid (REP 118). Stamps are integer nanoseconds
+  (``stamp_ns``).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ def test_config_holds_the_shipped_lineage_and_nothing_else() -> None:
     assert len(LINEAGE) == 6 and not list((REPO / "config").glob("train_*.yaml"))
 
 
-@pytest.mark.parametrize("doc", ["experiments/README.md", "README.md"])
+@pytest.mark.parametrize("doc", ["docs/training.md", "experiments/README.md", "README.md"])
 def test_every_recipe_a_document_names_exists(doc: str) -> None:
     text = (REPO / doc).read_text()
     named = set(re.findall(r"(?:config/training|experiments)/train_[A-Za-z0-9_]+\.yaml", text))
