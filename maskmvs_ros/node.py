@@ -35,8 +35,8 @@ small messages behind them.
 Threads: callbacks run in a single-threaded executor and never wait for
 inference. They feed :class:`maskmvs_ros.msgs.ingest.Ingest`, the rules replay runs
 too: an image waits until its camera_info and a pose at or after its stamp
-have arrived (so its pose is interpolated), for at most ``pose_wait`` s of wall
-time; stamps that go back are refused, a jump back by more than ``max_gap`` is a
+have arrived (so its pose is interpolated), for at most ``pose_wait_s`` of wall
+time; stamps that go back are refused, a jump back by more than ``max_gap_s`` is a
 clock reset. Ready frames are decoded, rectified and prepared
 (:meth:`DepthPipeline.prepare`) and handed to one worker thread through a
 :class:`maskmvs_ros.stream.worker.LatestSlot`. A newer frame replaces a waiting one,
