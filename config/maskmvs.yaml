@@ -77,6 +77,9 @@
     min_baseline_m: 0.08
     # longest neighbour baseline, m [live]
     max_baseline_m: 0.5
+    # > 0: the *_baseline_m limits and keyframe_min_distance hold at this median scene depth and scale with the
+    # last estimate's median depth (bins and rooms with one setting), m; 0 = metric [live]
+    baseline_depth_m: 0.0
     # largest neighbour rotation, deg [live]
     max_rotation_deg: 30.0
     # oldest usable keyframe, s [live]

@@ -22,11 +22,17 @@ centre, normalised to 1 at the image border. Candidates older than
 ``max_age_s``, with b outside [min_baseline, max_baseline], rotated more than
 ``max_rotation_deg``, or that do not see the reference centre ray at
 ``median_depth_m`` are rejected. The lowest penalties win.
+
+With ``baseline_depth_m`` > 0 the baseline limits and ``keyframe_min_distance`` are
+given for a scene whose median depth is ``baseline_depth_m`` and scale with the
+median depth of the last estimate (parallax, not metres, is what the sweep needs):
+one setting serves a bin at 0.4 m and a room at 3 m.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -52,6 +58,7 @@ __all__ = [
 ]
 
 _NS_PER_S = 1e9
+_MIN_BASELINE_SCALE, _MAX_BASELINE_SCALE = 0.05, 20.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,25 @@ class KeyframeConfig:
     default_median_depth_m: float = 2.0
     short_baseline_weight: float = 5.0
     overlap_weight: float = 0.01
+    baseline_depth_m: float = 0.0  # > 0: the distances above hold at this median depth and scale with it
+
+    def at_depth(self, median_depth_m: float | None) -> KeyframeConfig:
+        """These limits for a scene of median depth ``median_depth_m`` (m).
+
+        Unchanged when ``baseline_depth_m`` is 0 or the depth is unknown;
+        otherwise the baselines and ``keyframe_min_distance`` are multiplied by
+        ``median_depth_m / baseline_depth_m``, clamped to [0.05, 20].
+        """
+        if not self.baseline_depth_m > 0 or median_depth_m is None or not median_depth_m > 0:
+            return self
+        f = min(max(median_depth_m / self.baseline_depth_m, _MIN_BASELINE_SCALE), _MAX_BASELINE_SCALE)
+        return dataclasses.replace(
+            self,
+            keyframe_min_distance=self.keyframe_min_distance * f,
+            optimal_baseline=self.optimal_baseline * f,
+            min_baseline=self.min_baseline * f,
+            max_baseline=self.max_baseline * f,
+        )
 
     def validate(self) -> KeyframeConfig:
         """Raise ConfigError naming the first bad field and value; return self."""
@@ -244,6 +270,7 @@ def select_neighbours(
     if n < 1:
         raise GeometryError(f"n={n} neighbours requested; must be >= 1")
     depth_m = cfg.default_median_depth_m if median_depth_m is None or not median_depth_m > 0 else median_depth_m
+    cfg = cfg.at_depth(median_depth_m)
     ref_T_world = np.linalg.inv(world_T_ref)
     rejected: dict[NoNeighbourReason, int] = collections.Counter()
     scored: list[tuple[float, int]] = []
@@ -306,6 +333,7 @@ class KeyframeBuffer:
         self.config = (config or KeyframeConfig()).validate()
         self._keyframes: collections.deque[PosedImage] = collections.deque(maxlen=int(self.config.max_keyframes))
         self._last: PosedImage | None = None  # last accepted frame, keyframe or not
+        self._median_depth_m: float | None = None  # of the last select(): scales keyframe_min_distance
         self.resets = 0
         """Number of times tracking loss (or :meth:`reset`) emptied a non-empty buffer."""
 
@@ -358,7 +386,7 @@ class KeyframeBuffer:
             self._keyframes.append(frame)
             return AddResult(AddStatus.KEYFRAME, reset, None)
         distance = pose_distance(self._keyframes[-1].world_T_cam, world_T_cam)
-        if distance > cfg.keyframe_min_distance:
+        if distance > cfg.at_depth(self._median_depth_m).keyframe_min_distance:
             self._keyframes.append(frame)
             return AddResult(AddStatus.KEYFRAME, reset, distance)
         return AddResult(AddStatus.NOT_KEYFRAME, reset, distance)
@@ -373,6 +401,7 @@ class KeyframeBuffer:
         image_size_hw: tuple[int, int] | None = None,
     ) -> Selection:
         """Up to ``n`` keyframes to use as neighbours of a reference (see :func:`select_neighbours`)."""
+        self._median_depth_m = median_depth_m
         return select_neighbours(
             world_T_ref, stamp_ns, list(self._keyframes), n, median_depth_m, K_33, image_size_hw, self.config
         )

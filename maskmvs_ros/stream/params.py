@@ -152,6 +152,15 @@ PARAMS: tuple[ParamSpec, ...] = (
         live=True,
     ),
     ParamSpec("max_baseline_m", 0.5, "longest neighbour baseline, m", 0.001, 100.0, live=True),
+    ParamSpec(
+        "baseline_depth_m",
+        0.0,
+        "> 0: the *_baseline_m limits and keyframe_min_distance hold at this median scene depth and scale with"
+        " the last estimate's median depth (bins and rooms with one setting), m; 0 = metric",
+        0.0,
+        1000.0,
+        live=True,
+    ),
     ParamSpec("max_rotation_deg", 30.0, "largest neighbour rotation, deg", 0.0, 180.0, live=True),
     ParamSpec("max_age_s", 20.0, "oldest usable keyframe, s", 0.01, 1e6, live=True),
     ParamSpec("max_gap_s", 1.0, "a longer pause between frames resets the keyframes, s", 0.01, 1e6),
@@ -285,6 +294,7 @@ class NodeParams:
             max_gap_s=v["max_gap_s"],
             max_speed_m_s=v["max_speed_m_s"],
             max_speed_deg_s=v["max_angular_speed_deg_s"],
+            baseline_depth_m=v["baseline_depth_m"],
         ).validate()
 
     def pose_buffer_config(self) -> PoseBufferConfig:

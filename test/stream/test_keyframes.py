@@ -1,5 +1,6 @@
 """Keyframe buffer and baseline-based neighbour selection on analytic trajectories."""
 
+import dataclasses
 import math
 import tracemalloc
 
@@ -175,6 +176,28 @@ def test_every_rejection_reason(candidate, stamp_offset_s, depth_m, reason):
         assert selection.indices == [0] and selection.reason is None and selection.rejected == {}
         return
     assert selection.neighbours == [] and selection.reason is reason and selection.rejected == {reason: 1}
+
+
+def test_depth_relative_baselines_follow_the_median_depth():
+    # A bin at 0.4 m: with metric limits the 3 cm keyframe spacing is too short for min_baseline 0.05 m;
+    # with the limits given at 2 m they shrink by 0.2 (min 1 cm, optimum 3 cm), and so does the keyframe distance.
+    metric = KeyframeConfig(keyframe_min_distance=0.02, optimal_baseline=0.15, min_baseline=0.05, max_baseline=0.5)
+    relative = dataclasses.replace(metric, baseline_depth_m=2.0)
+    scaled = relative.at_depth(0.4)
+    assert (scaled.min_baseline, scaled.optimal_baseline, scaled.max_baseline) == pytest.approx((0.01, 0.03, 0.1))
+    assert scaled.keyframe_min_distance == pytest.approx(0.004)
+    assert relative.at_depth(None) is relative and metric.at_depth(0.4) is metric
+    assert relative.at_depth(1e-6).min_baseline == pytest.approx(0.05 * 0.05)  # clamped factor
+    candidates = _candidates(*(pose((0.006 * i, 0.0, 0.0)) for i in range(1, 9)))  # 6-48 mm from the reference
+    assert select_neighbours(pose(), int(1e9), candidates, n=2, median_depth_m=0.4, config=metric).reason is (
+        NoNeighbourReason.TOO_CLOSE
+    )
+    selection = select_neighbours(pose(), int(1e9), candidates, n=2, median_depth_m=0.4, config=relative)
+    assert selection.indices[0] == 4 and set(selection.indices) < {3, 4, 5}, selection.indices  # 30 mm, then 24 or 36
+    buffer = KeyframeBuffer(relative)
+    buffer.select(pose(), 0, n=1, median_depth_m=0.4)  # the buffer keys its keyframe distance to this depth
+    added = [buffer.add(frame(i, sideways(i, step_m=0.003))).is_keyframe for i in range(5)]
+    assert added == [True, False, True, False, True]  # 4 mm apart at 0.4 m (20 mm at 2 m)
 
 
 def test_empty_buffer_and_reference_itself():
