@@ -30,16 +30,26 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from tqdm import tqdm
 
 from maskmvs_ros.errors import BagError, ConfigError
-from maskmvs_ros.stream.params import PARAMS, PARAMS_BY_NAME, NodeParams, check_value, load_params_file, validate_params
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
+from maskmvs_ros.stream.params import (
+    PARAMS,
+    PARAMS_BY_NAME,
+    RENAMED,
+    DeprecatedParameterWarning,
+    NodeParams,
+    check_value,
+    load_params_file,
+    validate_params,
+)
 
 __all__ = [
     "register",
@@ -76,6 +86,13 @@ def _parse_set(text: str) -> tuple[str, Any]:
     name = name.strip()
     if not sep or not name:
         raise ConfigError(f"--set expects NAME=VALUE, got {text!r}")
+    if name in RENAMED:
+        warnings.warn(
+            f"--set {name}: deprecated; use {RENAMED[name]} (same value and unit; the old name will be removed)",
+            DeprecatedParameterWarning,
+            stacklevel=2,
+        )
+        name = RENAMED[name]
     if name not in PARAMS_BY_NAME:
         raise ConfigError(f"--set {name}: unknown parameter (known: {', '.join(p.name for p in PARAMS)})")
     try:
@@ -260,7 +277,7 @@ def replay(
         from maskmvs_ros.replay.preview import write_preview
 
         curve = collector.curve() if collector is not None else None
-        write_preview(preview_dir, preview, curve, result.method, max_strips=max_strips)
+        write_preview(cast(Path, preview_dir), preview, curve, result.method, max_strips=max_strips)
     return result, report
 
 

@@ -6,11 +6,11 @@
 - **The wait rule.** An image waits in a FIFO until it is *ready*: a CameraInfo has arrived and a pose
   at or after its stamp has been seen (``pose_source: topic``), or every TF edge from ``world_frame``
   to the image's ``frame_id`` has a sample at or after it (``tf``), so its pose is interpolated rather
-  than the nearest older one. It leaves unready once it has waited ``pose_wait`` seconds on the
-  caller's clock (``now - arrival >= pose_wait``), or when more than ``max_waiting`` images wait.
+  than the nearest older one. It leaves unready once it has waited ``pose_wait_s`` seconds on the
+  caller's clock (``now - arrival >= pose_wait_s``), or when more than ``max_waiting`` images wait.
   The oldest holds the younger ones, so frames leave in arrival order.
 - **Stamp order.** Image stamps must increase, pose stamps must not decrease; a stamp that goes back
-  is a bad message (``STAMP_BACKWARDS``), unless it goes back by more than ``max_gap``: then it is a
+  is a bad message (``STAMP_BACKWARDS``), unless it goes back by more than ``max_gap_s``: then it is a
   clock reset (bag loop, restarted driver) that clears the pose buffer, the TF buffer, the keyframes
   and the waiting images.
 - **Counting.** Bad messages go to the listener's :meth:`IngestListener.bad`; every image leaves as
@@ -36,22 +36,22 @@ import collections
 import enum
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
 from maskmvs_ros.errors import MaskMVSError
-from maskmvs_ros.stream.keyframes import ResetReason
-from maskmvs_ros.stream.params import NodeParams
-from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.stream.pose_buffer import PoseRefusal
-from maskmvs_ros.msgs.tf_buffer import TfBuffer
 from maskmvs_ros.msgs.camera_info import camera_info_from_K
 from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
 from maskmvs_ros.msgs.flavours import MessageTypes, stamp_ns
 from maskmvs_ros.msgs.frames import FrameDecoder, NoCameraInfoError, StampCheck, StampOrder, is_tracking_loss
 from maskmvs_ros.msgs.image import depth_to_image, image_from_numpy
 from maskmvs_ros.msgs.pointcloud import depth_to_pointcloud
+from maskmvs_ros.msgs.tf_buffer import TfBuffer
+from maskmvs_ros.stream.keyframes import ResetReason
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
+from maskmvs_ros.stream.pose_buffer import PoseRefusal
 
 __all__ = [
     "Stream",
@@ -89,8 +89,11 @@ class Output(enum.Enum):
 
 @dataclass(frozen=True)
 class Released:
-    """An image that left the ingest: the caller's ``token``, its decoded RGB (None if it was not decoded)
-    and a :class:`Job` for inference or the :class:`Drop` that ended it."""
+    """An image that left the ingest.
+
+    It carries the caller's ``token``, its decoded RGB (None if it was not decoded) and a :class:`Job` for
+    inference or the :class:`Drop` that ended it.
+    """
 
     token: Any
     stamp_ns: int
@@ -105,7 +108,7 @@ class IngestListener(Protocol):
         """A refused message of ``stream`` (a refused image is also released as a Drop)."""
 
     def clock_reset(self, stream: Stream, back_s: float) -> None:
-        """``stream``'s stamps jumped back by ``back_s`` (> max_gap) s: the buffers were cleared."""
+        """``stream``'s stamps jumped back by ``back_s`` (> max_gap_s) s: the buffers were cleared."""
 
 
 @dataclass(frozen=True)
@@ -177,7 +180,7 @@ class Ingest:
     """One camera's ingest rules (see the module docstring).
 
     Args:
-        params: node parameters (``pose_wait``, ``max_gap``, ``max_pose_dt``).
+        params: node parameters (``pose_wait_s``, ``max_gap_s``, ``max_pose_dt_s``).
         pipeline: the pipeline frames are prepared with (its pose buffer and keyframes).
         decoder: the image / CameraInfo / pose decoder.
         listener: gets bad messages and clock resets.
@@ -196,11 +199,11 @@ class Ingest:
     ) -> None:
         self.pipeline, self.decoder, self.listener = pipeline, decoder, listener
         self.tf_world = tf_world
-        self.tf = TfBuffer(max_dt_s=params.max_pose_dt) if tf_world else None
-        self._queue = PoseWaitQueue(int(round(params.pose_wait * 1e9)), max_waiting)
+        self.tf = TfBuffer(max_dt_s=params.max_pose_dt_s) if tf_world else None
+        self._queue = PoseWaitQueue(int(round(params.pose_wait_s * 1e9)), max_waiting)
         self._stamps = {
-            Stream.IMAGE: StampOrder(params.max_gap, strict=True),
-            Stream.POSE: StampOrder(params.max_gap, strict=False),
+            Stream.IMAGE: StampOrder(params.max_gap_s, strict=True),
+            Stream.POSE: StampOrder(params.max_gap_s, strict=False),
         }
         self.newest_pose_ns: int | None = None
         """Newest pose stamp seen (tracking losses included), ns."""
@@ -283,7 +286,7 @@ class Ingest:
         return released + self.poll(now_ns)
 
     def poll(self, now_ns: int) -> list[Released]:
-        """Release, in order, the images that are ready or have waited ``pose_wait``."""
+        """Release, in order, the images that are ready or have waited ``pose_wait_s``."""
         return [self._release(w) for w in self._queue.pop_ready(int(now_ns), self._ready)]
 
     def flush(self) -> list[Released]:
@@ -298,12 +301,14 @@ class Ingest:
         if not self.decoder.has_camera_info:
             return False  # its CameraInfo may come right after it
         if self.tf is not None:
-            return self.tf.ready(self.tf_world, waiting.msg.header.frame_id, stamp)
+            return self.tf.ready(cast(str, self.tf_world), waiting.msg.header.frame_id, stamp)
         return self.newest_pose_ns is not None and self.newest_pose_ns >= stamp
 
     def _stamp_ok(self, stream: Stream, stamp: int, released: list[Released]) -> bool:
-        """False (reported as bad) for a stamp going backwards; a jump back by more than max_gap resets
-        (the cleared frames are appended to ``released``)."""
+        """False (reported as bad) for a stamp going backwards.
+
+        A jump back by more than max_gap_s resets (the cleared frames are appended to ``released``).
+        """
         order = self._stamps[stream]
         last = order.last_ns
         check = order.check(stamp)
@@ -314,7 +319,7 @@ class Ingest:
             return False
         if check is StampCheck.CLOCK_RESET:
             self.clock_resets += 1
-            self.listener.clock_reset(stream, (last - stamp) * 1e-9)
+            self.listener.clock_reset(stream, (cast(int, last) - stamp) * 1e-9)
             self.pipeline.poses.clear()
             self.pipeline.keyframes.reset(ResetReason.GAP)
             if self.tf is not None:
@@ -342,10 +347,10 @@ class Ingest:
             self.listener.bad(Stream.IMAGE, err.reason, str(err))
             return Released(token, stamp, None, Drop(DropReason.BAD_MESSAGE, err.reason))
         if self.tf is not None:
-            found = self.tf.lookup(self.tf_world, msg.header.frame_id, stamp)
+            found = self.tf.lookup(cast(str, self.tf_world), msg.header.frame_id, stamp)
             if not found.ok:
                 return Released(token, stamp, rgb_hw3, Drop(DropReason.NO_POSE, found.refusal))
-            self.pipeline.add_pose(stamp, found.target_T_source)
+            self.pipeline.add_pose(stamp, cast(np.ndarray, found.target_T_source))
         try:
             result = self.pipeline.prepare(stamp, rgb_hw3, K_33, token=token)
         except MaskMVSError as err:  # e.g. a K that does not fit the image

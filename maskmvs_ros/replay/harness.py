@@ -7,7 +7,7 @@ and feeds them through the code the node runs: :class:`maskmvs_ros.msgs.ingest.I
 :class:`maskmvs_ros.msgs.frames.FrameDecoder`) and :class:`maskmvs_ros.stream.pipeline.DepthPipeline`
 (pose association, keyframe buffer, estimator), on bag log time: an image waits
 until its CameraInfo and a pose at or after its stamp have been logged, for at
-most ``pose_wait`` s of bag time, or until the bag ends. It writes the node's
+most ``pose_wait_s`` s of bag time, or until the bag ends. It writes the node's
 outputs (:class:`maskmvs_ros.msgs.ingest.Output`: ``depth/image_rect`` 32FC1 m, NaN
 invalid, ``depth/camera_info``, ``confidence/image_rect`` in [0, 1],
 ``confidence/camera_info``) under the output namespace, each with the input
@@ -44,24 +44,24 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from maskmvs_ros.bag import BagQos, BagWriter, open_bag
 from maskmvs_ros.bag.source import BadBagMessage, BagMessage, BagSource, ReadStopped
-from maskmvs_ros.errors import BagError, ConfigError, MaskMVSError
-from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
-from maskmvs_ros.stream.params import NodeParams
-from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
-from maskmvs_ros.replay.resume import PartialReplay, input_identity
-from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.errors import BagError, ConfigError
 from maskmvs_ros.msgs.compressed import compressed_depth_to_depth, is_compressed
 from maskmvs_ros.msgs.errors import AdapterError, BadInputReason
 from maskmvs_ros.msgs.flavours import rosbags_types, stamp_ns
 from maskmvs_ros.msgs.frames import POSE_MSGTYPES, FrameDecoder
 from maskmvs_ros.msgs.image import image_to_depth
+from maskmvs_ros.msgs.ingest import Ingest, Output, Released, Stream, output_messages
 from maskmvs_ros.msgs.pose import PoseType
+from maskmvs_ros.msgs.tf_buffer import TF_MSGTYPE
+from maskmvs_ros.replay.resume import PartialReplay, input_identity
+from maskmvs_ros.stream.params import NodeParams
+from maskmvs_ros.stream.pipeline import DepthOutput, DepthPipeline, Drop, DropReason, Job
 
 __all__ = ["ReplayOptions", "FrameOutcome", "ReplayResult", "ReplayHarness", "BadMessage", "output_topics"]
 
@@ -95,7 +95,7 @@ class ReplayOptions:
         copy_inputs: also write every input topic read, unchanged.
         resume: continue the journal a killed run left in ``OUT.partial``.
 
-    The wait for a later pose is the ``pose_wait`` parameter (bag time here).
+    The wait for a later pose is the ``pose_wait_s`` parameter (bag time here).
     """
 
     image_topic: str = "/camera/image_raw"
@@ -401,7 +401,7 @@ class ReplayHarness:
             if not stop.is_set():
                 self._advance(None)
         if self._slot is not None:  # interrupted with a frame queued: never inferred
-            self._drop(self._slot.token[0], Drop(DropReason.BUSY))
+            self._drop(cast(tuple, self._slot.token)[0], Drop(DropReason.BUSY))
             self._slot = None
         self._ended = True
         self._emit()
@@ -486,7 +486,7 @@ class ReplayHarness:
                 self._busy_until = now + self._run(job)
             else:
                 if self._slot is not None:
-                    self._drop(self._slot.token[0], Drop(DropReason.BUSY))
+                    self._drop(cast(tuple, self._slot.token)[0], Drop(DropReason.BUSY))
                 self._slot = job
 
     def _advance(self, now: int | None) -> None:
@@ -497,7 +497,7 @@ class ReplayHarness:
 
     def _run(self, job: Job) -> int:
         """Infer, publish into the bag; returns the inference wall time in ns."""
-        outcome, msg = job.token
+        outcome, msg = cast(tuple[FrameOutcome, Any], job.token)
         partial = self._partial
         stored = partial.load(outcome.index, outcome.stamp_ns) if partial is not None else None
         if stored is not None:

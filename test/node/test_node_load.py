@@ -41,7 +41,7 @@ def _vga_frames(frames):
 
 def _run_load(duration_s, warmup_s, input_qos, start_node, make_harness, fast_params, textured_frames):
     # the scan sweeps only ~13 cm: closer keyframes keep every frame supplied with neighbours
-    keyframes = {"keyframe_min_distance": 0.03, "min_baseline": 0.02, "optimal_baseline": 0.06}
+    keyframes = {"keyframe_min_distance": 0.03, "min_baseline_m": 0.02, "optimal_baseline_m": 0.06}
     node = start_node({**fast_params, **keyframes, "input_qos": input_qos}, DOMAIN)
     harness = make_harness(DOMAIN, keep_arrays=False)
     harness.wait_for_node(node)
@@ -74,7 +74,8 @@ def _run_load(duration_s, warmup_s, input_qos, start_node, make_harness, fast_pa
     quarter = max(1, len(envelope_mb) // 4)
     growth_mb = float(np.median(envelope_mb[-quarter:]) - np.median(envelope_mb[:quarter]))
     print(
-        f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, depth {diag['frames_out']} "
+        f"\nload {duration_s:.0f} s input_qos={input_qos}: published {n}, received {diag['frames_in']}, "
+        f"depth {diag['frames_out']} "
         f"({diag['output_rate_hz']} Hz), dropped busy {diag['dropped.busy']}, "
         f"no_neighbours {diag['dropped.no_neighbours']}; inference mean {inference_ms:.1f} ms, "
         f"p95 {diag['inference_latency_p95_ms']} ms; end-to-end latency mean {latencies_ms.mean():.1f} ms "
