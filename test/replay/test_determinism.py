@@ -69,4 +69,7 @@ def test_output_bytes_do_not_depend_on_heap_contents_or_omp_defaults(method, bag
     runs = [("63", "1"), ("171", "2")]
     outputs = [_replay(bag640, tmp_path / f"run{i}", method, perturb, omp) for i, (perturb, omp) in enumerate(runs)]
     assert len(outputs[0]) > 100_000  # depth frames were written
-    assert outputs[1] == outputs[0]
+    # not ``assert a == b`` on megabytes: pytest's diff of two long byte strings takes many minutes
+    first = next((i for i, (x, y) in enumerate(zip(outputs[0], outputs[1], strict=False)) if x != y), None)
+    same = first is None and len(outputs[0]) == len(outputs[1])
+    assert same, f"output bytes differ from offset {first} (lengths {len(outputs[0])}, {len(outputs[1])})"
