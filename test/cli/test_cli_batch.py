@@ -116,8 +116,16 @@ def _rows(out: Path) -> dict[str, dict]:
     return {r["name"]: r for r in _summary(out)["bags"]}
 
 
-def _batch_process(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([str(MASKMVS), "batch", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _batch_process(*args: str, ctrl_c: bool = False) -> subprocess.Popen:
+    """``maskmvs batch`` in a subprocess; ``ctrl_c``: with SIGINT at its default, as in a terminal.
+
+    A test run started detached (``setsid nohup ... &``) inherits SIGINT ignored; the batch then never
+    saw the Ctrl-C (measured: exit 0 with the second bag done), and with SIGINT reset it stops.
+    """
+    reset = (lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)) if ctrl_c else None
+    return subprocess.Popen(
+        [str(MASKMVS), "batch", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=reset
+    )
 
 
 def _ray_processes(pid: int) -> dict[psutil.Process, str]:
@@ -348,28 +356,20 @@ def test_a_killed_worker_is_retried_on_another_worker(long_bags, tmp_path) -> No
 @pytest.mark.timeout(240)
 def test_resume_after_an_interrupted_batch(long_bags, tmp_path, capsys) -> None:
     inputs, ref = long_bags
-    # One Ctrl-C once the first bag is done. Now and then the driver finished both bags anyway (exit 0;
-    # seen once in a loaded CI run, cause not found; a second Ctrl-C during the clean-up gives exit 1),
-    # so an attempt that ran to completion is repeated, at most three times.
-    for attempt in range(3):
-        out = tmp_path / f"out{attempt}"
-        args = [str(inputs), "--out", str(out), "--workers", "1", *REAL, "--quiet"]
-        proc = _batch_process(*args)
-        deadline = time.monotonic() + 200
-        seen: list[str] = []
-        while proc.poll() is None and time.monotonic() < deadline:
-            try:
-                seen = [r["status"] for r in _summary(out)["bags"]]
-            except (OSError, ValueError):
-                pass
-            if "ok" in seen:
+    out = tmp_path / "out"
+    args = [str(inputs), "--out", str(out), "--workers", "1", *REAL, "--quiet"]
+    proc = _batch_process(*args, ctrl_c=True)
+    deadline = time.monotonic() + 200
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            if any(r["status"] == "ok" for r in _summary(out)["bags"]):
                 proc.send_signal(signal.SIGINT)  # Ctrl-C while the second bag runs
                 break
-            time.sleep(0.05)
-        _, stderr = proc.communicate(timeout=60)
-        if proc.returncode != 0:
-            break
-    assert proc.returncode == 130, f"exit {proc.returncode}, bag statuses when interrupted {seen}: {stderr}"
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.05)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
     assert "interrupted; 1 of 2 bags done" in stderr
     first = _summary(out)
     assert first["interrupted"] and [r["status"] for r in first["bags"]] == ["ok", "pending"]
