@@ -26,6 +26,17 @@ FAST = {
     "num_planes": 12,
     "min_baseline_m": 0.05,
 }  # short synthetic scans: keep the 5 cm floor
+
+
+def fast_args() -> list[str]:
+    """:data:`FAST` as ``maskmvs replay`` arguments."""
+    args = ["--method", str(FAST["method"]), "--device", str(FAST["device"])]
+    for name, value in FAST.items():
+        if name not in ("method", "device"):
+            args += ["--set", f"{name}={value}"]
+    return args
+
+
 TS = get_typestore(Stores.ROS2_JAZZY)
 
 

@@ -11,7 +11,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from replay_helpers import TS, depth_by_stamp, frame_messages, read_rosbags
+from replay_helpers import TS, depth_by_stamp, fast_args, frame_messages, read_rosbags
 
 from maskmvs_ros.bag import open_bag
 from maskmvs_ros.replay.harness import BadMessage, ReplayHarness, ReplayOptions
@@ -156,23 +156,7 @@ def test_cli_skips_bad_messages_and_exits_2_keeping_the_output_when_cut_off(fram
         last = max(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     src = tmp_path / "cut.mcap"
     src.write_bytes(full.read_bytes()[: last.chunk_start_offset + 20])
-    fast = [
-        "--method",
-        "planesweep",
-        "--set",
-        "network_height=32",
-        "--set",
-        "network_width=40",
-        "--set",
-        "threads=1",
-        "--set",
-        "num_planes=12",
-        "--set",
-        "min_baseline_m=0.05",
-        "--device",
-        "cpu",
-        "--quiet",
-    ]
+    fast = [*fast_args(), "--quiet"]
     code = main(["replay", str(src), "--out", str(tmp_path / "out"), "--metrics", str(tmp_path / "m.json"), *fast])
     err = capsys.readouterr().err
     assert code == 2 and "corrupt or truncated" in err and "kept" in err
