@@ -6,7 +6,9 @@ import copy
 from typing import cast
 
 import torch
+import torch.nn as nn
 
+from maskmvs_ros.core.geometry.warp import rgbw_buffer
 from maskmvs_ros.core.methods.base import MethodOutput
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks.blocks import fold_batchnorm, fuse_activations
@@ -19,6 +21,7 @@ __all__ = [
     "view_coverage",
     "inference_model",
     "masknet_input",
+    "interleave_first_conv",
     "dispnet_input",
 ]
 
@@ -87,20 +90,50 @@ def dispnet_input(ref_b3hw: torch.Tensor, masks_bdhw: torch.Tensor, multiple: in
 def masknet_input(
     ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor, multiple: int, dtype: torch.dtype
 ) -> torch.Tensor:
-    """MaskNet's padded input (B*N, 3 (1 + D), Hp, Wp), channels_last, in ``dtype``, written in one pass.
+    """MaskNet's padded input (B*N, 4 D, Hp, Wp), channels_last, in ``dtype``, plane-interleaved, in one pass.
 
-    The same values as MaskNet's own concatenation, replicate padding to
-    ``multiple`` px and layout change (per neighbour: the reference, then its
-    warp through plane 0, 1, ...), without the intermediate copies.
+    Every plane takes four channels: its warp's RGB, then one more. The
+    fourth channels of planes 0, 1 and 2 carry the reference's RGB; the rest
+    hold values the first convolution multiplies by zero
+    (:func:`interleave_first_conv`). Padding replicates the edges to
+    ``multiple`` px, as MaskNet's own concatenation does. For a 16-bit
+    ``dtype`` and a warp from OpenCV (:func:`rgbw_buffer`), a plane's four
+    channels are one 64-bit word, so the layout change is a plain transpose.
     """
     B, N, D, C, H, W = warped_bnd3hw.shape
-    flat = _padded_nhwc(B * N, H, W, (1 + D) * C, multiple, dtype, ref_b3hw.device)
-    x = flat.view(B, N, *flat.shape[1:3], 1 + D, C)
-    x[:, :, :H, :W, 0] = ref_b3hw.permute(0, 2, 3, 1).unsqueeze(1)
-    # Cast first (a sequential pass over the warp's own layout), then move half the bytes into place.
-    x[:, :, :H, :W, 1:] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
+    flat = _padded_nhwc(B * N, H, W, 4 * D, multiple, dtype, ref_b3hw.device)
+    Hp, Wp = flat.shape[1:3]
+    x = flat.view(B, N, Hp, Wp, D, 4)
+    rgbw = rgbw_buffer(warped_bnd3hw)
+    if rgbw is not None and dtype.itemsize == 2:
+        words_bndhw = rgbw.to(dtype).view(torch.int64).view(B, N, D, H, W)
+        flat.view(torch.int64).view(B, N, Hp, Wp, D)[:, :, :H, :W] = words_bndhw.permute(0, 1, 3, 4, 2)
+    else:
+        x[:, :, :H, :W, :, :3] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
+        x[:, :, :H, :W, 3:, 3] = 0.0
+    x[:, :, :H, :W, :3, 3] = ref_b3hw.permute(0, 2, 3, 1).unsqueeze(1)
     _replicate_edges(flat, H, W)
     return flat.permute(0, 3, 1, 2)
+
+
+def interleave_first_conv(masknet: nn.Module, num_planes: int) -> None:
+    """Reorder MaskNet's first convolution, in place, for :func:`masknet_input`'s plane-interleaved channels.
+
+    Its input channels go from (reference RGB, plane 0 RGB, plane 1 RGB, ...)
+    to four per plane (plane d RGB at 4 d .. 4 d + 2, reference channel c at
+    4 c + 3, zero weights on the other fourth channels): the same sums of
+    products. Needs at least 3 planes.
+    """
+    conv = next(m for m in masknet.modules() if isinstance(m, nn.Conv2d))
+    w = conv.weight.detach()
+    D, (c_out, _, kh, kw) = num_planes, w.shape
+    inter = w.new_zeros(c_out, D, 4, kh, kw)
+    inter[:, :, :3] = w[:, 3:].reshape(c_out, D, 3, kh, kw)
+    inter[:, :3, 3] = w[:, :3]
+    conv.weight = nn.Parameter(
+        inter.reshape(c_out, 4 * D, kh, kw).contiguous(memory_format=torch.channels_last), requires_grad=False
+    )
+    conv.in_channels = 4 * D
 
 
 class MaskMVSMethod:
@@ -135,7 +168,10 @@ class MaskMVSMethod:
         self.ref_inv_d = 1.0 / torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         self.pad = self.model.masknet.pad_multiple
         # channels_last inference builds MaskNet's input in one pass (a compiled MaskNet keeps its own forward).
-        self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile
+        D = model.config.num_planes
+        self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile and D >= 3
+        if self._one_pass_input:
+            interleave_first_conv(self.model.masknet, D)
         if compile:
             mode = "reduce-overhead" if self.device.type == "cuda" else None
             self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)  # type: ignore[assignment]

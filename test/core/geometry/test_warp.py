@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from maskmvs_ros.core.geometry.poses import invert_pose, relative_pose
-from maskmvs_ros.core.geometry.warp import plane_homographies, warp_to_planes
+from maskmvs_ros.core.geometry.warp import _warp_planes_grid, plane_homographies, rgbw_buffer, warp_to_planes
 
 Texture = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -175,7 +175,6 @@ class TestWarpToPlanes:
         diff = np.abs(out[0, 0, i].permute(1, 2, 0).numpy() - ref)[m]
         # Measured with the float32 warp: mean 0.18, p99 0.99, max 5.2 grey levels.
         assert diff.mean() < 0.25, f"mean abs diff {diff.mean():.3f} grey levels through the true plane"
-        # Valid rim pixels (the source's outer half pixel) extrapolate the edge: a few grey levels at most.
         assert np.percentile(diff, 99) < 1.5 and diff.max() < 7.0
 
     def test_other_planes_do_not(self, warped) -> None:
@@ -189,21 +188,41 @@ class TestWarpToPlanes:
             assert diff.mean() > 5.0, f"plane {d:.2f} m: mean abs diff only {diff.mean():.2f} grey levels"
 
     def test_valid_marks_pixels_inside_the_source(self, warped) -> None:
+        """Valid: all four bilinear taps in the source; zero where the footprint misses it."""
         _, depths, out, valid = warped
         src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
         for i, d in enumerate(depths):
             u, v, z = _project(K, src_T_ref, K, d, H, W)
-            inside = (z > 0) & (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
-            far_out = (u < -1) | (u > W) | (v < -1) | (v > H)
+            inside = (z > 0) & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
+            misses = (u <= -1) | (u >= W) | (v <= -1) | (v >= H)
             got = valid[0, 0, i].numpy().ravel()
-            assert far_out.any(), "the test pose should leave part of the reference out of view"
-            assert not got[far_out].any()
-            clear_in = (u > 0) & (u < W - 1) & (v > 0) & (v < H - 1)
+            assert misses.any(), "the test pose should leave part of the reference out of view"
+            assert not got[misses].any()
+            clear_in = (u > 0.01) & (u < W - 1.01) & (v > 0.01) & (v < H - 1.01)
             assert got[clear_in].all()
-            # The float32 warp applies the float64 rule exactly here; allow float32 rounding at the rim.
+            # The float32 warp applies the float64 rule here; allow float32 rounding at the rim.
             assert np.sum(got != inside) <= 3
             out_i = out[0, 0, i].numpy().reshape(3, -1)
-            assert np.all(out_i[:, ~got] == 0.0)
+            assert np.all(out_i[:, misses] == 0.0)
+
+    @pytest.mark.parametrize(("h", "w"), [(90, 120), (480, 640)])
+    def test_opencv_and_grid_paths_agree(self, h: int, w: int) -> None:
+        """The CPU's OpenCV warp and the grid_sample path: the same samples (within 2e-4 of the image's range)
+        and the same valid pixels but for float rounding at the rim.
+        """
+        K_hw = pinhole(F * w / W, h, w)
+        src, _ = render_plane(K_hw, WORLD_T_SRC, h, w, D_TRUE, FINE_TEXTURE)
+        src_t = torch.as_tensor(src / 255.0, dtype=torch.float32).permute(2, 0, 1)[None, None]
+        K_b33, T_bn44 = _as_batch(K_hw, relative_pose(WORLD_T_REF, WORLD_T_SRC))
+        depths = torch.tensor([0.6, 1.3, 2.0, 3.5, 9.0])
+        with torch.inference_mode():
+            fast, fast_valid = warp_to_planes(src_t, K_b33, T_bn44, depths)
+            assert rgbw_buffer(fast) is not None, "the CPU path outside autograd is OpenCV's"
+            grid, grid_valid = _warp_planes_grid(src_t, K_b33, T_bn44, depths, None)
+        assert rgbw_buffer(grid) is None
+        assert (fast - grid).abs().max() < 2e-4
+        assert (fast_valid != grid_valid).sum() <= 2 * len(depths)
+        assert 0.5 < fast_valid.float().mean() < 1.0
 
     def test_float32_sample_positions_match_float64_projection(self) -> None:
         """640x480: a source whose channels are its own pixel coordinates (bilinear sampling of a ramp is

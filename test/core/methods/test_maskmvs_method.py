@@ -7,8 +7,9 @@ import torch
 import torch.nn as nn
 
 from maskmvs_ros.core.estimator_config import ModelConfig
+from maskmvs_ros.core.geometry.warp import rgbw_buffer
 from maskmvs_ros.core.methods import MaskMVSMethod
-from maskmvs_ros.core.methods.maskmvs import dispnet_input, inference_model, masknet_input
+from maskmvs_ros.core.methods.maskmvs import dispnet_input, inference_model, interleave_first_conv, masknet_input
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks import DispNet, MaskNet
 from maskmvs_ros.core.networks.blocks import pad_to_multiple
@@ -94,16 +95,56 @@ def test_auto_must_be_resolved_first(model: MaskMVSModel) -> None:
         MaskMVSMethod(model, Precision.AUTO, CPU)
 
 
+def _interleaved(ref: torch.Tensor, warped: torch.Tensor, multiple: int) -> torch.Tensor:
+    """MaskNet's own cat + replicate pad, reordered to four channels per plane (reference in planes 0-2's fourth)."""
+    B, N, D, C, h, w = warped.shape
+    own = pad_to_multiple(
+        torch.cat([ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)], 2).flatten(0, 1),
+        multiple,
+    )
+    out = torch.zeros(B * N, D, 4, *own.shape[-2:])
+    out[:, :, :3] = own[:, 3:].unflatten(1, (D, 3))
+    out[:, :3, 3] = own[:, :3]
+    return out.flatten(1, 2)
+
+
 @pytest.mark.parametrize(("h", "w"), [(64, 96), (37, 53)])
-def test_one_pass_masknet_input_equals_masknets_own_concatenation(h: int, w: int) -> None:
-    """Reference then each plane's warp, replicate-padded to 64, channels_last: MaskNet's cat + pad, value for value."""
+@pytest.mark.parametrize("opencv", [False, True], ids=["any-warp", "opencv-warp"])
+def test_one_pass_masknet_input_interleaves_masknets_own_concatenation(h: int, w: int, opencv: bool) -> None:
+    """Four channels per plane, replicate-padded to 64, channels_last: the same values as MaskNet's cat + pad.
+
+    ``opencv``: the warp's own RGBW buffer (the 64-bit transpose); its fourth channels are never read as
+    values (planes 3 and up: zero weights), so only the rest is compared there.
+    """
     ref, warped = _inputs(h, w)
-    B, N, D, C = warped.shape[:4]
+    if opencv:
+        rgbw = torch.rand(*warped.shape[:3], h, w, 4, generator=torch.Generator().manual_seed(3))
+        warped = rgbw[..., :3].permute(0, 1, 2, 5, 3, 4)
+        assert rgbw_buffer(warped) is not None
     x = masknet_input(ref, warped, 64, torch.bfloat16)
-    own = torch.cat([ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)], dim=2)
-    own = pad_to_multiple(own.reshape(B * N, (1 + D) * C, h, w), 64).to(torch.bfloat16)
-    assert x.shape == own.shape and x.is_contiguous(memory_format=torch.channels_last)
-    assert torch.equal(x, own)
+    expected = _interleaved(ref, warped, 64).to(torch.bfloat16)
+    assert x.shape == expected.shape and x.is_contiguous(memory_format=torch.channels_last)
+    D = warped.shape[2]
+    used = torch.ones(4 * D, dtype=torch.bool)
+    used[4 * 3 + 3 :: 4] = False
+    assert torch.equal(x[:, used], expected[:, used])
+    if not opencv:
+        assert torch.equal(x, expected)
+
+
+def test_interleaved_first_conv_is_masknets_convolution() -> None:
+    """The reordered first convolution on the interleaved input = the original on MaskNet's concatenation."""
+    torch.manual_seed(4)
+    net = MaskNet(6, 0.25).eval()
+    ref, warped = _inputs(32, 64)
+    block = net.encoder[0][0]  # convolution, BatchNorm, ReLU
+    B, N, D, C, h, w = warped.shape
+    cat = torch.cat([ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)], 2).flatten(0, 1)
+    expected = block(cat)
+    interleave_first_conv(net, D)
+    got = block(_interleaved(ref, warped, 1))
+    torch.testing.assert_close(got, expected, atol=1e-4, rtol=1e-4)
+    assert block[0].in_channels == 4 * D
 
 
 def test_bf16_method_fuses_masknets_relus_with_the_same_masks(model: MaskMVSModel, monkeypatch) -> None:
@@ -132,12 +173,19 @@ def test_one_pass_dispnet_input_equals_dispnets_own_concatenation(h: int, w: int
 
 
 def test_bf16_one_pass_inputs_give_the_networks_own_results(model: MaskMVSModel) -> None:
-    """The bf16 method's own input buffers change nothing: the same masks and inverse depth, bit for bit."""
+    """The bf16 method's interleaved input buffers and reordered first convolution change only the order of
+    the first convolution's sums: masks and inverse depth as the networks' own concatenation gives them.
+    """
     method = MaskMVSMethod(model, Precision.BF16, CPU)
+    own = MaskMVSMethod(model, Precision.BF16, CPU, compile=False)
+    own.model = inference_model(model, Precision.BF16, CPU)  # 51-channel first convolution
+    own._one_pass_input = False
     ref, warped = _inputs(37, 53)
     with torch.inference_mode():
         masks = method.masks(ref, warped)
-        inv = method.inverse_depth(ref, masks)
-        method._one_pass_input = False  # the networks' own cat + pad + layout change
-        assert torch.equal(method.masks(ref, warped), masks)
-        assert torch.equal(method.inverse_depth(ref, masks), inv)
+        masks_own = own.masks(ref, warped)
+        assert (masks.float() - masks_own.float()).abs().max() < 0.02
+        assert (masks.float() - masks_own.float()).abs().mean() < 1e-3
+        torch.testing.assert_close(
+            method.inverse_depth(ref, masks).float(), own.inverse_depth(ref, masks).float(), atol=0, rtol=0
+        )
