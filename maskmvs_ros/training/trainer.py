@@ -122,7 +122,10 @@ class Trainer:
         """Build data and model; ``init_weights`` starts from a weights file (fresh optimisers).
 
         With ``planes_from_config`` the network weights are kept but the planes
-        come from the config (to fine-tune onto another plane set).
+        come from the config (to fine-tune onto another plane set). The
+        weights' network size (``height``, ``width``: the resolution a
+        replay or the node runs at by default) is the config's ``model`` size,
+        the size the training data is rendered at.
         """
         self.cfg = config
         self.run_dir = Path(run_dir)
@@ -150,10 +153,10 @@ class Trainer:
                         f"model.num_planes: the config gives {len(planes)} planes, the weights "
                         f"{init_weights} have {len(self.model.config.planes_m)}"
                     )
-                mc = ModelConfig(**{**asdict(self.model.config), "planes_m": planes, "plane_set": config.planes})
-                state = self.model.state_dict()
-                self.model = MaskMVSModel(mc)
-                self.model.load_state_dict(state)
+                self.model = self._with_config(planes_m=planes, plane_set=config.planes)
+            if (self.model.config.height, self.model.config.width) != (m.height, m.width):
+                # The data is rendered at the config's size, so the weights' network size follows it.
+                self.model = self._with_config(height=m.height, width=m.width)
         else:
             planes_m = self._planes(stores)
             mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes_m], "plane_set": config.planes})
@@ -178,6 +181,12 @@ class Trainer:
         self.step = 0
         self.ckpt = self.run_dir / "checkpoint.pt"
         self.log_path = self.run_dir / "log.jsonl"
+
+    def _with_config(self, **changes: object) -> MaskMVSModel:
+        """The current networks in a model whose config has ``changes`` (planes, network size)."""
+        model = MaskMVSModel(ModelConfig(**{**asdict(self.model.config), **changes}))
+        model.load_state_dict(self.model.state_dict())
+        return model
 
     def _install(self, model: MaskMVSModel) -> None:
         """Make ``model`` the trained model: device, planes, DDP wrappers, fresh Adam optimisers."""

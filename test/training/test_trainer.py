@@ -100,6 +100,27 @@ def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
     assert t.step == 2
 
 
+def test_init_from_weights_at_another_size_trains_and_exports_that_size(tmp_path: Path) -> None:
+    """A fine-tune at 48x64 from 32x48 weights: same networks, and the weights it exports default to 48x64."""
+    run = tmp_path / "run"
+    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    w = tmp_path / "w.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    source = load_weights(w)
+    big = {**TINY["model"], "height": 48, "width": 64}  # type: ignore[dict-item]
+    cfg = load_train_config(_config(tmp_path, model=big, masknet_steps=1, dispnet_steps=0, joint_steps=0))
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
+    assert (t.model.config.height, t.model.config.width) == (48, 64)
+    assert t.model.config.planes_m == source.config.planes_m
+    for k, v in source.state_dict().items():
+        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    t.run()
+    out = tmp_path / "w48.safetensors"
+    assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
+    assert (read_weights_metadata(out)[0].height, read_weights_metadata(out)[0].width) == (48, 64)
+
+
 def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:
     run = tmp_path / "run"
     assert (

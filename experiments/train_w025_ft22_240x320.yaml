@@ -1,0 +1,69 @@
+# Session 7, issue 12 ("Resolution" lever): a 240x320 profile. The shipped weights run at 128x160; at
+# 240x320 unchanged they are much worse (make demo: L1-rel 0.744 against 0.378), because pixel parallax
+# doubles. Run 14's control mix (the shipped lineage's data) rendered at 240x320, 700 + 500 steps from the
+# shipped weights, bf16, one thread; the exported weights default to 240x320. Does twice the parallax in
+# pixels make the network read depth from parallax rather than from its prior?
+#   maskmvs train run --config experiments/train_w025_ft22_240x320.yaml --run-dir ~/.cache/maskmvs/ft22 \
+#     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
+model:
+  masknet_width: 0.25
+  dispnet_width: 0.25
+  height: 240
+  width: 320
+  min_depth_m: 0.1
+  max_depth_m: 100.0
+planes: histogram        # with --init-weights the weights' planes are kept
+theta_min: 0.02
+theta_max: 1.0
+batch_size: 4
+neighbours: 2
+masknet_steps: 700
+dispnet_steps: 500
+joint_steps: 0
+dispnet_during_masknet: true
+lr_masknet: 5.0e-5
+lr_dispnet: 3.0e-5
+lr_schedule: cosine
+lr_min_ratio: 0.05
+flip: 0.5
+scale_range: [0.6, 1.6]
+checkpoint_every: 20
+eval_every: 200
+log_every: 10
+val_tuples: 64
+threads: 1
+precision: bf16
+data:
+  - kind: 7scenes
+    path: ../shared/data/7scenes-redkitchen
+    frames: "0:760"
+    weight: 0.45
+    scale_range: [1.0, 1.0]
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 1000
+    weight: 0.15
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 3000
+    trajectories: [orbit, orbit, handheld]
+    low_texture_fraction: 0.5
+    motion_blur: 0.3
+    weight: 0.2
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 5000
+    trajectories: [orbit, handheld]
+    low_texture_fraction: 0.4
+    motion_blur: 0.3
+    weight: 0.2
+val:
+  - kind: 7scenes
+    path: ../shared/data/7scenes-redkitchen
+    frames: "760:800"
