@@ -37,9 +37,10 @@ def test_training_recipe_is_valid(path: Path) -> None:
     cfg = load_train_config(path)
     assert cfg.total_steps > 0 and cfg.val
     shipped, _ = read_weights_metadata(default_weights_path())
-    # Every shipped recipe trains (or fine-tunes) the shipped model size.
-    for key in ("masknet_width", "dispnet_width", "height", "width"):
+    # Every recipe trains (or fine-tunes) the shipped networks' widths, at the shipped size or another profile's.
+    for key in ("masknet_width", "dispnet_width"):
         assert getattr(cfg.model, key) == getattr(shipped, key), key
+    assert (cfg.model.height, cfg.model.width) in {(shipped.height, shipped.width), (240, 320)}
     for src in cfg.data + cfg.val:
         assert src.kind == "synthetic" or src.path.startswith("../shared/data/"), src.path
 
