@@ -76,8 +76,8 @@ class TestAuto:
 def test_bf16_depth_matches_fp32_on_real_frames(shared_data) -> None:
     """7-Scenes 640x480 frames at the shipped 160x128 and at 320x240: bf16 depth within a measured tolerance.
 
-    Measured here (2026-12-16) for these frames, mean and p99 of |bf16 - fp32| / fp32:
-    0.41% and 1.1% at 160x128 (the training size), 0.65% and 4.0% at 320x240.
+    Measured here (2026-12-16, session 7 code) for these frames, mean and p99 of |bf16 - fp32| / fp32:
+    0.41% and 1.1% at 160x128 (the training size), 0.66% and 3.9% at 320x240.
     The bounds are about twice that.
     """
     from maskmvs_ros.data.datasets.sevenscenes import load_sevenscenes
