@@ -35,7 +35,10 @@ small messages behind them.
 
 Threads: callbacks run in a single-threaded executor and never wait for
 inference; each input callback also handles the messages queued behind it on its
-topic (up to 64), so a flood of small messages costs a callback, not a wait cycle, each. They feed
+topic (up to 64), and while a topic comes faster than 250 Hz (a flood) its callback
+first waits up to 20 ms so that the burst is taken in one go
+(:class:`maskmvs_ros.stream.worker.BatchPacer`): a flood of small messages costs an
+executor wait cycle per batch, not per message, and leaves the CPU and the GIL to inference. They feed
 :class:`maskmvs_ros.msgs.ingest.Ingest`, the rules replay runs
 too: an image waits until its camera_info and a pose at or after its stamp
 have arrived (so its pose is interpolated), for at most ``pose_wait_s`` of wall
@@ -97,7 +100,7 @@ from maskmvs_ros.stream.params import (
     validate_params,
 )
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
-from maskmvs_ros.stream.worker import LatestSlot, trim_heap, tune_malloc
+from maskmvs_ros.stream.worker import BatchPacer, LatestSlot, trim_heap, tune_malloc
 
 __all__ = ["NODE_NAME", "MaskMVSNode", "qos_from_param", "tf_message_class", "main"]
 
@@ -109,6 +112,10 @@ INPUT_DEPTH = 32
 ones, an executor held up on a loaded machine) waits for the executor instead of pushing good ones out."""
 _DRAIN_MAX = 64
 """Most messages of one input topic handled per executor callback (the first and those queued behind it)."""
+_BATCH_PERIOD_S = 0.02
+"""Longest wait of an input callback while its topic bursts, s (:class:`BatchPacer`)."""
+_BURST_HZ = 250.0
+"""Above this rate (messages/s) an input topic is taken in batches (no camera's images come as fast)."""
 _INFO_OUTPUTS = (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
 _TF_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -278,21 +285,28 @@ class MaskMVSNode(Node):
         """A subscription whose callback, after ``callback(msg)``, takes and handles the messages queued behind it.
 
         rclpy's executor takes one message per subscription per wait cycle, and a cycle (rebuilding the wait
-        set in Python) costs about 0.7 ms here: a 1 kHz flood on one topic would fill its keep-last queue, and
-        DDS would drop good messages with the bad. Up to ``_DRAIN_MAX`` more are taken per callback, so timers
-        and the other topics still get their turn.
+        set in Python) costs about 0.25 ms here, against ~0.03 ms to take and refuse a tiny message: a 1 kHz
+        flood on one topic would fill its keep-last queue, and DDS would drop good messages with the bad. Up to
+        ``_DRAIN_MAX`` more are taken per callback, so timers and the other topics still get their turn, and
+        during a burst the callback first waits as :class:`BatchPacer` says (the executor sleeps, inference runs).
         """
         made: list[Subscription] = []
+        pacer = BatchPacer(_BATCH_PERIOD_S, INPUT_DEPTH, _BURST_HZ)
 
         def drain(msg: Any) -> None:
+            wait_s = pacer.wait_s(time.monotonic())
+            if wait_s > 0:  # a burst: let it queue (the CPU and the GIL go to inference meanwhile)
+                time.sleep(wait_s)
             callback(msg)
-            sub = made[0]
+            sub, count = made[0], 1
             for _ in range(_DRAIN_MAX):
                 with sub.handle:  # as rclpy's executor takes a message (raises InvalidHandle once destroyed)
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
-                    return
+                    break
                 callback(taken[0])
+                count += 1
+            pacer.done(time.monotonic(), count)
 
         made.append(self.create_subscription(msg_type, topic, drain, qos, event_callbacks=events))
         return made[0]

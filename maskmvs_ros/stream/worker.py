@@ -4,6 +4,8 @@
   which prepares frames, and the single inference thread. A newer frame
   replaces a waiting one (latest-frame-only), so the camera can outrun the
   model without a backlog.
+- :class:`BatchPacer`: how long an input callback waits so that a flood on
+  its topic is taken in batches (one executor wait cycle per batch).
 - :func:`tune_malloc` / :func:`trim_heap`: keep the resident memory of a
   long-running node flat under a stream of ~1 MB images (glibc only; no-ops
   elsewhere).
@@ -21,11 +23,12 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import math
 import sys
 import threading
 from typing import Any
 
-__all__ = ["LatestSlot", "tune_malloc", "trim_heap"]
+__all__ = ["LatestSlot", "BatchPacer", "tune_malloc", "trim_heap"]
 
 _M_ARENA_MAX = -8  # glibc mallopt parameter
 
@@ -82,6 +85,42 @@ def _load_libc() -> Any:
 
 
 _LIBC = _load_libc()
+
+
+class BatchPacer:
+    """When one topic's callback should run: at once, or after a wait that lets a burst queue up.
+
+    rclpy's executor pays a wait cycle (~0.25 ms of Python here) per wake-up, and a tiny message costs ~0.03 ms
+    to take and refuse, so a flood is cheap only in batches. While a topic comes faster than ``burst_hz`` (the
+    rate over its last callback: messages taken / time since the one before), each callback waits until
+    ``period_s`` after the previous one ended, or less where ``period_s`` would queue more than half of
+    ``depth`` (the subscription's keep-last depth). A slower stream (a camera, its poses) never waits.
+
+    Args:
+        period_s: longest wait from one callback's end to the next one's start, s.
+        depth: the subscription's keep-last depth (messages).
+        burst_hz: the rate above which a topic is taken in batches, messages/s.
+    """
+
+    def __init__(self, period_s: float, depth: int, burst_hz: float) -> None:
+        if not (period_s > 0 and burst_hz > 0) or depth < 2:
+            raise ValueError(f"BatchPacer period_s={period_s} s, burst_hz={burst_hz} must be > 0, depth={depth} >= 2")
+        self.period_s, self.half_depth, self.burst_hz = float(period_s), depth // 2, float(burst_hz)
+        self._last_end_s: float | None = None
+        self._wait_s = 0.0  # after the last callback's end
+
+    def wait_s(self, now_s: float) -> float:
+        """Seconds to wait at ``now_s`` (monotonic) before taking the topic's messages."""
+        if self._last_end_s is None:
+            return 0.0
+        return max(0.0, self._last_end_s + self._wait_s - now_s)
+
+    def done(self, now_s: float, taken: int) -> None:
+        """A callback ended at ``now_s`` having taken ``taken`` messages (the first included)."""
+        span_s = now_s - self._last_end_s if self._last_end_s is not None else math.inf
+        rate_hz = taken / span_s if span_s > 0 else math.inf
+        self._wait_s = 0.0 if rate_hz <= self.burst_hz else min(self.period_s, self.half_depth / rate_hz)
+        self._last_end_s = now_s
 
 
 def tune_malloc() -> bool:

@@ -10,9 +10,10 @@ or, with ``--pose-source tf``, as ``map -> camera_link`` on /tf with ``camera_li
 image stamps (ns) as one JSON line. Run with ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE set.
 
 ``--flood-hz`` also publishes tiny malformed Images (12 bytes for a claimed 640x480 rgb8) and CameraInfos (no
-focal length), alternately, at that rate from their own writers while the sequence plays, each stamped after the
-last good image so that it passes the stamp order; a JSON line ``{"flood_sent": {...}, "flood_hz": ...}``
-comes before the stamps.
+focal length), alternately, at that rate from their own writers while the sequence plays (with
+``--flood-window S`` only from S to 2S s, 3S to 4S s, ... after the first image), each stamped after the last
+good image so that it passes the stamp order; a JSON line ``{"flood_sent": {...}, "flood_hz": ...}`` (the rate
+while on) comes before the stamps.
 """
 
 from __future__ import annotations
@@ -59,14 +60,21 @@ def save_frames(path: str, frames: list[SequenceFrame]) -> None:
 
 
 class _Flood:
-    """Tiny malformed Images and CameraInfos at ``rate_hz``, alternately, on writers of their own (keep last 50)."""
+    """Tiny malformed Images and CameraInfos at ``rate_hz``, alternately, on writers of their own (keep last 50);
+    with ``window_s`` > 0 only in the odd windows of that length (s) after :meth:`start`.
+    """
 
-    def __init__(self, node, rate_hz: float, last_good_ns) -> None:
+    def __init__(self, node, rate_hz: float, last_good_ns, window_s: float = 0.0) -> None:
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_image = node.create_publisher(Image, "image", qos)
         self.pub_info = node.create_publisher(CameraInfo, "camera_info", qos)
-        self.rate_hz, self.last_good_ns = rate_hz, last_good_ns
+        self.rate_hz, self.last_good_ns, self.window_s = rate_hz, last_good_ns, window_s
         self.sent = {"image": 0, "camera_info": 0}
+        header = make_header(0, FRAME_ID, T)  # built once, only the stamps change: the publisher's CPU goes to DDS
+        self._image = Image(header=header, height=480, width=640, encoding="rgb8", step=1920)
+        self._image.data = bytes(12)
+        self._info = camera_info_from_K(np.eye(3), 640, 480, make_header(0, FRAME_ID, T), T)
+        self._info.k = np.zeros(9)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -77,20 +85,19 @@ class _Flood:
     def _run(self) -> None:
         n, k, last = 0, 0, None
         while not self._stop.is_set():
+            if self.window_s > 0 and int((time.monotonic() - self._t0) / self.window_s) % 2 == 0:
+                time.sleep(0.001)  # a window without the flood
+                n = int((time.monotonic() - self._t0) * self.rate_hz)
+                continue
             good = self.last_good_ns()
             k = k + 1 if good == last else 1  # after the last good image, before the next
             last = good
-            header = make_header(good + k * 1000, FRAME_ID, T)
-            if n % 2 == 0:
-                msg = Image(header=header, height=480, width=640, encoding="rgb8", step=1920)
-                msg.data = bytes(12)
-                self.pub_image.publish(msg)
-                self.sent["image"] += 1
-            else:
-                info = camera_info_from_K(np.eye(3), 640, 480, header, T)
-                info.k = np.zeros(9)
-                self.pub_info.publish(info)
-                self.sent["camera_info"] += 1
+            msg, pub, kind = (
+                (self._image, self.pub_image, "image") if n % 2 == 0 else (self._info, self.pub_info, "camera_info")
+            )
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(good + k * 1000, 1_000_000_000)
+            pub.publish(msg)
+            self.sent[kind] += 1
             n += 1
             time.sleep(max(0.0, self._t0 + n / self.rate_hz - time.monotonic()))
 
@@ -98,7 +105,11 @@ class _Flood:
         """Stop; what was sent and at what rate (Hz)."""
         self._stop.set()
         self._thread.join(timeout=5.0)
-        return {"flood_sent": self.sent, "flood_hz": sum(self.sent.values()) / (time.monotonic() - self._t0)}
+        elapsed_s = time.monotonic() - self._t0
+        if self.window_s > 0:  # the time in odd windows
+            whole, rest = divmod(elapsed_s, 2 * self.window_s)
+            elapsed_s = whole * self.window_s + max(0.0, rest - self.window_s)
+        return {"flood_sent": self.sent, "flood_hz": sum(self.sent.values()) / elapsed_s}
 
 
 def main() -> int:
@@ -110,6 +121,7 @@ def main() -> int:
     parser.add_argument("--transport", choices=("raw", "compressed"), default="raw")
     parser.add_argument("--pose-source", choices=("topic", "tf"), default="topic")
     parser.add_argument("--flood-hz", type=float, default=0.0, help="bad Images + CameraInfos a second (0: none)")
+    parser.add_argument("--flood-window", type=float, default=0.0, help="s: flood in every second window only")
     args = parser.parse_args()
     with np.load(args.sequence) as seq:  # each seq[key] reads the array from the file again
         stamps_ns, images, K_33, poses = (seq[k] for k in ("stamps_ns", "images_nhw3", "K_33", "world_T_cams_n44"))
@@ -148,7 +160,7 @@ def main() -> int:
         return pose_stamped_from_matrix(frame.world_T_cam, header, T)
 
     last_good_ns = [frames[0].stamp_ns - 100_000_000]
-    flood = _Flood(node, args.flood_hz, lambda: last_good_ns[0]) if args.flood_hz > 0 else None
+    flood = _Flood(node, args.flood_hz, lambda: last_good_ns[0], args.flood_window) if args.flood_hz > 0 else None
     pubs = [pub_image, pub_info, pub_pose] + ([flood.pub_image, flood.pub_info] if flood is not None else [])
     deadline = time.monotonic() + 60.0
     while any(p.get_subscription_count() == 0 for p in pubs):

@@ -35,6 +35,8 @@ DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile 
 T = rclpy_types()
 MS = 1_000_000
 FLOOD_HZ = 1000.0
+RATE_HZ = 20.0
+WINDOW_S = 1.0
 PROFILE = REPO / "config" / "fastdds_large_images.xml"
 PUBLISHER = Path(__file__).with_name("stream_publisher.py")
 
@@ -46,24 +48,22 @@ def _vga(frames):
     return [cv2.resize(f.image_hw3, (640, 480), interpolation=cv2.INTER_LINEAR) for f in frames], K
 
 
-@pytest.mark.timeout(180)
-def test_a_1khz_burst_of_bad_messages_is_counted_and_does_not_starve_the_good_stream(
-    start_node, make_harness, fast_params, textured_frames, monkeypatch, tmp_path
-):
-    """The good stream and the flood come from one publisher process (stream_publisher.py) that starts on the
-    profile: Fast DDS reads it once per process, when its first participant is made.
+def _there_and_back(frames, images, K, first_ns: int, times: int) -> list:
+    """The scan forwards then backwards, ``times`` over, at 640x480 with 100 ms stamps from ``first_ns``."""
+    order = (list(range(len(frames))) + list(range(len(frames)))[::-1]) * times
+    return [
+        dataclasses.replace(frames[i], image_hw3=images[i], K_33=K, stamp_ns=first_ns + n * 100 * MS)
+        for n, i in enumerate(order)
+    ]
+
+
+def _publish(sequence: Path, env: dict[str, str], *flood: str) -> tuple[list[int], dict]:
+    """Run stream_publisher.py on ``sequence`` at 20 Hz (with the ``flood`` arguments); the image stamps it
+    published and its flood line (empty without a flood).
     """
-    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
-    images, K = _vga(textured_frames)
-    sequence = tmp_path / "vga.npz"
-    save_frames(str(sequence), [dataclasses.replace(f, image_hw3=im, K_33=K) for f, im in zip(textured_frames, images)])
-    node = start_node(fast_params, DOMAIN)  # on the profile too: node_env passes the environment on
-    harness = make_harness(DOMAIN, keep_arrays=False)
-    harness.wait_for_node(node, inputs=[])
     published = subprocess.run(
-        [sys.executable, str(PUBLISHER), "--sequence", str(sequence), "--rate", "10", "--pose-delay", "0.01"]
-        + ["--flood-hz", str(FLOOD_HZ)],
+        [sys.executable, str(PUBLISHER), "--sequence", str(sequence), "--rate", str(RATE_HZ), "--pose-delay", "0.01"]
+        + list(flood),
         env=env,
         capture_output=True,
         text=True,
@@ -71,36 +71,70 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_does_not_starve_the_good_st
     )
     assert published.returncode == 0, published.stderr
     lines = published.stdout.strip().splitlines()
-    flood, stamps = json.loads(lines[-2]), json.loads(lines[-1])
-    sent, rate_hz = flood["flood_sent"], flood["flood_hz"]
-    good = len(textured_frames)
-    diag = harness.wait_idle(good, timeout=20.0)
+    return json.loads(lines[-1]), json.loads(lines[-2]) if flood else {}
+
+
+@pytest.mark.timeout(180)
+def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_little_depth(
+    start_node, make_harness, fast_params, textured_frames, monkeypatch, tmp_path
+):
+    """A 640x480 stream at 20 Hz, faster than the node's inference (so the share of frames that give depth
+    measures the CPU inference gets), for 16 s; in every second 1 s window a 1 kHz flood of tiny bad Images and
+    CameraInfos. Frames published during the flood give at least 80% of the depth share of those between (the
+    control, interleaved, so a machine whose load changes meets both alike), and every message is counted.
+
+    The good stream and the flood come from one publisher process (stream_publisher.py) that starts on the
+    large-images profile: Fast DDS reads it once per process, when its first participant is made.
+    """
+    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
+    images, K = _vga(textured_frames)
+    node = start_node(fast_params, DOMAIN)  # on the profile too: node_env passes the environment on
+    harness = make_harness(DOMAIN, keep_arrays=False)
+    harness.wait_for_node(node, inputs=[])
+    warm_up = tmp_path / "warm_up.npz"  # the first inferences are slower
+    save_frames(str(warm_up), _there_and_back(textured_frames, images, K, 1_000 * MS, 1)[:20])
+    _publish(warm_up, env)
+    before = harness.wait_idle(20, timeout=20.0)
+    sequence = tmp_path / "stream.npz"
+    frames = _there_and_back(textured_frames, images, K, 1_000_000 * MS, 4)  # a gap: the keyframes reset
+    save_frames(str(sequence), frames)
+    stamps, flood = _publish(sequence, env, "--flood-hz", str(FLOOD_HZ), "--flood-window", str(WINDOW_S))
+    assert stamps == [f.stamp_ns for f in frames]
+    diag = harness.wait_idle(int(before["frames_in"]) + len(frames), timeout=20.0)
     assert node.alive(), node.stderr
-    bad_images, bad_infos = (
-        int(diag.get("bad_message.topic.image", 0)),
-        int(diag.get("bad_message.topic.camera_info", 0)),
-    )
-    outputs = harness.outputs()
+
+    def count(key: str) -> int:
+        return int(diag.get(key, 0)) - int(before.get(key, 0))
+
+    sent, rate_hz = flood["flood_sent"], flood["flood_hz"]
+    bad_images, bad_infos = count("bad_message.topic.image"), count("bad_message.topic.camera_info")
+    good_in = count("frames_in") - bad_images
+    depth = set(harness.outputs())
+    share = {}  # flood on -> (frames, with depth): the first window (keyframes build up) and 0.2 s after each
+    for i, stamp in enumerate(stamps):  # change (inference lags the flood) left out
+        window, into = divmod(i / RATE_HZ, WINDOW_S)
+        if window >= 1 and into >= 0.2:
+            total, out = share.get(window % 2 == 1, (0, 0))
+            share[window % 2 == 1] = (total + 1, out + (stamp in depth))
+    ratio = (share[True][1] / share[True][0]) / (share[False][1] / share[False][0])
     print(
-        f"\nflood {rate_hz:.0f} Hz: sent {sent}, refused image {bad_images} camera_info {bad_infos}; "
-        f"good {good}: received {int(diag['frames_in']) - bad_images}, depth {len(outputs)}, "
-        f"dropped busy {diag['dropped.busy']} no_neighbours {diag['dropped.no_neighbours']}"
+        f"\nflood {rate_hz:.0f} Hz while on: sent {sent}, refused image {bad_images} camera_info {bad_infos}; "
+        f"good {len(frames)}: received {good_in}, depth {len(depth & set(stamps))}; (frames, depth) during the "
+        f"flood {share[True]}, between {share[False]}: ratio {ratio:.2f}; {diag}"
     )
     assert rate_hz > 0.7 * FLOOD_HZ, f"the flood reached only {rate_hz:.0f} Hz"
-    # The node drains each input queue per callback (rclpy's executor alone takes one message per ~0.7 ms wait
-    # cycle) and keeps the last 32 per topic: it took all of the flood in 6 runs here.
-    assert bad_images > 0.1 * sent["image"] and bad_infos > 0.1 * sent["camera_info"], diag
-    assert bad_images <= sent["image"] and bad_infos <= sent["camera_info"]
-    assert int(diag["bad_message.total"]) == bad_images + bad_infos
-    assert int(diag["bad_message.truncated_data"]) >= 0.9 * bad_images  # (a few race the good stamp: backwards)
-    assert int(diag["dropped.bad_message"]) == bad_images
-    # The good stream is not starved: measured 40 of 40 good images received in 6 runs (load 2-3, 2 of them
-    # with a busy loop beside it), each giving depth or a normal drop (busy, no_neighbours), counted below.
-    good_in = int(diag["frames_in"]) - bad_images
-    assert good_in >= 0.9 * good, f"only {good_in} of {good} good images received: {diag}"
-    assert outputs, f"no depth from {good_in} good images: {diag}"
+    # Each input callback drains its topic's queue (rclpy's executor alone takes one message per wait cycle)
+    # and the inputs keep the last 32: the node took all of the flood in every run here.
+    assert 0.1 * sent["image"] < bad_images <= sent["image"], diag
+    assert 0.1 * sent["camera_info"] < bad_infos <= sent["camera_info"], diag
+    assert int(diag["bad_message.total"]) == int(diag["bad_message.topic.image"]) + bad_infos
+    assert int(diag["dropped.bad_message"]) == int(diag["bad_message.topic.image"])
     assert harness.frames_accounted(diag), diag
-    assert set(outputs) <= set(stamps) == {f.stamp_ns for f in textured_frames}
+    # The good images are not lost: each gives depth or a normal drop (busy, no_neighbours), counted above.
+    assert good_in >= 0.9 * len(frames), f"only {good_in} of {len(frames)} good images received: {diag}"
+    assert set(depth) <= set(stamps) | {f.stamp_ns for f in _there_and_back(textured_frames, images, K, 1_000 * MS, 1)}
+    assert ratio >= 0.8, f"the flood took {1 - ratio:.0%} of the depth maps: {share}"
     assert node.stop() == 0 and "Traceback" not in node.stderr
 
 

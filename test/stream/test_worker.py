@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from maskmvs_ros.stream.worker import LatestSlot
+from maskmvs_ros.stream.worker import BatchPacer, LatestSlot
 
 
 def test_put_replaces_and_returns_the_waiting_item() -> None:
@@ -84,3 +84,52 @@ def test_malloc_helpers_apply_on_glibc_without_rclpy() -> None:
         "sys.exit(0 if ok and 'rclpy' not in sys.modules else 1)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def _pace(pacer: BatchPacer, arrivals_s: list[float], cost_s: float = 0.0) -> list[tuple[float, int]]:
+    """Serve ``arrivals_s`` (sorted, s) as a draining callback would: (start time, messages taken) per callback."""
+    now, i, calls = 0.0, 0, []
+    while i < len(arrivals_s):
+        now = max(now, arrivals_s[i])  # the executor wakes for the next message
+        now += pacer.wait_s(now)
+        taken = sum(1 for t in arrivals_s[i:] if t <= now)
+        calls.append((now, taken))
+        i += taken
+        now += cost_s
+        pacer.done(now, taken)
+    return calls
+
+
+def test_batch_pacer_leaves_a_camera_stream_alone() -> None:
+    """30 and 90 Hz images, 200 Hz poses: one callback per message, none waits."""
+    for rate_hz in (30.0, 90.0, 200.0):
+        arrivals = [i / rate_hz for i in range(100)]
+        calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.001)
+        assert [taken for _, taken in calls] == [1] * 100
+        assert [start for start, _ in calls] == arrivals
+
+
+def test_batch_pacer_takes_a_500hz_flood_in_batches_of_20ms() -> None:
+    """Half of a 1 kHz flood on each of two topics."""
+    arrivals = [i / 500 for i in range(1000)]
+    calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
+    assert len(calls) < 1000 / 8  # ~10 messages a callback, against one each without pacing
+    waits = [b[0] - a[0] for a, b in zip(calls[5:], calls[6:])]
+    assert all(0.0195 < w < 0.0215 for w in waits), waits
+    assert max(taken for _, taken in calls) <= 11  # far from the keep-last depth of 32
+
+
+def test_batch_pacer_waits_less_when_the_queue_would_fill() -> None:
+    """A 5 kHz flood: 20 ms would queue 100 messages; it waits until about half the depth (16) have come."""
+    arrivals = [i / 5000 for i in range(5000)]
+    calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
+    assert max(taken for _, taken in calls[3:]) <= 20
+    assert len(calls) < 5000 / 8
+
+
+def test_batch_pacer_stops_waiting_when_the_burst_ends() -> None:
+    arrivals = [i / 1000 for i in range(200)] + [1.0 + i / 30 for i in range(10)]
+    calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
+    tail = calls[-9:]
+    assert [taken for _, taken in tail] == [1] * 9
+    assert [start for start, _ in tail] == arrivals[-9:]
