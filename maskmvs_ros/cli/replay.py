@@ -40,6 +40,7 @@ from tqdm import tqdm
 from maskmvs_ros.errors import BagError, ConfigError
 from maskmvs_ros.replay.harness import ReplayHarness, ReplayOptions, ReplayResult
 from maskmvs_ros.replay.report import MetricsCollector, build_report, format_table, write_json
+from maskmvs_ros.replay.resume import partial_dir
 from maskmvs_ros.stream.params import (
     PARAMS,
     PARAMS_BY_NAME,
@@ -222,12 +223,23 @@ def register(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
-def check_outputs(input_path: Path, out: Path, metrics: Path | None, preview: Path | None, overwrite: bool) -> None:
-    """Refuse outputs that exist (without ``overwrite``) or that would replace the input."""
+def check_outputs(
+    input_path: Path, out: Path, metrics: Path | None, preview: Path | None, overwrite: bool, resume: bool = False
+) -> None:
+    """Refuse outputs that exist (without ``overwrite``) or that would replace the input.
+
+    With ``resume``, an ``out`` that exists is a committed replay (finished, or ended with Ctrl-C) and holds
+    nothing that says which settings made it: that is refused too, rather than taken as done.
+    """
     src, dst = input_path.resolve(), out.resolve()
     if src == dst or dst in src.parents:
         raise BagError(f"--out {str(out)!r} would replace the input {str(input_path)!r}")
     if not overwrite:
+        if resume and (out.exists() or out.is_symlink()) and not partial_dir(out).exists():
+            raise BagError(
+                f"--resume: output {str(out)!r} is a finished replay (no {str(partial_dir(out))!r} to continue), "
+                "nothing to resume; pass --overwrite instead of --resume to replay it again, or a new --out"
+            )
         if out.exists() or out.is_symlink():
             raise BagError(f"output {str(out)!r} exists; pass --overwrite to replace it")
         if metrics is not None and metrics.exists():
@@ -286,7 +298,7 @@ def run(args: argparse.Namespace) -> int:
     params, params_path = params_from_args(args)
     if args.resume and args.overwrite:
         raise ConfigError("--resume and --overwrite exclude each other (--overwrite discards what --resume keeps)")
-    check_outputs(args.input, args.out, args.metrics, args.preview, args.overwrite)
+    check_outputs(args.input, args.out, args.metrics, args.preview, args.overwrite, args.resume)
     options = replay_options(args)
     if args.preview_every < 0:
         raise ConfigError(f"--preview-every must be >= 1 (0 = automatic), got {args.preview_every}")

@@ -224,6 +224,19 @@ def test_left_over_partial_is_refused_without_resume_and_a_live_one_is_never_tou
     assert _outputs(again) == reference
 
 
+def test_resume_of_a_finished_replay_says_so_in_one_line_and_keeps_it(small, tmp_path, capsys) -> None:
+    """A committed OUT (finished, or ended with Ctrl-C) records no settings: exit 2 naming it, nothing touched."""
+    bag, reference, _ = small
+    done = subprocess.run(_command(bag, tmp_path, SMALL), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "out"
+    assert main(["replay", str(bag), "--out", str(out), *SMALL, "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert f"--resume: output {str(out)!r} is a finished replay" in err and "--overwrite" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert _outputs(tmp_path) == reference and not (tmp_path / "out.partial").exists()
+
+
 def test_resume_at_640x480(tmp_path) -> None:
     """The real camera size, the default planesweep network size (320x240)."""
     bag = _bag(tmp_path, 640, 480, 8, seed=5, trajectory="sideways", fps=5.0)
