@@ -94,7 +94,7 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
     harness.wait_for_node(node, inputs=[])
     warm_up = tmp_path / "warm_up.npz"  # the first inferences are slower
     save_frames(str(warm_up), _there_and_back(textured_frames, images, K, 1_000 * MS, 1)[:20])
-    _publish(warm_up, env)
+    warm_stamps, _ = _publish(warm_up, env)
     before = harness.wait_idle(20, timeout=20.0)
     sequence = tmp_path / "stream.npz"
     frames = _there_and_back(textured_frames, images, K, 1_000_000 * MS, 4)  # a gap: the keyframes reset
@@ -124,16 +124,16 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
         f"flood {share[True]}, between {share[False]}: ratio {ratio:.2f}; {diag}"
     )
     assert rate_hz > 0.7 * FLOOD_HZ, f"the flood reached only {rate_hz:.0f} Hz"
-    # Each input callback drains its topic's queue (rclpy's executor alone takes one message per wait cycle)
-    # and the inputs keep the last 32: the node took all of the flood in every run here.
+    # Each input callback drains its topic's queue (rclpy's executor alone takes one message per wait cycle),
+    # in batches during the flood, and the inputs keep the last 32: the node took all of it in every run here.
     assert 0.1 * sent["image"] < bad_images <= sent["image"], diag
     assert 0.1 * sent["camera_info"] < bad_infos <= sent["camera_info"], diag
-    assert int(diag["bad_message.total"]) == int(diag["bad_message.topic.image"]) + bad_infos
-    assert int(diag["dropped.bad_message"]) == int(diag["bad_message.topic.image"])
+    assert count("bad_message.total") == bad_images + bad_infos
+    assert count("dropped.bad_message") == bad_images
     assert harness.frames_accounted(diag), diag
     # The good images are not lost: each gives depth or a normal drop (busy, no_neighbours), counted above.
     assert good_in >= 0.9 * len(frames), f"only {good_in} of {len(frames)} good images received: {diag}"
-    assert set(depth) <= set(stamps) | {f.stamp_ns for f in _there_and_back(textured_frames, images, K, 1_000 * MS, 1)}
+    assert depth <= set(stamps) | set(warm_stamps)
     assert ratio >= 0.8, f"the flood took {1 - ratio:.0%} of the depth maps: {share}"
     assert node.stop() == 0 and "Traceback" not in node.stderr
 
