@@ -92,8 +92,12 @@ def legacy_warp_to_planes(
     src_T_ref_bn44: torch.Tensor,
     depths_d: torch.Tensor,
     K_src_bn33: torch.Tensor | None = None,
+    dtype: torch.dtype = torch.float32,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The warp before issue 13, for the baseline only: float64, per pixel and plane, masked afterwards."""
+    """The warp before issue 13, for the baseline only: float64, per pixel and plane, masked afterwards.
+
+    ``dtype`` as for :func:`warp_to_planes` (the baseline's fp32 networks take float32).
+    """
     B, N, C, H, W = src_bnchw.shape
     D = depths_d.numel()
     K = K_b33.to(torch.float64)
@@ -124,7 +128,7 @@ def legacy_warp_to_planes(
     )
     warped = warped.reshape(B, N, C, D, H, W).permute(0, 1, 3, 2, 4, 5)
     valid = valid.reshape(B, N, D, H, W)
-    return warped * valid.unsqueeze(3).to(warped.dtype), valid
+    return (warped * valid.unsqueeze(3).to(warped.dtype)).to(dtype), valid
 
 
 class _LegacyMaskMVS(MaskMVSMethod):
@@ -341,21 +345,25 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
         planes = est._planes_t
         if est.workers:
             views = [(src_bn3hw[:, i : i + 1], T[:, i : i + 1], K_src[:, i : i + 1]) for i in range(len(ns))]
-            warps = [est.warp(src, K_b33, t, planes, k) for src, t, k in views]
+            warps = [est.warp(src, K_b33, t, planes, k, dtype=est.warp_dtype) for src, t, k in views]
             masks = method.masks(ref_b3hw, warps[0][0])
             return {
                 "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-                "warp": 1e3 * time_call(lambda: [est.warp(s, K_b33, t, planes, k) for s, t, k in views], dev, repeats),
+                "warp": 1e3
+                * time_call(
+                    lambda: [est.warp(s, K_b33, t, planes, k, dtype=est.warp_dtype) for s, t, k in views], dev, repeats
+                ),
                 "masknet": 1e3 * time_call(lambda: [method.masks(ref_b3hw, w) for w, _ in warps], dev, repeats),
                 "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
                 "sweep": 1e3
                 * time_call(lambda: est._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src, T), dev, repeats),
             }
-        warped, valid = est.warp(src_bn3hw, K_b33, T, planes, K_src)
+        warped, valid = est.warp(src_bn3hw, K_b33, T, planes, K_src, dtype=est.warp_dtype)
         masks = method.masks(ref_b3hw, warped)
         return {
             "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-            "warp": 1e3 * time_call(lambda: est.warp(src_bn3hw, K_b33, T, planes, K_src), dev, repeats),
+            "warp": 1e3
+            * time_call(lambda: est.warp(src_bn3hw, K_b33, T, planes, K_src, dtype=est.warp_dtype), dev, repeats),
             "masknet": 1e3 * time_call(lambda: method.masks(ref_b3hw, warped), dev, repeats),
             "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
         }

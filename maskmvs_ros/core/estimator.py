@@ -210,6 +210,11 @@ class DepthEstimator:
         """The method name (``maskmvs`` or ``planesweep``)."""
         return self.method.name
 
+    @property
+    def warp_dtype(self) -> torch.dtype:
+        """The dtype :attr:`warp` delivers samples in: what the method reads (bf16 for bf16 MaskNet input)."""
+        return cast(torch.dtype, getattr(self.method, "warp_dtype", torch.float32))
+
     def reset_planes(self) -> None:
         """Return adaptive planes to their initial set (tracking loss, keyframe reset)."""
         if self.adaptive is not None:
@@ -259,7 +264,9 @@ class DepthEstimator:
                 masks, coverage = self._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44)
                 out = cast(MaskMVSMethod, self.method).infer_from_masks(ref_b3hw, masks, coverage, self._planes_t)
             else:
-                warped, valid = self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33)
+                warped, valid = self.warp(
+                    src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33, dtype=self.warp_dtype
+                )
                 out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
             inv = out.inv_depth_b1hw[0].float()
             depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
@@ -297,7 +304,9 @@ class DepthEstimator:
         def one(n: int) -> tuple[torch.Tensor, torch.Tensor]:
             with torch.inference_mode():
                 sl = slice(n, n + 1)
-                warped, valid = self.warp(src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], planes, K_src_bn33[:, sl])
+                warped, valid = self.warp(
+                    src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], planes, K_src_bn33[:, sl], dtype=self.warp_dtype
+                )
                 return method.masks(ref_b3hw, warped), valid.sum(dim=(1, 2), dtype=torch.int32)
 
         N = src_bn3hw.shape[1]

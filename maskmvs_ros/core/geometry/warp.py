@@ -135,15 +135,33 @@ def _workspace(bn: int, d: int, p: int, dtype: torch.dtype, device: torch.device
 _CV2_FLAGS = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
 
-def _warp_planes_cv2(src_bnchw: torch.Tensor, H_bnd33: np.ndarray) -> tuple[torch.Tensor, torch.Tensor] | None:
+def _scratch_planes(n: int, height: int, width: int) -> torch.Tensor:
+    """A per-thread float32 (n, H, W, 4) buffer that OpenCV warps into before the cast (reused: never returned)."""
+    cached = getattr(_WORKSPACE, "planes", None)
+    if cached is None or cached.shape != (n, height, width, 4):
+        cached = torch.empty(n, height, width, 4)
+        _WORKSPACE.planes = cached
+    return cached
+
+
+_CHUNK_BYTES = 1 << 20
+"""Float32 warps cast to a 16-bit dtype a few planes at a time, about this many bytes, while they are in cache."""
+
+
+def _warp_planes_cv2(
+    src_bnchw: torch.Tensor, H_bnd33: np.ndarray, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor] | None:
     """:func:`warp_to_planes` on the CPU, one ``cv2.warpPerspective`` per (view, plane); None where it can't.
 
     Each source gets a fourth channel of ones, and every plane's warp is
-    written into one ``(B, N, D, H, W, 4)`` float32 buffer: RGB, then the
+    written into one ``(B, N, D, H, W, 4)`` buffer of ``dtype``: RGB, then the
     bilinear sample of the ones, the share of the sample's footprint inside
     the source. That share is 1 exactly where all four taps are in the
     source, the grid path's valid samples. The warped tensor returned is a
     (B, N, D, 3, H, W) view of the buffer (:func:`rgbw_buffer` gets it back).
+    For a 16-bit ``dtype`` OpenCV warps a few planes at a time into float32
+    scratch, and each chunk is cast (and its valid mask taken) while it is
+    still in cache: the float32 planes never travel to memory and back.
 
     A plane point behind the source camera would project through it, so
     this returns None (and the grid path runs) unless the projective depth
@@ -153,6 +171,7 @@ def _warp_planes_cv2(src_bnchw: torch.Tensor, H_bnd33: np.ndarray) -> tuple[torc
     Args:
         src_bnchw: (B, N, 3, H, W) float32 CPU source images.
         H_bnd33: (B, N, D, 3, 3) float64 homographies, reference px -> source px.
+        dtype: float32, or a 16-bit float dtype for the warped samples.
     """
     B, N, C, H, W = src_bnchw.shape
     D = H_bnd33.shape[2]
@@ -160,21 +179,37 @@ def _warp_planes_cv2(src_bnchw: torch.Tensor, H_bnd33: np.ndarray) -> tuple[torc
     if C != 3 or (H_bnd33[..., 2, :] @ corners_34).min() <= _MIN_Z:
         return None
     M_vd33 = H_bnd33.reshape(B * N, D, 3, 3)
-    src_v4hw = torch.ones(B * N, H, W, 4)
-    src_v4hw[..., :3] = src_bnchw.reshape(B * N, C, H, W).permute(0, 2, 3, 1)
-    src_np = src_v4hw.numpy()
-    out = torch.empty(B, N, D, H, W, 4)
-    out_np = out.view(B * N, D, H, W, 4).numpy()
+    src_vchw = src_bnchw.reshape(B * N, C, H, W).numpy()
+    ones_hw = np.ones((H, W), dtype=np.float32)
+    out = torch.empty(B * N, D, H, W, 4, dtype=dtype)
+    valid = torch.empty(B * N, D, H, W, dtype=torch.bool)
+    direct = dtype == torch.float32
+    chunk = D if direct else max(1, min(D, _CHUNK_BYTES // (H * W * 16)))
+    scratch = None if direct else _scratch_planes(chunk, H, W)
     for v in range(B * N):
-        for d in range(D):
-            cv2.warpPerspective(
-                src_np[v], M_vd33[v, d], (W, H), dst=out_np[v, d], flags=_CV2_FLAGS, borderMode=cv2.BORDER_CONSTANT
-            )
-    return out[..., :3].permute(0, 1, 2, 5, 3, 4), out[..., 3] >= 1.0 - _EDGE_TOL_PX
+        src_hw4 = cv2.merge([*src_vchw[v], ones_hw])  # RGB1 interleaved, in one SIMD pass
+        for d0 in range(0, D, chunk):
+            n = min(chunk, D - d0)
+            planes = out[v, d0 : d0 + n] if scratch is None else scratch[:n]
+            planes_np = planes.numpy()
+            for k in range(n):
+                cv2.warpPerspective(
+                    src_hw4,
+                    M_vd33[v, d0 + k],
+                    (W, H),
+                    dst=planes_np[k],
+                    flags=_CV2_FLAGS,
+                    borderMode=cv2.BORDER_CONSTANT,
+                )
+            if scratch is not None:
+                out[v, d0 : d0 + n] = planes
+            torch.ge(planes[..., 3], 1.0 - _EDGE_TOL_PX, out=valid[v, d0 : d0 + n])
+    warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
+    return warped, valid.view(B, N, D, H, W)
 
 
 def rgbw_buffer(warped_bnd3hw: torch.Tensor) -> torch.Tensor | None:
-    """The (B, N, D, H, W, 4) buffer behind a warp from :func:`_warp_planes_cv2`, else None."""
+    """The (B, N, D, H, W, 4) buffer (any dtype) behind a warp from :func:`_warp_planes_cv2`, else None."""
     B, N, D, C, H, W = warped_bnd3hw.shape
     strides = (N * D * H * W * 4, D * H * W * 4, H * W * 4, 1, W * 4, 4)
     if C != 3 or warped_bnd3hw.stride() != strides or warped_bnd3hw.storage_offset() != 0:
@@ -188,6 +223,7 @@ def warp_to_planes(
     src_T_ref_bn44: torch.Tensor,
     depths_d: torch.Tensor,
     K_src_bn33: torch.Tensor | None = None,
+    dtype: torch.dtype = torch.float32,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Warp every source image through every plane into the reference view.
 
@@ -207,6 +243,8 @@ def warp_to_planes(
         src_T_ref_bn44: (B, N, 4, 4) reference-to-source poses (m).
         depths_d: (D,) plane depths (m).
         K_src_bn33: optional (B, N, 3, 3) source intrinsics (px); default ``K_b33``.
+        dtype: of the warped samples: float32, or bfloat16 / float16 for a network that runs in it
+            (each sample computed in float32 and rounded once).
 
     Returns:
         warped_bndchw: (B, N, D, C, H, W), zero where the sample's footprint misses the source.
@@ -224,10 +262,11 @@ def warp_to_planes(
             depths_d.to(torch.float64),
             None if K_src_bn33 is None else K_src_bn33.to(torch.float64),
         )
-        fast = _warp_planes_cv2(src_bnchw, H_bnd33.numpy())
+        fast = _warp_planes_cv2(src_bnchw, H_bnd33.numpy(), dtype)
         if fast is not None:
             return fast
-    return _warp_planes_grid(src_bnchw, K_b33, src_T_ref_bn44, depths_d, K_src_bn33)
+    warped, valid = _warp_planes_grid(src_bnchw, K_b33, src_T_ref_bn44, depths_d, K_src_bn33)
+    return warped.to(dtype), valid
 
 
 def _warp_planes_grid(

@@ -98,7 +98,9 @@ def masknet_input(
     (:func:`interleave_first_conv`). Padding replicates the edges to
     ``multiple`` px, as MaskNet's own concatenation does. For a 16-bit
     ``dtype`` and a warp from OpenCV (:func:`rgbw_buffer`), a plane's four
-    channels are one 64-bit word, so the layout change is a plain transpose.
+    channels are one 64-bit word, so the layout change is a plain transpose
+    (and a warp made in ``dtype``, :attr:`MaskMVSMethod.warp_dtype`, is not
+    cast again).
     """
     B, N, D, C, H, W = warped_bnd3hw.shape
     flat = _padded_nhwc(B * N, H, W, 4 * D, multiple, dtype, ref_b3hw.device)
@@ -106,7 +108,7 @@ def masknet_input(
     x = flat.view(B, N, Hp, Wp, D, 4)
     rgbw = rgbw_buffer(warped_bnd3hw)
     if rgbw is not None and dtype.itemsize == 2:
-        words_bndhw = rgbw.to(dtype).view(torch.int64).view(B, N, D, H, W)
+        words_bndhw = rgbw.to(dtype).view(torch.int64).view(B, N, D, H, W)  # no copy for a warp in ``dtype``
         flat.view(torch.int64).view(B, N, Hp, Wp, D)[:, :, :H, :W] = words_bndhw.permute(0, 1, 3, 4, 2)
     else:
         x[:, :, :H, :W, :, :3] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
@@ -176,6 +178,11 @@ class MaskMVSMethod:
             mode = "reduce-overhead" if self.device.type == "cuda" else None
             self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)  # type: ignore[assignment]
             self.model.dispnet = torch.compile(self.model.dispnet, mode=mode, dynamic=False)  # type: ignore[assignment]
+
+    @property
+    def warp_dtype(self) -> torch.dtype:
+        """The dtype the warp should deliver: the networks' own with the one-pass input, else float32."""
+        return self.precision.dtype if self._one_pass_input else torch.float32
 
     def _autocast(self) -> torch.autocast:
         return torch.autocast(

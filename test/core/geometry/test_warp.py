@@ -245,6 +245,22 @@ class TestWarpToPlanes:
             np.testing.assert_allclose(out[0, 0, i, 0].numpy().ravel()[interior], u_exp[interior], rtol=0, atol=1e-3)
             np.testing.assert_allclose(out[0, 0, i, 1].numpy().ravel()[interior], v_exp[interior], rtol=0, atol=1e-3)
 
+    @pytest.mark.parametrize("opencv", [True, False], ids=["opencv", "grid"])
+    @pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+    def test_a_16_bit_warp_is_the_float32_warp_rounded_once(self, opencv: bool, dtype: torch.dtype) -> None:
+        """320x240, so that OpenCV's warps are cast a plane at a time: the same bits as casting the float32 warp."""
+        h, w = 240, 320
+        K_hw = pinhole(F * w / W, h, w)
+        src, _ = render_plane(K_hw, WORLD_T_SRC, h, w, D_TRUE, FINE_TEXTURE)
+        src_t = torch.as_tensor(src / 64.0 - 2.0, dtype=torch.float32).permute(2, 0, 1)[None, None]
+        src_t.requires_grad_(not opencv)  # autograd takes the grid path
+        K_b33, T_bn44 = _as_batch(K_hw, relative_pose(WORLD_T_REF, WORLD_T_SRC))
+        depths = torch.tensor([0.6, 1.3, 2.0, 3.5, 9.0, 20.0])
+        w32, v32 = warp_to_planes(src_t, K_b33, T_bn44, depths)
+        w16, v16 = warp_to_planes(src_t, K_b33, T_bn44, depths, dtype=dtype)
+        assert w16.dtype == dtype and (rgbw_buffer(w16) is not None) == opencv
+        assert torch.equal(w16, w32.to(dtype)) and torch.equal(v16, v32)
+
     def test_source_behind_is_invalid(self) -> None:
         src = torch.rand(1, 1, 3, 20, 30)
         K20 = pinhole(25.0, 20, 30)
