@@ -35,7 +35,7 @@ small messages behind them.
 
 Threads: callbacks run in a single-threaded executor and never wait for
 inference; each input callback also handles the messages queued behind it on its
-topic (up to 64), and while a topic comes faster than 250 Hz (a flood) its callback
+topic (up to 64), and while a topic comes faster than 250 Hz over the last 0.25 s (a flood) its callback
 first waits up to 20 ms so that the burst is taken in one go
 (:class:`maskmvs_ros.stream.worker.BatchPacer`): a flood of small messages costs an
 executor wait cycle per batch, not per message, and leaves the CPU and the GIL to inference. They feed

@@ -21,6 +21,7 @@ Example::
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import ctypes.util
 import math
@@ -91,21 +92,30 @@ class BatchPacer:
     """When one topic's callback should run: at once, or after a wait that lets a burst queue up.
 
     rclpy's executor pays a wait cycle (~0.25 ms of Python here) per wake-up, and a tiny message costs ~0.03 ms
-    to take and refuse, so a flood is cheap only in batches. While a topic comes faster than ``burst_hz`` (the
-    rate over its last callback: messages taken / time since the one before), each callback waits until
-    ``period_s`` after the previous one ended, or less where ``period_s`` would queue more than half of
-    ``depth`` (the subscription's keep-last depth). A slower stream (a camera, its poses) never waits.
+    to take and refuse, so a flood is cheap only in batches. While a topic comes faster than ``burst_hz``
+    (messages taken over the last ``window_s``), each callback waits until ``period_s`` after the previous one
+    ended, or less where ``period_s`` would queue more than half of ``depth`` (the subscription's keep-last
+    depth). A slower stream (a camera, its poses) never waits, also when a stalled executor or publisher hands
+    it over in a burst: the window is long enough that a full queue (``depth`` messages) alone stays below
+    ``burst_hz``.
 
     Args:
         period_s: longest wait from one callback's end to the next one's start, s.
         depth: the subscription's keep-last depth (messages).
         burst_hz: the rate above which a topic is taken in batches, messages/s.
+        window_s: how far back the rate is counted, s (at least ``depth / burst_hz``).
     """
 
-    def __init__(self, period_s: float, depth: int, burst_hz: float) -> None:
-        if not (period_s > 0 and burst_hz > 0) or depth < 2:
-            raise ValueError(f"BatchPacer period_s={period_s} s, burst_hz={burst_hz} must be > 0, depth={depth} >= 2")
+    def __init__(self, period_s: float, depth: int, burst_hz: float, window_s: float = 0.25) -> None:
+        if not (period_s > 0 and burst_hz > 0) or depth < 2 or window_s < depth / burst_hz:
+            raise ValueError(
+                f"BatchPacer period_s={period_s} s, burst_hz={burst_hz} must be > 0, depth={depth} >= 2, "
+                f"window_s={window_s} s >= depth / burst_hz"
+            )
         self.period_s, self.half_depth, self.burst_hz = float(period_s), depth // 2, float(burst_hz)
+        self.window_s = float(window_s)
+        self._recent: collections.deque[tuple[float, int]] = collections.deque()
+        self._count = 0  # messages taken by the callbacks in ``_recent``
         self._last_end_s: float | None = None
         self._wait_s = 0.0  # after the last callback's end
 
@@ -117,9 +127,17 @@ class BatchPacer:
 
     def done(self, now_s: float, taken: int) -> None:
         """A callback ended at ``now_s`` having taken ``taken`` messages (the first included)."""
-        span_s = now_s - self._last_end_s if self._last_end_s is not None else math.inf
-        rate_hz = taken / span_s if span_s > 0 else math.inf
-        self._wait_s = 0.0 if rate_hz <= self.burst_hz else min(self.period_s, self.half_depth / rate_hz)
+        self._recent.append((now_s, taken))
+        self._count += taken
+        while self._recent[0][0] <= now_s - self.window_s:
+            self._count -= self._recent.popleft()[1]
+        rate_hz = self._count / self.window_s
+        if rate_hz <= self.burst_hz:
+            self._wait_s = 0.0
+        else:  # a flood: wait at most until half the queue has come, at the latest rate if that is higher
+            span_s = now_s - self._last_end_s if self._last_end_s is not None else math.inf
+            latest_hz = taken / span_s if span_s > 0 else math.inf
+            self._wait_s = min(self.period_s, self.half_depth / max(rate_hz, latest_hz))
         self._last_end_s = now_s
 
 

@@ -109,12 +109,27 @@ def test_batch_pacer_leaves_a_camera_stream_alone() -> None:
         assert [start for start, _ in calls] == arrivals
 
 
+def test_batch_pacer_leaves_a_camera_stream_handed_over_in_a_burst_alone() -> None:
+    """A 30 Hz stream whose publisher stalled for 0.5 s and then sent the 15 frames it owed 1 ms apart, and one
+    whose executor stalled (32 messages, a full queue, in one callback): nothing waits. Rated per callback
+    (messages / time since the last one) the 1 ms steps read as 1 kHz and every frame after them waited.
+    """
+    arrivals = [i / 30 for i in range(30)] + [1.5 + i / 1000 for i in range(15)] + [1.6 + i / 30 for i in range(30)]
+    calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
+    assert [start for start, _ in calls] == arrivals
+    pacer = BatchPacer(0.02, 32, 250.0)
+    pacer.done(1.0, 32)
+    assert pacer.wait_s(1.01) == 0.0
+
+
 def test_batch_pacer_takes_a_500hz_flood_in_batches_of_20ms() -> None:
     """Half of a 1 kHz flood on each of two topics."""
     arrivals = [i / 500 for i in range(1000)]
     calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
-    assert len(calls) < 1000 / 8  # ~10 messages a callback, against one each without pacing
-    waits = [b[0] - a[0] for a, b in zip(calls[5:], calls[6:])]
+    # Seen as a flood once 0.25 s hold more than 62 messages (0.13 s in), then ~10 messages a callback.
+    flood = [c for c in calls if c[0] > 0.25]
+    assert len(flood) < 750 / 8, len(flood)
+    waits = [b[0] - a[0] for a, b in zip(flood, flood[1:])]
     assert all(0.0195 < w < 0.0215 for w in waits), waits
     assert max(taken for _, taken in calls) <= 11  # far from the keep-last depth of 32
 
@@ -123,7 +138,7 @@ def test_batch_pacer_waits_less_when_the_queue_would_fill() -> None:
     """A 5 kHz flood: 20 ms would queue 100 messages; it waits until about half the depth (16) have come."""
     arrivals = [i / 5000 for i in range(5000)]
     calls = _pace(BatchPacer(0.02, 32, 250.0), arrivals, cost_s=0.0005)
-    assert max(taken for _, taken in calls[3:]) <= 20
+    assert max(taken for _, taken in calls) <= 24  # below the keep-last depth of 32: nothing lost
     assert len(calls) < 5000 / 8
 
 
