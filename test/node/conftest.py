@@ -174,6 +174,7 @@ class Harness:
         self.received: dict[int, Received] = {}
         self.published_s: dict[int, float] = {}
         self.diagnostics: list[dict[str, str]] = []
+        self.diagnostics_s: list[float] = []  # when each arrived (monotonic s)
         self.subs = [
             self.node.create_subscription(Image, "depth/image_rect", self._on_depth, q),
             self.node.create_subscription(CameraInfo, "depth/camera_info", self._on_info, q),
@@ -232,6 +233,7 @@ class Harness:
             if status.name.startswith("maskmvs_node"):
                 with self.lock:
                     self.diagnostics.append({kv.key: kv.value for kv in status.values} | {"_message": status.message})
+                    self.diagnostics_s.append(time.monotonic())
 
     # -- helpers ---------------------------------------------------------------------------------
     def wait_until(self, predicate: Callable[[], bool], timeout: float, period: float = 0.05) -> bool:

@@ -109,8 +109,19 @@ def test_soak_default_profile(start_node, make_harness):
         f"RSS after warm-up {peaks[0]:.0f} MB, end {peaks[-1]:.0f} MB, growth {growth_mb:+.1f} MB "
         f"(peak {max(warm):.0f} MB)"
     )
+    with harness.lock:
+        node_diag = list(zip(harness.diagnostics_s, harness.diagnostics))
     for start, count, p50, p95 in windows:
-        print(f"latency window {start:5.0f} s: {count:4d} depth maps, p50 {p50:6.0f} ms, p95 {p95:6.0f} ms")
+        # The node's own view at the window's end (its image callback -> depth published, its last 300
+        # frames): a backlog inside the node shows there, one before its callbacks (executor, DDS) or in
+        # this process does not.
+        end_s = t0 + warmup_s + start + (windows[1][0] - windows[0][0] if len(windows) > 1 else 60.0)
+        own = [d for t, d in node_diag if t <= end_s]
+        own_ms = own[-1].get("output_latency_p95_ms", "-") if own else "-"
+        print(
+            f"latency window {start:5.0f} s: {count:4d} depth maps, p50 {p50:6.0f} ms, p95 {p95:6.0f} ms; "
+            f"the node's own output latency p95 {own_ms} ms"
+        )
 
     assert harness.frames_accounted(diag), diag
     assert int(diag["frames_in"]) >= 0.9 * n, f"published {n}, received {diag['frames_in']} (reliable QoS)"
