@@ -29,6 +29,7 @@ from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConf
 from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
+from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
 from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
 from maskmvs_ros.core.precision import Precision, resolve_precision
@@ -307,7 +308,7 @@ class DepthEstimator:
                 warped, valid = self.warp(
                     src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], planes, K_src_bn33[:, sl], dtype=self.warp_dtype
                 )
-                return method.masks(ref_b3hw, warped), valid.sum(dim=(1, 2), dtype=torch.int32)
+                return method.masks(ref_b3hw, warped), inside_count(valid)
 
         N = src_bn3hw.shape[1]
         if self._pool is None:
@@ -317,7 +318,7 @@ class DepthEstimator:
             parts = [one(0)] + [f.result() for f in futures]
         masks_bdhw = torch.stack([m for m, _ in parts]).mean(dim=0) if N > 1 else parts[0][0]
         inside_bhw = parts[0][1] if N == 1 else torch.stack([c for _, c in parts]).sum(dim=0)
-        return masks_bdhw, inside_bhw.unsqueeze(1).float().div_(N * planes.numel())
+        return masks_bdhw, view_coverage(inside_bhw, N * planes.numel())
 
     def restore(self, result: DepthResult) -> None:
         """Make the state change :meth:`estimate` made when it returned ``result`` (a resumed replay).

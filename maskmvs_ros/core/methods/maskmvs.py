@@ -18,6 +18,7 @@ from maskmvs_ros.core.precision import Precision
 __all__ = [
     "MaskMVSMethod",
     "mask_confidence",
+    "inside_count",
     "view_coverage",
     "inference_model",
     "masknet_input",
@@ -26,10 +27,17 @@ __all__ = [
 ]
 
 
-def view_coverage(valid_bndhw: torch.Tensor) -> torch.Tensor:
-    """(B, 1, H, W) float32: the share of (neighbour, plane) warps that land inside a neighbour image."""
-    B, N, D = valid_bndhw.shape[:3]
-    return valid_bndhw.sum(dim=(1, 2), dtype=torch.int32).unsqueeze(1).float().div_(N * D)
+def inside_count(valid_bndhw: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) int32: how many of the (neighbour, plane) warps land inside a neighbour image."""
+    return valid_bndhw.sum(dim=(1, 2), dtype=torch.int32)
+
+
+def view_coverage(inside_bhw: torch.Tensor, warps: int) -> torch.Tensor:
+    """(B, 1, H, W) float32: the share of ``warps`` (neighbour, plane) warps inside, from :func:`inside_count`.
+
+    Counts of several neighbour sets can be summed first (thread mode ``neighbours``).
+    """
+    return inside_bhw.unsqueeze(1).float().div_(warps)
 
 
 def mask_confidence(masks_bdhw: torch.Tensor, coverage_b1hw: torch.Tensor) -> torch.Tensor:
@@ -218,9 +226,9 @@ class MaskMVSMethod:
         planes_d: torch.Tensor,
     ) -> MethodOutput:
         """See :meth:`maskmvs_ros.core.methods.base.DepthMethod.infer`; outputs are float32."""
-        return self.infer_from_masks(
-            ref_b3hw, self.masks(ref_b3hw, warped_bnd3hw), view_coverage(valid_bndhw), planes_d
-        )
+        N, D = valid_bndhw.shape[1:3]
+        coverage = view_coverage(inside_count(valid_bndhw), N * D)
+        return self.infer_from_masks(ref_b3hw, self.masks(ref_b3hw, warped_bnd3hw), coverage, planes_d)
 
     def infer_from_masks(
         self,
