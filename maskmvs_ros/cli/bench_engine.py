@@ -342,28 +342,23 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
     est.use_threads()
     with torch.inference_mode():
         ref_b3hw, src_bn3hw, K_b33, K_src, T = est.inputs(ref, ns)
-        planes = est._planes_t
         if est.workers:
             views = [(src_bn3hw[:, i : i + 1], T[:, i : i + 1], K_src[:, i : i + 1]) for i in range(len(ns))]
-            warps = [est.warp(src, K_b33, t, planes, k, dtype=est.warp_dtype) for src, t, k in views]
+            warps = [est.sweep_warp(src, K_b33, t, k) for src, t, k in views]
             masks = method.masks(ref_b3hw, warps[0][0])
             return {
                 "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-                "warp": 1e3
-                * time_call(
-                    lambda: [est.warp(s, K_b33, t, planes, k, dtype=est.warp_dtype) for s, t, k in views], dev, repeats
-                ),
+                "warp": 1e3 * time_call(lambda: [est.sweep_warp(s, K_b33, t, k) for s, t, k in views], dev, repeats),
                 "masknet": 1e3 * time_call(lambda: [method.masks(ref_b3hw, w) for w, _ in warps], dev, repeats),
                 "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
                 "sweep": 1e3
                 * time_call(lambda: est._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src, T), dev, repeats),
             }
-        warped, valid = est.warp(src_bn3hw, K_b33, T, planes, K_src, dtype=est.warp_dtype)
+        warped, valid = est.sweep_warp(src_bn3hw, K_b33, T, K_src)
         masks = method.masks(ref_b3hw, warped)
         return {
             "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-            "warp": 1e3
-            * time_call(lambda: est.warp(src_bn3hw, K_b33, T, planes, K_src, dtype=est.warp_dtype), dev, repeats),
+            "warp": 1e3 * time_call(lambda: est.sweep_warp(src_bn3hw, K_b33, T, K_src), dev, repeats),
             "masknet": 1e3 * time_call(lambda: method.masks(ref_b3hw, warped), dev, repeats),
             "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
         }

@@ -216,6 +216,12 @@ class DepthEstimator:
         """The dtype :attr:`warp` delivers samples in: what the method reads (bf16 for bf16 MaskNet input)."""
         return cast(torch.dtype, getattr(self.method, "warp_dtype", torch.float32))
 
+    def sweep_warp(
+        self, src_bn3hw: torch.Tensor, K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, K_src_bn33: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:attr:`warp` of neighbour views onto the current planes, in :attr:`warp_dtype` (warped, valid)."""
+        return self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33, dtype=self.warp_dtype)
+
     def reset_planes(self) -> None:
         """Return adaptive planes to their initial set (tracking loss, keyframe reset)."""
         if self.adaptive is not None:
@@ -265,9 +271,7 @@ class DepthEstimator:
                 masks, coverage = self._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44)
                 out = cast(MaskMVSMethod, self.method).infer_from_masks(ref_b3hw, masks, coverage, self._planes_t)
             else:
-                warped, valid = self.warp(
-                    src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33, dtype=self.warp_dtype
-                )
+                warped, valid = self.sweep_warp(src_bn3hw, K_b33, src_T_ref_bn44, K_src_bn33)
                 out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
             inv = out.inv_depth_b1hw[0].float()
             depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
@@ -300,14 +304,11 @@ class DepthEstimator:
         the views' coverage (B, 1, H, W).
         """
         method = cast(MaskMVSMethod, self.method)
-        planes = self._planes_t
 
         def one(n: int) -> tuple[torch.Tensor, torch.Tensor]:
             with torch.inference_mode():
                 sl = slice(n, n + 1)
-                warped, valid = self.warp(
-                    src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], planes, K_src_bn33[:, sl], dtype=self.warp_dtype
-                )
+                warped, valid = self.sweep_warp(src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], K_src_bn33[:, sl])
                 return method.masks(ref_b3hw, warped), inside_count(valid)
 
         N = src_bn3hw.shape[1]
@@ -318,7 +319,7 @@ class DepthEstimator:
             parts = [one(0)] + [f.result() for f in futures]
         masks_bdhw = torch.stack([m for m, _ in parts]).mean(dim=0) if N > 1 else parts[0][0]
         inside_bhw = parts[0][1] if N == 1 else torch.stack([c for _, c in parts]).sum(dim=0)
-        return masks_bdhw, view_coverage(inside_bhw, N * planes.numel())
+        return masks_bdhw, view_coverage(inside_bhw, N * self._planes_t.numel())
 
     def restore(self, result: DepthResult) -> None:
         """Make the state change :meth:`estimate` made when it returned ``result`` (a resumed replay).
