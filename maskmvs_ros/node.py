@@ -62,6 +62,7 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
@@ -102,7 +103,7 @@ from maskmvs_ros.stream.params import (
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
 from maskmvs_ros.stream.worker import BatchPacer, LatestSlot, trim_heap, tune_malloc
 
-__all__ = ["NODE_NAME", "MaskMVSNode", "qos_from_param", "tf_message_class", "main"]
+__all__ = ["NODE_NAME", "MaskMVSNode", "large_images_profile", "qos_from_param", "tf_message_class", "main"]
 
 NODE_NAME = "maskmvs_node"
 _RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")  # declared by rclpy's Node itself
@@ -117,6 +118,10 @@ _BATCH_PERIOD_S = 0.02
 _BURST_HZ = 250.0
 """Above this rate (messages/s) an input topic is taken in batches (no camera's images come as fast)."""
 _INFO_OUTPUTS = (Output.DEPTH_INFO, Output.CONFIDENCE_INFO)
+_LARGE_IMAGES_XML = "fastdds_large_images.xml"
+MessageInfo = dict[str, Any]
+"""rmw's message info as rclpy hands it to a two-argument callback (``source_timestamp``, ``received_timestamp``:
+system clock, ns since the epoch; ``publication_sequence_number``)."""
 _TF_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=100,
@@ -140,6 +145,12 @@ _LEVELS = {
     HealthLevel.WARN: DiagnosticStatus.WARN,
     HealthLevel.ERROR: DiagnosticStatus.ERROR,
 }
+
+
+def large_images_profile() -> Path:
+    """The shipped Fast DDS profile for large raw images (installed ``share/maskmvs_ros/config``, else the repo's)."""
+    installed = Path(sys.prefix) / "share" / "maskmvs_ros" / "config" / _LARGE_IMAGES_XML
+    return installed if installed.is_file() else Path(__file__).resolve().parents[1] / "config" / _LARGE_IMAGES_XML
 
 
 def qos_from_param(name: str, depth: int = 5) -> QoSProfile:
@@ -282,7 +293,10 @@ class MaskMVSNode(Node):
     def _draining_subscription(
         self, msg_type: type, topic: str, callback: Any, qos: QoSProfile, events: SubscriptionEventCallbacks
     ) -> Subscription:
-        """A subscription whose callback, after ``callback(msg)``, takes and handles the messages queued behind it.
+        """A subscription whose callback, after ``callback(msg, info)``, takes and handles the messages behind it.
+
+        ``info`` is rmw's message info of each message (``source_timestamp`` / ``received_timestamp``: system
+        clock, ns since the epoch; 0 where the middleware gives none).
 
         rclpy's executor takes one message per subscription per wait cycle, and a cycle (rebuilding the wait
         set in Python) costs about 0.25 ms here, against ~0.03 ms to take and refuse a tiny message: a 1 kHz
@@ -293,22 +307,23 @@ class MaskMVSNode(Node):
         made: list[Subscription] = []
         pacer = BatchPacer(_BATCH_PERIOD_S, INPUT_DEPTH, _BURST_HZ)
 
-        def drain(msg: Any) -> None:
+        def drain(msg: Any, info: MessageInfo) -> None:
             wait_s = pacer.wait_s(time.monotonic())
             if wait_s > 0:  # a burst: let it queue (the CPU and the GIL go to inference meanwhile)
                 time.sleep(wait_s)
-            callback(msg)
+            callback(msg, info)
             sub, count = made[0], 1
             for _ in range(_DRAIN_MAX):
                 with sub.handle:  # as rclpy's executor takes a message (raises InvalidHandle once destroyed)
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     break
-                callback(taken[0])
+                callback(taken[0], taken[1])
                 count += 1
             pacer.done(time.monotonic(), count)
 
-        made.append(self.create_subscription(msg_type, topic, drain, qos, event_callbacks=events))
+        # rclpy passes the message info to a two-argument callback; its type hint names only the one-argument form
+        made.append(self.create_subscription(msg_type, topic, cast(Any, drain), qos, event_callbacks=events))
         return made[0]
 
     # -- parameters -----------------------------------------------------------------------------
@@ -402,7 +417,7 @@ class MaskMVSNode(Node):
             "publisher needs input_qos:=sensor_data",
         )
 
-    def _on_camera_info(self, msg: CameraInfo) -> None:
+    def _on_camera_info(self, msg: CameraInfo, info: MessageInfo) -> None:
         if self._ingest.on_camera_info(msg):
             raw, K = cast(Intrinsics, self._decoder.raw_intrinsics), cast(Intrinsics, self._decoder.intrinsics).K_33
             self.get_logger().info(
@@ -411,15 +426,18 @@ class MaskMVSNode(Node):
             )
         self._prepare(self._ingest.poll(time.monotonic_ns()))
 
-    def _on_pose(self, msg: Any) -> None:
+    def _on_pose(self, msg: Any, info: MessageInfo) -> None:
         self._prepare(self._ingest.on_pose(msg, time.monotonic_ns()))
 
     def _on_tf(self, msg: Any, static: bool) -> None:
         self._prepare(self._ingest.on_tf(msg, static, time.monotonic_ns()))
 
-    def _on_image(self, msg: Image | CompressedImage) -> None:
-        now_ns = time.monotonic_ns()
-        self._stats.record_input(now_ns * 1e-9)
+    def _on_image(self, msg: Image | CompressedImage, info: MessageInfo) -> None:
+        now_ns, wall_ns = time.monotonic_ns(), time.time_ns()
+        received_ns, written_ns = info.get("received_timestamp") or 0, info.get("source_timestamp") or 0
+        queued_s = (wall_ns - received_ns) * 1e-9 if received_ns > 0 else None
+        transport_s = (received_ns - written_ns) * 1e-9 if received_ns > 0 and written_ns > 0 else None
+        self._stats.record_input(now_ns * 1e-9, queued_s, transport_s)
         self._prepare(self._ingest.on_image(msg, now_ns, token=_Source(msg.header, now_ns * 1e-9)))
 
     def _prepare(self, released: list[Released]) -> None:
@@ -496,6 +514,13 @@ class MaskMVSNode(Node):
             ("output_resolution", self._params.output_resolution),
         ]
         snap = self._stats.snapshot(time.monotonic(), extra, " and ".join(waiting))
+        if snap.slow_transport:
+            self._warn(
+                "transport",
+                f"{snap.message}: for raw images over 512 KB (640x480 rgb8 and up) Fast DDS's default "
+                f"shared-memory segment is too small; export FASTRTPS_DEFAULT_PROFILES_FILE={large_images_profile()} "
+                "in every process that sends or takes them (README: Large images over DDS)",
+            )
         status = DiagnosticStatus(
             level=_LEVELS[snap.level],
             name=f"{self.get_name()}: depth",

@@ -16,6 +16,12 @@ Counted things (keys of :meth:`StatsSnapshot.key_values`):
 - ``inference_latency_{mean,p95}_ms``: estimator time per frame;
   ``output_latency_{mean,p95}_ms``: image received to depth published
   (includes waiting for the worker), over the last ``latency_window`` frames.
+- ``input_queue_latency_{mean,p95}_ms``: image received by DDS to the node's
+  image callback (the wait in the subscription's queue: an executor that falls
+  behind shows here, not in ``output_latency``);
+  ``input_transport_latency_{mean,p95}_ms``: image written by its publisher to
+  received by DDS (system clock; across machines only as good as their clock
+  sync). Both NaN when the middleware gives no timestamps.
 - ``dropped.<reason>``: frames without depth, one key per drop reason
   (e.g. ``dropped.busy``), and ``dropped.<reason>.<detail>`` for the finer
   reason where one is known (e.g. ``dropped.no_pose.too_new``).
@@ -114,11 +120,13 @@ class StatsSnapshot:
         values: ``(key, value)`` pairs in publishing order (see the module docstring).
         level: overall health.
         message: one-line summary for ``DiagnosticStatus.message``.
+        slow_transport: the images' DDS transport latency p95 is above ``NodeStats.transport_warn_s``.
     """
 
     values: list[tuple[str, str]]
     level: HealthLevel
     message: str
+    slow_transport: bool = False
 
     def key_values(self) -> list[tuple[str, str]]:
         """The ``(key, value)`` pairs, values already formatted as strings."""
@@ -144,12 +152,14 @@ class NodeStats:
         bad_kinds: the enum of bad-message kinds (likewise).
         rate_window_s: window of the input/output rates, s.
         latency_window: number of frames in the latency statistics.
+        transport_warn_s: an input transport latency p95 above this (s) makes the level WARN.
     """
 
     drop_reasons: type[enum.Enum]
     bad_kinds: type[enum.Enum]
     rate_window_s: float = 5.0
     latency_window: int = 300
+    transport_warn_s: float = 0.25
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -157,6 +167,8 @@ class NodeStats:
         self._outputs = RateMeter(self.rate_window_s)
         self._inference = LatencyWindow(self.latency_window)
         self._latency = LatencyWindow(self.latency_window)
+        self._queued = LatencyWindow(self.latency_window)
+        self._transport = LatencyWindow(self.latency_window)
         self._drops: collections.Counter[enum.Enum] = collections.Counter()
         self._drop_details: collections.Counter[tuple[enum.Enum, enum.Enum]] = collections.Counter()
         self._bad: collections.Counter[enum.Enum] = collections.Counter()
@@ -165,10 +177,20 @@ class NodeStats:
         self._last_output_s: float | None = None
         self._consecutive_errors = 0
 
-    def record_input(self, t_s: float) -> None:
-        """One image received at monotonic ``t_s`` (s)."""
+    def record_input(self, t_s: float, queued_s: float | None = None, transport_s: float | None = None) -> None:
+        """One image handed to the node's callback at monotonic ``t_s`` (s).
+
+        Args:
+            t_s: the callback's monotonic time, s.
+            queued_s: how long it waited between its receipt by DDS and the callback, s (None: unknown).
+            transport_s: its publisher's write to its receipt by DDS, s (None: unknown).
+        """
         with self._lock:
             self._inputs.tick(t_s)
+            if queued_s is not None:
+                self._queued.add(queued_s)
+            if transport_s is not None:
+                self._transport.add(transport_s)
 
     def record_output(self, t_s: float, inference_s: float, latency_s: float) -> None:
         """One depth map published at ``t_s``: estimator time and receive-to-publish time, s."""
@@ -226,6 +248,10 @@ class NodeStats:
                 ("inference_latency_p95_ms", self._inference.p95_ms()),
                 ("output_latency_mean_ms", self._latency.mean_ms()),
                 ("output_latency_p95_ms", self._latency.p95_ms()),
+                ("input_queue_latency_mean_ms", self._queued.mean_ms()),
+                ("input_queue_latency_p95_ms", self._queued.p95_ms()),
+                ("input_transport_latency_mean_ms", self._transport.mean_ms()),
+                ("input_transport_latency_p95_ms", self._transport.p95_ms()),
             ]
             values += [(f"dropped.{r.value}", self._drops[r]) for r in self.drop_reasons]
             values += [
@@ -242,13 +268,20 @@ class NodeStats:
             erroring = self._consecutive_errors >= 3
             out_rate = self._outputs.rate_hz(now_s)
             in_rate = self._inputs.rate_hz(now_s)
+            transport_ms = self._transport.p95_ms()
         values += list(extra)
+        slow_transport = transport_ms > 1e3 * self.transport_warn_s
         if erroring:
             level, message = HealthLevel.ERROR, f"inference failing ({self.inference_errors} errors)"
         elif waiting_for:
             level, message = HealthLevel.WARN, f"waiting for {waiting_for}"
+        elif slow_transport:
+            level, message = (
+                HealthLevel.WARN,
+                (f"images reach the node {transport_ms:.0f} ms after they were published (DDS transport p95)"),
+            )
         elif stale and in_rate > 0:
             level, message = HealthLevel.WARN, "images arrive but no depth was published lately (see dropped.*)"
         else:
             level, message = HealthLevel.OK, f"depth at {out_rate:.1f} Hz from {in_rate:.1f} Hz input"
-        return StatsSnapshot([(k, _fmt(v)) for k, v in values], level, message)
+        return StatsSnapshot([(k, _fmt(v)) for k, v in values], level, message, slow_transport)

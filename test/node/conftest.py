@@ -46,6 +46,9 @@ from maskmvs_ros.types import SequenceFrame
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "maskmvs.yaml"
+LARGE_IMAGES_PROFILE = REPO / "config" / "fastdds_large_images.xml"
+"""The shipped Fast DDS profile for raw images over 512 KB (README "Large images over DDS"): set it as
+``FASTRTPS_DEFAULT_PROFILES_FILE`` in every process that sends or takes 640x480 raw images."""
 NODE_EXE = Path(sys.executable).parent / "maskmvs_node"
 FRAME_ID = "camera_color_optical_frame"
 # Short synthetic scans: keep the 5 cm baseline floor so the first frames get neighbours.
@@ -142,7 +145,8 @@ class Received:
 
     depth_hw: np.ndarray | None = None
     depth_header: tuple[int, str] | None = None
-    depth_t_s: float | None = None
+    depth_t_s: float | None = None  # the harness's depth callback (monotonic s)
+    depth_dds_s: float | None = None  # the depth's receipt by this process's DDS reader (monotonic s)
     info: CameraInfo | None = None
     confidence_hw: np.ndarray | None = None
     confidence_header: tuple[int, str] | None = None
@@ -199,13 +203,16 @@ class Harness:
     def _record(self, msg: Any) -> Received:
         return self.received.setdefault(stamp_ns(msg.header), Received())
 
-    def _on_depth(self, msg: Image) -> None:
+    def _on_depth(self, msg: Image, info: dict[str, Any]) -> None:
+        now_s, received_ns = time.monotonic(), info.get("received_timestamp") or 0
         with self.lock:
             rec = self._record(msg)
             depth_hw = image_to_depth(msg)
             rec.depth_hw = depth_hw.copy() if self.keep_arrays else np.empty((0, 0), np.float32)
             rec.depth_header = (stamp_ns(msg.header), msg.header.frame_id)
-            rec.depth_t_s = time.monotonic()
+            rec.depth_t_s = now_s
+            if received_ns > 0:  # the system clock's receipt on the monotonic clock
+                rec.depth_dds_s = now_s - (time.time_ns() - received_ns) * 1e-9
 
     def _on_info(self, msg: CameraInfo) -> None:
         with self.lock:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import cv2
 import pytest
-from conftest import REPO, node_env
+from conftest import LARGE_IMAGES_PROFILE, node_env
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 from stream_publisher import save_frames
@@ -37,7 +37,6 @@ MS = 1_000_000
 FLOOD_HZ = 1000.0
 RATE_HZ = 20.0
 WINDOW_S = 1.0
-PROFILE = REPO / "config" / "fastdds_large_images.xml"
 PUBLISHER = Path(__file__).with_name("stream_publisher.py")
 
 
@@ -86,8 +85,8 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
     The good stream and the flood come from one publisher process (stream_publisher.py) that starts on the
     large-images profile: Fast DDS reads it once per process, when its first participant is made.
     """
-    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
+    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(LARGE_IMAGES_PROFILE)}
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     images, K = _vga(textured_frames)
     node = start_node(fast_params, DOMAIN)  # on the profile too: node_env passes the environment on
     harness = make_harness(DOMAIN, keep_arrays=False)

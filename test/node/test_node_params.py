@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import LARGE_IMAGES_PROFILE
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import Parameter
 
+from maskmvs_ros.node import large_images_profile
 from maskmvs_ros.stream.params import PARAMS
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
@@ -125,3 +127,10 @@ def test_old_parameter_names_still_start_the_node_with_a_warning(start_node, mak
     assert len(warned) == 2 and "use max_age_s" in warned[0] + warned[1] and "use pose_wait_s" in "".join(warned), (
         node.stderr
     )
+
+
+def test_large_images_profile_is_the_shipped_fast_dds_file():
+    """The path the slow-transport warning names is a Fast DDS profile with the 32 MB shared-memory segment."""
+    path = large_images_profile()
+    assert path.read_text() == LARGE_IMAGES_PROFILE.read_text()
+    assert "<segment_size>33554432</segment_size>" in path.read_text()

@@ -13,6 +13,7 @@ It reports, and checks:
 
 from __future__ import annotations
 
+import json
 import os
 import time
 
@@ -20,6 +21,7 @@ import cv2
 import numpy as np
 import psutil
 import pytest
+from conftest import LARGE_IMAGES_PROFILE
 
 from maskmvs_ros.core.geometry.poses import scale_intrinsics
 from maskmvs_ros.core.model import default_weights_path
@@ -57,9 +59,13 @@ def _windows(samples: list[tuple[float, float]], t_start: float, t_end: float) -
 
 @pytest.mark.soak
 @pytest.mark.timeout(DURATION_S + 300)
-def test_soak_default_profile(start_node, make_harness):
+def test_soak_default_profile(start_node, make_harness, monkeypatch):
     if not default_weights_path().is_file():
         pytest.skip("no shipped weights in this install (the default profile is method: maskmvs)")
+    # Both processes on the shipped Fast DDS profile, as the README says for 640x480 raw images: on the default
+    # 512 KB shared-memory segment, a loaded machine made DDS deliver every image about 1 s late for minutes
+    # (the node's input_transport_latency_p95_ms went from 27 to 1030 ms and stayed there).
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     loop, K = _loop()
     node = start_node({}, DOMAIN)  # config/maskmvs.yaml as shipped
     harness = make_harness(DOMAIN, keep_arrays=False)
@@ -93,6 +99,14 @@ def test_soak_default_profile(start_node, make_harness):
         (harness.published_s[s] - t0, (r.depth_t_s - harness.published_s[s]) * 1e3) for s, r in outputs.items()
     )
     windows = _windows([s for s in samples if s[0] >= warmup_s], warmup_s, t_end)
+    # the same latency up to the depth's receipt by this process's DDS reader: without this process's own
+    # executor backlog (it publishes 30 Hz of 640x480 images and takes in the depth and confidence)
+    dds_samples = sorted(
+        (harness.published_s[s] - t0, (r.depth_dds_s - harness.published_s[s]) * 1e3)
+        for s, r in outputs.items()
+        if r.depth_dds_s is not None
+    )
+    dds_windows = {w[0]: w for w in _windows([s for s in dds_samples if s[0] >= warmup_s], warmup_s, t_end)}
     warm = [mb for t, mb in rss if t >= warmup_s]
     per_s = 5
     peaks = [max(warm[i : i + per_s]) for i in range(0, len(warm) - per_s + 1, per_s)]
@@ -111,17 +125,40 @@ def test_soak_default_profile(start_node, make_harness):
     )
     with harness.lock:
         node_diag = list(zip(harness.diagnostics_s, harness.diagnostics))
+    width_s = windows[1][0] - windows[0][0] if len(windows) > 1 else 60.0
     for start, count, p50, p95 in windows:
-        # The node's own view at the window's end (its image callback -> depth published, its last 300
-        # frames): a backlog inside the node shows there, one before its callbacks (executor, DDS) or in
-        # this process does not.
-        end_s = t0 + warmup_s + start + (windows[1][0] - windows[0][0] if len(windows) > 1 else 60.0)
-        own = [d for t, d in node_diag if t <= end_s]
-        own_ms = own[-1].get("output_latency_p95_ms", "-") if own else "-"
+        # The node's own view during the window (the highest p95 of its last 300 frames it reported then):
+        # input transport (its publisher's write -> DDS receipt), input queue (DDS receipt -> its image
+        # callback) and output latency (its image callback -> depth published).
+        lo, hi = t0 + warmup_s + start, t0 + warmup_s + start + width_s
+        own = [d for t, d in node_diag if lo <= t < hi]
+
+        def worst(key: str, own: list[dict[str, str]] = own) -> str:
+            got = [float(d[key]) for d in own if key in d and d[key] != "nan"]
+            return f"{max(got):.0f}" if got else "-"
+
+        dds = dds_windows.get(start)
+        dds_p95 = f"{dds[3]:6.0f}" if dds else "     -"
         print(
-            f"latency window {start:5.0f} s: {count:4d} depth maps, p50 {p50:6.0f} ms, p95 {p95:6.0f} ms; "
-            f"the node's own output latency p95 {own_ms} ms"
+            f"latency window {start:5.0f} s: {count:4d} depth maps, p50 {p50:6.0f} ms, p95 {p95:6.0f} ms "
+            f"(to this process's DDS reader: p95 {dds_p95} ms); the node's own p95 (most in the window): "
+            f"transport {worst('input_transport_latency_p95_ms')}, input queue {worst('input_queue_latency_p95_ms')}"
+            f", output {worst('output_latency_p95_ms')} ms"
         )
+
+    if trace := os.environ.get("MASKMVS_SOAK_TRACE"):  # every sample and diagnostics message, for a closer look
+        keys = ("input_transport_latency_p95_ms", "input_queue_latency_p95_ms", "output_latency_p95_ms", "frames_in")
+        with open(trace, "w") as f:
+            json.dump(
+                {
+                    "latency_ms": samples,
+                    "dds_latency_ms": dds_samples,
+                    "diagnostics": [(t - t0, {k: d.get(k) for k in keys}) for t, d in node_diag],
+                    "loadavg": load,
+                },
+                f,
+            )
+        print(f"trace: {trace}")
 
     assert harness.frames_accounted(diag), diag
     assert int(diag["frames_in"]) >= 0.9 * n, f"published {n}, received {diag['frames_in']} (reliable QoS)"

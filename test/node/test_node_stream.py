@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, node_env
+from conftest import LARGE_IMAGES_PROFILE, node_env
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from stream_publisher import save_frames
 
@@ -25,7 +25,6 @@ from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequen
 from maskmvs_ros.stream.pipeline import pairs_with
 
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])  # the run's own domain (the Makefile or the caller sets it)
-PROFILE = REPO / "config" / "fastdds_large_images.xml"
 PUBLISHER = Path(__file__).with_name("stream_publisher.py")
 CAMERA_HW = (480, 640)
 # An orbit (about 0.25 m/s, looking at a point): the default baselines find neighbours from about the 5th frame.
@@ -46,7 +45,7 @@ def stream(tmp_path_factory) -> tuple[Path, np.ndarray]:
 
 def _publish(sequence: Path, *args: str) -> list[int]:
     """Run stream_publisher.py to the end; the image stamps it published."""
-    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE)}
+    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(LARGE_IMAGES_PROFILE)}
     res = subprocess.run(
         [sys.executable, str(PUBLISHER), "--sequence", str(sequence), *args],
         env=env,
@@ -78,7 +77,7 @@ def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node,
     """From the first depth map on (before it the camera has not moved a baseline), >= 90% of the frames not
     dropped as busy get depth, each with sibling camera_infos.
     """
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     node = start_node(MODES[mode], DOMAIN)  # config/maskmvs.yaml: the defaults
     harness = make_harness(DOMAIN)
     harness.wait_for_node(node, inputs=[])
@@ -116,7 +115,7 @@ def test_pose_published_just_before_its_image_is_never_late(
     stream, start_node, make_harness, monkeypatch, fast_params
 ) -> None:
     """The issue's case: pose, camera_info, then the 640x480 image with the same stamp, back to back, reliable."""
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE))
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     node = start_node(fast_params, DOMAIN)
     harness = make_harness(DOMAIN)
     harness.wait_for_node(node, inputs=[])

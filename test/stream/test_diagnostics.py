@@ -79,6 +79,10 @@ class TestNodeStats:
             "inference_latency_p95_ms",
             "output_latency_mean_ms",
             "output_latency_p95_ms",
+            "input_queue_latency_mean_ms",
+            "input_queue_latency_p95_ms",
+            "input_transport_latency_mean_ms",
+            "input_transport_latency_p95_ms",
             "inference_errors",
         ):
             assert key in values
@@ -114,6 +118,34 @@ class TestNodeStats:
         assert float(v["inference_latency_mean_ms"]) == pytest.approx(40.0)
         assert float(v["output_latency_p95_ms"]) == pytest.approx(50.0)
         assert v["frames_in"] == "20" and v["frames_out"] == "10"
+
+    def test_input_queue_and_transport_latencies_only_from_known_timestamps(self):
+        stats = _stats()
+        stats.record_input(0.0)  # no timestamps from the middleware
+        v = stats.snapshot(0.5).as_dict()
+        assert v["input_queue_latency_p95_ms"] == "nan" and v["input_transport_latency_mean_ms"] == "nan"
+        for i in range(10):
+            stats.record_input(0.1 * i, queued_s=0.001 * i, transport_s=0.002)
+        stats.record_input(1.0, queued_s=1.0)  # a backlog of one second behind the callback
+        v = stats.snapshot(1.0).as_dict()
+        assert float(v["input_queue_latency_mean_ms"]) == pytest.approx((45.0 + 1000.0) / 11, rel=1e-6)
+        assert float(v["input_queue_latency_p95_ms"]) > 9.0
+        assert float(v["input_transport_latency_mean_ms"]) == pytest.approx(2.0)
+        assert v["frames_in"] == "12"
+
+    def test_slow_transport_warns(self):
+        stats = _stats()
+        for i in range(20):
+            stats.record_input(0.05 * i, queued_s=0.001, transport_s=0.03)
+        stats.record_output(1.0, 0.05, 0.1)
+        ok = stats.snapshot(1.0)
+        assert ok.level is HealthLevel.OK and not ok.slow_transport
+        for i in range(20):  # DDS now hands every image over a second late
+            stats.record_input(1.0 + 0.05 * i, queued_s=0.001, transport_s=1.0)
+        stats.record_output(2.0, 0.05, 0.1)
+        slow = stats.snapshot(2.0)
+        assert slow.level is HealthLevel.WARN and slow.slow_transport
+        assert "1000 ms" in slow.message and "transport" in slow.message
 
     def test_levels(self):
         stats = _stats()

@@ -186,6 +186,8 @@ def _warp_planes_cv2(
     direct = dtype == torch.float32
     chunk = D if direct else max(1, min(D, _CHUNK_BYTES // (H * W * 16)))
     scratch = None if direct else _scratch_planes(chunk, H, W)
+    valid_np = valid.numpy().view(np.uint8)
+    ones_share_hw = np.empty((H, W), dtype=np.float32)
     for v in range(B * N):
         src_hw4 = cv2.merge([*src_vchw[v], ones_hw])  # RGB1 interleaved, in one SIMD pass
         for d0 in range(0, D, chunk):
@@ -203,7 +205,12 @@ def _warp_planes_cv2(
                 )
             if scratch is not None:
                 out[v, d0 : d0 + n] = planes
-            torch.ge(planes[..., 3], 1.0 - _EDGE_TOL_PX, out=valid[v, d0 : d0 + n])
+            for k in range(n):  # OpenCV's SIMD passes: about 5x faster than a strided torch.ge
+                cv2.extractChannel(planes_np[k], 3, dst=ones_share_hw)
+                mask_hw = valid_np[v, d0 + k]
+                # 255 where inside, then 1 (OpenCV's stubs omit the scalar second operand)
+                cv2.compare(ones_share_hw, 1.0 - _EDGE_TOL_PX, cv2.CMP_GE, dst=mask_hw)  # type: ignore[call-overload]
+                np.bitwise_and(mask_hw, 1, out=mask_hw)
     warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
     return warped, valid.view(B, N, D, H, W)
 
