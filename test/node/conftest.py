@@ -46,9 +46,6 @@ from maskmvs_ros.types import SequenceFrame
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS_FILE = REPO / "config" / "maskmvs.yaml"
-LARGE_IMAGES_PROFILE = REPO / "config" / "fastdds_large_images.xml"
-"""The shipped Fast DDS profile for raw images over 512 KB (README "Large images over DDS"): set it as
-``FASTRTPS_DEFAULT_PROFILES_FILE`` in every process that sends or takes 640x480 raw images."""
 NODE_EXE = Path(sys.executable).parent / "maskmvs_node"
 FRAME_ID = "camera_color_optical_frame"
 # Short synthetic scans: keep the 5 cm baseline floor so the first frames get neighbours.

@@ -2,7 +2,8 @@
 640x480 good stream, and seeded random field values for every input type. The node stays up, the good
 frames still come out, and its counters add up.
 
-The flood test runs every process on the shipped Fast DDS profile (config/fastdds_large_images.xml), as a
+The flood test runs every process on the shipped Fast DDS profile (config/fastdds_large_images.xml, set in
+test/conftest.py), as a
 system with 640x480 images should: on the default 512 KB shared-memory segment the flood's small samples
 recycle the buffers of a 921 KB image's fragments, and DDS lost 7 and 17 of the 40 good images (2 runs)
 before any callback of the node ran (README, "Hostile rates and values"). Fast DDS reads the profile once
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import cv2
 import pytest
-from conftest import LARGE_IMAGES_PROFILE, node_env
+from conftest import node_env
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 from stream_publisher import save_frames
@@ -75,7 +76,7 @@ def _publish(sequence: Path, env: dict[str, str], *flood: str) -> tuple[list[int
 
 @pytest.mark.timeout(180)
 def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_little_depth(
-    start_node, make_harness, fast_params, textured_frames, monkeypatch, tmp_path
+    start_node, make_harness, fast_params, textured_frames, tmp_path
 ):
     """A 640x480 stream at 20 Hz, faster than the node's inference (so the share of frames that give depth
     measures the CPU inference gets), for 16 s; in every second 1 s window a 1 kHz flood of tiny bad Images and
@@ -83,10 +84,10 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
     control, interleaved, so a machine whose load changes meets both alike), and every message is counted.
 
     The good stream and the flood come from one publisher process (stream_publisher.py) that starts on the
-    large-images profile: Fast DDS reads it once per process, when its first participant is made.
+    large-images profile (test/conftest.py): Fast DDS reads it once per process, when its first participant is
+    made.
     """
-    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(LARGE_IMAGES_PROFILE)}
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
+    env = node_env(DOMAIN)  # on the shipped Fast DDS profile (test/conftest.py)
     images, K = _vga(textured_frames)
     node = start_node(fast_params, DOMAIN)  # on the profile too: node_env passes the environment on
     harness = make_harness(DOMAIN, keep_arrays=False)

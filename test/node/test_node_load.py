@@ -2,11 +2,14 @@
 
 The short version runs in CI; the 60 s version is ``make soak`` (``pytest -m soak``).
 
-The node runs with its default QoS (``input_qos: sensor_data``). Fast DDS on
-this machine loses a share of ~1 MB best-effort images before they reach
-any subscriber (measured: 176-250 of 300 at 30 Hz into an idle rclpy
-subscriber), so the node's counters must account for every frame it
-*received*, not every frame published.
+The node runs with best-effort inputs (``input_qos: sensor_data``), both
+processes on the shipped Fast DDS profile (``config/fastdds_large_images.xml``, set in ``test/conftest.py``).
+On the default 512 KB shared-memory segment Fast DDS loses a share of ~1 MB
+best-effort images before they reach any subscriber (measured: 176-250 of 300
+at 30 Hz into an idle rclpy subscriber, and 692 of 2250 in a ``make soak``
+beside a training run): the node then got 9 Hz, which single-thread inference
+nearly keeps up with, so the test's premise (30 Hz outruns the node) failed.
+The counters must still account for every frame *received*, not published.
 Resident memory is sampled at 6 Hz after warm-up (the first seconds: DDS
 pools, torch start-up). The node trims the heap once a second, so RSS is a
 sawtooth of about 60 MB; growth is measured on its per-second peaks, as the

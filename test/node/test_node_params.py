@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from conftest import LARGE_IMAGES_PROFILE
+from conftest import REPO
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.parameter import Parameter
 
@@ -132,5 +132,5 @@ def test_old_parameter_names_still_start_the_node_with_a_warning(start_node, mak
 def test_large_images_profile_is_the_shipped_fast_dds_file():
     """The path the slow-transport warning names is a Fast DDS profile with the 32 MB shared-memory segment."""
     path = large_images_profile()
-    assert path.read_text() == LARGE_IMAGES_PROFILE.read_text()
+    assert path.read_text() == (REPO / "config" / "fastdds_large_images.xml").read_text()
     assert "<segment_size>33554432</segment_size>" in path.read_text()

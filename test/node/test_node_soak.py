@@ -21,7 +21,6 @@ import cv2
 import numpy as np
 import psutil
 import pytest
-from conftest import LARGE_IMAGES_PROFILE
 
 from maskmvs_ros.core.geometry.poses import scale_intrinsics
 from maskmvs_ros.core.model import default_weights_path
@@ -59,13 +58,12 @@ def _windows(samples: list[tuple[float, float]], t_start: float, t_end: float) -
 
 @pytest.mark.soak
 @pytest.mark.timeout(DURATION_S + 300)
-def test_soak_default_profile(start_node, make_harness, monkeypatch):
+def test_soak_default_profile(start_node, make_harness):
     if not default_weights_path().is_file():
         pytest.skip("no shipped weights in this install (the default profile is method: maskmvs)")
-    # Both processes on the shipped Fast DDS profile, as the README says for 640x480 raw images: on the default
-    # 512 KB shared-memory segment, a loaded machine made DDS deliver every image about 1 s late for minutes
-    # (the node's input_transport_latency_p95_ms went from 27 to 1030 ms and stayed there).
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
+    # Both processes on the shipped Fast DDS profile (test/conftest.py), as the README says for 640x480 raw
+    # images: on the default 512 KB shared-memory segment, a loaded machine made DDS deliver every image about
+    # 1 s late for minutes (the node's input_transport_latency_p95_ms went from 27 to 1030 ms and stayed there).
     loop, K = _loop()
     node = start_node({}, DOMAIN)  # config/maskmvs.yaml as shipped
     harness = make_harness(DOMAIN, keep_arrays=False)

@@ -1,9 +1,9 @@
 """The issue-14 acceptance test over real DDS: a camera + SLAM stand-in in another process plays a 640x480 stream
 at 15 Hz, each pose 50 ms after its image, into maskmvs_node with its default parameters: raw rgb8, JPEG on
 image/compressed, and poses from /tf. Both processes use the shipped Fast DDS profile
-(config/fastdds_large_images.xml): on the default 512 KB shared-memory segment a 921 KB image recycles the
-buffers of the small messages sent around it before they are read, and a reliable reader then waits for the
-writer's next heartbeat (up to 3 s) for them; measured in the README.
+(config/fastdds_large_images.xml, set in test/conftest.py): on the default 512 KB shared-memory segment a
+921 KB image recycles the buffers of the small messages sent around it before they are read, and a reliable
+reader then waits for the writer's next heartbeat (up to 3 s) for them; measured in the README.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import LARGE_IMAGES_PROFILE, node_env
+from conftest import node_env
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from stream_publisher import save_frames
 
@@ -45,7 +45,7 @@ def stream(tmp_path_factory) -> tuple[Path, np.ndarray]:
 
 def _publish(sequence: Path, *args: str) -> list[int]:
     """Run stream_publisher.py to the end; the image stamps it published."""
-    env = {**node_env(DOMAIN), "FASTRTPS_DEFAULT_PROFILES_FILE": str(LARGE_IMAGES_PROFILE)}
+    env = node_env(DOMAIN)  # on the shipped Fast DDS profile (test/conftest.py)
     res = subprocess.run(
         [sys.executable, str(PUBLISHER), "--sequence", str(sequence), *args],
         env=env,
@@ -73,11 +73,10 @@ def _check_pairs(outputs, K_33) -> None:
 
 @pytest.mark.timeout(180)
 @pytest.mark.parametrize("mode", list(MODES))
-def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node, make_harness, monkeypatch) -> None:
+def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node, make_harness) -> None:
     """From the first depth map on (before it the camera has not moved a baseline), >= 90% of the frames not
     dropped as busy get depth, each with sibling camera_infos.
     """
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     node = start_node(MODES[mode], DOMAIN)  # config/maskmvs.yaml: the defaults
     harness = make_harness(DOMAIN)
     harness.wait_for_node(node, inputs=[])
@@ -111,11 +110,8 @@ def test_slam_stream_gets_depth_for_nearly_every_frame(mode, stream, start_node,
 
 
 @pytest.mark.timeout(120)
-def test_pose_published_just_before_its_image_is_never_late(
-    stream, start_node, make_harness, monkeypatch, fast_params
-) -> None:
+def test_pose_published_just_before_its_image_is_never_late(stream, start_node, make_harness, fast_params) -> None:
     """The issue's case: pose, camera_info, then the 640x480 image with the same stamp, back to back, reliable."""
-    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(LARGE_IMAGES_PROFILE))
     node = start_node(fast_params, DOMAIN)
     harness = make_harness(DOMAIN)
     harness.wait_for_node(node, inputs=[])
