@@ -514,10 +514,10 @@ class MaskMVSNode(Node):
             ("output_resolution", self._params.output_resolution),
         ]
         snap = self._stats.snapshot(time.monotonic(), extra, " and ".join(waiting))
-        if snap.slow_transport:
+        if snap.transport_warning:  # also while the status reports something more urgent
             self._warn(
                 "transport",
-                f"{snap.message}: for raw images over 512 KB (640x480 rgb8 and up) Fast DDS's default "
+                f"{snap.transport_warning}: for raw images over 512 KB (640x480 rgb8 and up) Fast DDS's default "
                 f"shared-memory segment is too small; export FASTRTPS_DEFAULT_PROFILES_FILE={large_images_profile()} "
                 "in every process that sends or takes them (README: Large images over DDS)",
             )

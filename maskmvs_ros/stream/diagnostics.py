@@ -120,13 +120,14 @@ class StatsSnapshot:
         values: ``(key, value)`` pairs in publishing order (see the module docstring).
         level: overall health.
         message: one-line summary for ``DiagnosticStatus.message``.
-        slow_transport: the images' DDS transport latency p95 is above ``NodeStats.transport_warn_s``.
+        transport_warning: what is slow where the images' DDS transport latency p95 is above
+            ``NodeStats.transport_warn_s``, else empty (also when ``level`` reports something else).
     """
 
     values: list[tuple[str, str]]
     level: HealthLevel
     message: str
-    slow_transport: bool = False
+    transport_warning: str = ""
 
     def key_values(self) -> list[tuple[str, str]]:
         """The ``(key, value)`` pairs, values already formatted as strings."""
@@ -239,6 +240,7 @@ class NodeStats:
             waiting_for: non-empty while an input has never arrived (makes the level WARN).
         """
         with self._lock:
+            transport_ms = self._transport.p95_ms()
             values: list[tuple[str, object]] = [
                 ("frames_in", self._inputs.count),
                 ("frames_out", self._outputs.count),
@@ -251,7 +253,7 @@ class NodeStats:
                 ("input_queue_latency_mean_ms", self._queued.mean_ms()),
                 ("input_queue_latency_p95_ms", self._queued.p95_ms()),
                 ("input_transport_latency_mean_ms", self._transport.mean_ms()),
-                ("input_transport_latency_p95_ms", self._transport.p95_ms()),
+                ("input_transport_latency_p95_ms", transport_ms),
             ]
             values += [(f"dropped.{r.value}", self._drops[r]) for r in self.drop_reasons]
             values += [
@@ -268,20 +270,20 @@ class NodeStats:
             erroring = self._consecutive_errors >= 3
             out_rate = self._outputs.rate_hz(now_s)
             in_rate = self._inputs.rate_hz(now_s)
-            transport_ms = self._transport.p95_ms()
         values += list(extra)
-        slow_transport = transport_ms > 1e3 * self.transport_warn_s
+        transport_warning = (
+            f"images reach the node {transport_ms:.0f} ms after they were published (DDS transport p95)"
+            if transport_ms > 1e3 * self.transport_warn_s
+            else ""
+        )
         if erroring:
             level, message = HealthLevel.ERROR, f"inference failing ({self.inference_errors} errors)"
         elif waiting_for:
             level, message = HealthLevel.WARN, f"waiting for {waiting_for}"
-        elif slow_transport:
-            level, message = (
-                HealthLevel.WARN,
-                (f"images reach the node {transport_ms:.0f} ms after they were published (DDS transport p95)"),
-            )
+        elif transport_warning:
+            level, message = HealthLevel.WARN, transport_warning
         elif stale and in_rate > 0:
             level, message = HealthLevel.WARN, "images arrive but no depth was published lately (see dropped.*)"
         else:
             level, message = HealthLevel.OK, f"depth at {out_rate:.1f} Hz from {in_rate:.1f} Hz input"
-        return StatsSnapshot([(k, _fmt(v)) for k, v in values], level, message, slow_transport)
+        return StatsSnapshot([(k, _fmt(v)) for k, v in values], level, message, transport_warning)

@@ -139,13 +139,15 @@ class TestNodeStats:
             stats.record_input(0.05 * i, queued_s=0.001, transport_s=0.03)
         stats.record_output(1.0, 0.05, 0.1)
         ok = stats.snapshot(1.0)
-        assert ok.level is HealthLevel.OK and not ok.slow_transport
+        assert ok.level is HealthLevel.OK and not ok.transport_warning
         for i in range(20):  # DDS now hands every image over a second late
             stats.record_input(1.0 + 0.05 * i, queued_s=0.001, transport_s=1.0)
         stats.record_output(2.0, 0.05, 0.1)
         slow = stats.snapshot(2.0)
-        assert slow.level is HealthLevel.WARN and slow.slow_transport
+        assert slow.level is HealthLevel.WARN and slow.transport_warning == slow.message
         assert "1000 ms" in slow.message and "transport" in slow.message
+        waiting = stats.snapshot(2.0, waiting_for="pose")  # a more urgent status keeps the transport's text apart
+        assert waiting.message == "waiting for pose" and "1000 ms" in waiting.transport_warning
 
     def test_levels(self):
         stats = _stats()
