@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import pytest
@@ -39,6 +40,18 @@ FLOOD_HZ = 1000.0
 RATE_HZ = 20.0
 WINDOW_S = 1.0
 PUBLISHER = Path(__file__).with_name("stream_publisher.py")
+
+
+class FloodPass(NamedTuple):
+    """One play of the stream with the flood: what was sent, the node's diagnostics before and after, the depth."""
+
+    stamps: list[int]  # the good images' stamps (ns)
+    flood: dict  # the publisher's flood line
+    start: dict[str, str]  # diagnostics before the pass (idle)
+    diag: dict[str, str]  # diagnostics after it (idle)
+    depth: set[int]  # stamps with depth, every pass so far
+    share: dict[bool, tuple[int, int]]  # flood on -> (frames, with depth)
+    ratio: float  # depth share during the flood / between
 
 
 def _vga(frames):
@@ -98,8 +111,8 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
     harness.wait_idle(20, timeout=20.0)
     published = set(warm_stamps)  # every good image stamp of the test
 
-    def flood_pass(k: int) -> tuple[dict, dict[bool, tuple[int, int]], float]:
-        """Play the stream with the flood once (stamps after every earlier pass); its diagnostics, share, ratio."""
+    def flood_pass(k: int) -> FloodPass:
+        """Play the stream with the flood once (stamps after every earlier pass)."""
         sequence = tmp_path / f"stream_{k}.npz"
         frames = _there_and_back(textured_frames, images, K, k * 1_000_000 * MS, 4)  # a gap: the keyframes reset
         save_frames(str(sequence), frames)
@@ -117,18 +130,17 @@ def test_a_1khz_burst_of_bad_messages_is_counted_and_costs_the_good_stream_littl
                 total, out = share.get(window % 2 == 1, (0, 0))
                 share[window % 2 == 1] = (total + 1, out + (stamp in depth))
         ratio = (share[True][1] / share[True][0]) / (share[False][1] / share[False][0])
-        return {"stamps": stamps, "flood": flood, "diag": diag, "start": start, "depth": depth}, share, ratio
+        return FloodPass(stamps, flood, start, diag, depth, share, ratio)
 
     # The ratio measures the CPU share inference keeps; a machine whose load jumps inside one pass can push it
     # under the bar (0.65 once in about 15 passes beside a training run, 0.82-0.96 otherwise), so a pass below
     # it is played once more and the second decides. The code before session 7's pacer failed 6 of 7 runs of
     # one pass (session 6's drain alone gave 0.70 and 0.78).
-    run, share, ratio = flood_pass(1)
-    ratios = [ratio]
-    if ratio < 0.75:
-        run, share, ratio = flood_pass(2)
-        ratios.append(ratio)
-    stamps, flood, diag, start, depth = run["stamps"], run["flood"], run["diag"], run["start"], run["depth"]
+    passes = [flood_pass(1)]
+    if passes[0].ratio < 0.75:
+        passes.append(flood_pass(2))
+    stamps, flood, start, diag, depth, share, ratio = passes[-1]
+    ratios = [p.ratio for p in passes]
 
     def count(key: str) -> int:
         return int(diag.get(key, 0)) - int(start.get(key, 0))
