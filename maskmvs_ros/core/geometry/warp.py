@@ -147,21 +147,29 @@ def _scratch_planes(n: int, height: int, width: int) -> torch.Tensor:
 _CHUNK_BYTES = 1 << 20
 """Float32 warps cast to a 16-bit dtype a few planes at a time, about this many bytes, while they are in cache."""
 
+_OUTSIDE = 1.0 - 1.0 / _EDGE_TOL_PX
+"""The fourth channel's border value: a sample is ``1 - (share of its footprint outside) / tol``, so it is
+positive exactly where less than :data:`_EDGE_TOL_PX` of it lies outside the source (fits float16)."""
+
 
 def _warp_planes_cv2(
     src_bnchw: torch.Tensor, H_bnd33: np.ndarray, dtype: torch.dtype
 ) -> tuple[torch.Tensor, torch.Tensor] | None:
     """:func:`warp_to_planes` on the CPU, one ``cv2.warpPerspective`` per (view, plane); None where it can't.
 
-    Each source gets a fourth channel of ones, and every plane's warp is
-    written into one ``(B, N, D, H, W, 4)`` buffer of ``dtype``: RGB, then the
-    bilinear sample of the ones, the share of the sample's footprint inside
-    the source. That share is 1 exactly where all four taps are in the
-    source, the grid path's valid samples. The warped tensor returned is a
-    (B, N, D, 3, H, W) view of the buffer (:func:`rgbw_buffer` gets it back).
-    For a 16-bit ``dtype`` OpenCV warps a few planes at a time into float32
-    scratch, and each chunk is cast (and its valid mask taken) while it is
-    still in cache: the float32 planes never travel to memory and back.
+    Each source gets a fourth channel of ones with :data:`_OUTSIDE` beyond
+    its border, and every plane's warp is written into one
+    ``(B, N, D, H, W, 4)`` buffer of ``dtype``: RGB, then the fourth
+    channel, 1 where all four taps are in the source and positive exactly
+    where less than :data:`_EDGE_TOL_PX` of the sample's footprint is
+    outside (the grid path's valid samples: within the tolerance of the
+    outermost pixel centres). The warped tensor returned is a
+    (B, N, D, 3, H, W) view of the buffer (:func:`rgbw_buffer` gets it back). For a 16-bit
+    ``dtype`` OpenCV warps a few planes at a time into float32 scratch,
+    each chunk is cast while it is still in cache (the float32 planes never
+    travel to memory and back), and the valid mask is the sign of each
+    pixel's four 16-bit channels read as one 64-bit word: the fourth channel
+    holds the word's sign bit, so one comparison per pixel takes it.
 
     A plane point behind the source camera would project through it, so
     this returns None (and the grid path runs) unless the projective depth
@@ -186,8 +194,11 @@ def _warp_planes_cv2(
     direct = dtype == torch.float32
     chunk = D if direct else max(1, min(D, _CHUNK_BYTES // (H * W * 16)))
     scratch = None if direct else _scratch_planes(chunk, H, W)
+    # 16-bit: a pixel's four channels as one float64 whose sign is the fourth channel's (never NaN: finite halves).
+    words_vdhw = None if direct else out.view(torch.int64).numpy().view(np.float64)
     valid_np = valid.numpy().view(np.uint8)
-    ones_share_hw = np.empty((H, W), dtype=np.float32)
+    fourth_hw = np.empty((H, W), dtype=np.float32)
+    border = (0.0, 0.0, 0.0, _OUTSIDE)
     for v in range(B * N):
         src_hw4 = cv2.merge([*src_vchw[v], ones_hw])  # RGB1 interleaved, in one SIMD pass
         for d0 in range(0, D, chunk):
@@ -202,15 +213,18 @@ def _warp_planes_cv2(
                     dst=planes_np[k],
                     flags=_CV2_FLAGS,
                     borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=border,
                 )
-            if scratch is not None:
-                out[v, d0 : d0 + n] = planes
-            for k in range(n):  # OpenCV's SIMD passes: about 5x faster than a strided torch.ge
-                cv2.extractChannel(planes_np[k], 3, dst=ones_share_hw)
-                mask_hw = valid_np[v, d0 + k]
-                # 255 where inside, then 1 (OpenCV's stubs omit the scalar second operand)
-                cv2.compare(ones_share_hw, 1.0 - _EDGE_TOL_PX, cv2.CMP_GE, dst=mask_hw)  # type: ignore[call-overload]
-                np.bitwise_and(mask_hw, 1, out=mask_hw)
+            if words_vdhw is not None:
+                out[v, d0 : d0 + n].copy_(planes)
+            for k in range(n):  # OpenCV's SIMD passes: about 5x faster than a strided torch.gt
+                # 255 where inside, made 1 below (OpenCV's stubs omit the scalar second operand)
+                if words_vdhw is None:
+                    cv2.extractChannel(planes_np[k], 3, dst=fourth_hw)
+                    cv2.compare(fourth_hw, 0.0, cv2.CMP_GT, dst=valid_np[v, d0 + k])  # type: ignore[call-overload]
+                else:
+                    cv2.compare(words_vdhw[v, d0 + k], 0.0, cv2.CMP_GT, dst=valid_np[v, d0 + k])  # type: ignore[call-overload]
+    np.bitwise_and(valid_np, 1, out=valid_np)
     warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
     return warped, valid.view(B, N, D, H, W)
 

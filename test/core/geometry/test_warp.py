@@ -261,6 +261,32 @@ class TestWarpToPlanes:
         assert w16.dtype == dtype and (rgbw_buffer(w16) is not None) == opencv
         assert torch.equal(w16, w32.to(dtype)) and torch.equal(v16, v32)
 
+    @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16, torch.float16])
+    def test_opencv_fourth_channel_is_positive_exactly_where_valid(self, dtype: torch.dtype) -> None:
+        """640x480, every plane part-way out of view: the valid mask is the fourth channel's sign, that channel
+        is 1 inside and negative where the footprint misses the source, and the rim is the float64 rule's.
+        """
+        h, w = 480, 640
+        K_hw = pinhole(F * w / W, h, w)
+        src, _ = render_plane(K_hw, WORLD_T_SRC, h, w, D_TRUE, FINE_TEXTURE)
+        src_t = torch.as_tensor(src / 64.0 - 2.0, dtype=torch.float32).permute(2, 0, 1)[None, None]
+        src_T_ref = relative_pose(WORLD_T_REF, WORLD_T_SRC)
+        depths = np.array([0.6, 1.3, 2.0, 3.5, 9.0])
+        out, valid = warp_to_planes(src_t, *_as_batch(K_hw, src_T_ref), torch.as_tensor(depths), dtype=dtype)
+        fourth_dhw = rgbw_buffer(out)[0, 0, ..., 3].float()  # type: ignore[index]
+        assert torch.equal(valid[0, 0], fourth_dhw > 0)
+        for i, d in enumerate(depths):
+            u, v, _ = _project(K_hw, src_T_ref, K_hw, d, h, w)
+            inside = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+            assert 0 < inside.sum() < inside.size
+            clear_in = (u > 0.01) & (u < w - 1.01) & (v > 0.01) & (v < h - 1.01)
+            misses = (u <= -1) | (u >= w) | (v <= -1) | (v >= h)
+            fourth_p = fourth_dhw[i].numpy().ravel()
+            assert np.all(np.abs(fourth_p[clear_in] - 1.0) < 1e-2) and np.all(fourth_p[misses] < -1.0)
+            # OpenCV rounds sample positions to 1/32 px: a rim pixel within 1/64 px of the edge may flip.
+            near_rim = np.minimum.reduce([np.abs(u), np.abs(u - (w - 1)), np.abs(v), np.abs(v - (h - 1))]) < 1 / 64
+            assert np.array_equal(valid[0, 0, i].numpy().ravel()[~near_rim], inside[~near_rim])
+
     def test_source_behind_is_invalid(self) -> None:
         src = torch.rand(1, 1, 3, 20, 30)
         K20 = pinhole(25.0, 20, 30)
