@@ -15,6 +15,7 @@ import warnings
 from collections.abc import Sequence
 
 from maskmvs_ros.errors import DeprecatedParameterWarning, MaskMVSError
+from maskmvs_ros.stream.worker import tune_malloc
 
 __all__ = ["main", "main_exit", "build_parser", "SUBCOMMANDS"]
 
@@ -63,10 +64,15 @@ _PYTHON_SHOWWARNING = warnings.showwarning
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``maskmvs`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    """Run ``maskmvs`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    malloc is tuned as in the node (:func:`~maskmvs_ros.stream.worker.tune_malloc`), so that replay and
+    bench run the estimator as the node does.
+    """
     warnings.showwarning = _show_warning
     parser = build_parser()
     args = parser.parse_args(argv)
+    tune_malloc()
     try:
         return int(args.func(args))
     except MaskMVSError as err:

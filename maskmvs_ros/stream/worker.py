@@ -7,8 +7,9 @@
 - :class:`BatchPacer`: how long an input callback waits so that a flood on
   its topic is taken in batches (one executor wait cycle per batch).
 - :func:`tune_malloc` / :func:`trim_heap`: keep the resident memory of a
-  long-running node flat under a stream of ~1 MB images (glibc only; no-ops
-  elsewhere).
+  long-running node flat under a stream of ~1 MB images, and a frame's
+  multi-MB tensors on the heap instead of page-faulting fresh ``mmap`` pages
+  on every frame (glibc only; no-ops elsewhere).
 
 Example::
 
@@ -31,7 +32,11 @@ from typing import Any
 
 __all__ = ["LatestSlot", "BatchPacer", "tune_malloc", "trim_heap"]
 
-_M_ARENA_MAX = -8  # glibc mallopt parameter
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_ARENA_MAX = -1, -3, -8  # glibc mallopt parameters
+_MMAP_THRESHOLD_BYTES = 256 << 20
+"""Blocks below this come from the heap, not a fresh ``mmap`` (whose pages fault in again on every frame)."""
+_TRIM_THRESHOLD_BYTES = 512 << 20
+"""Free heap above this goes back to the OS at ``free``; below it, it waits for :func:`trim_heap`."""
 
 
 class LatestSlot:
@@ -142,18 +147,30 @@ class BatchPacer:
 
 
 def tune_malloc() -> bool:
-    """Use one malloc arena (glibc ``mallopt(M_ARENA_MAX, 1)``); True if applied.
+    """One malloc arena whose freed blocks are kept for the next frame (glibc ``mallopt``); True if applied.
 
-    By default glibc gives each thread that contends for malloc its own
-    arena; camera buffers (executor and DDS threads) and inference tensors
-    (worker thread) then fragment several arenas, and resident memory creeps
-    up by a few hundred MB before it levels off. One arena, trimmed once per
-    diagnostics period (:func:`trim_heap`), keeps it within tens of MB.
+    - ``M_ARENA_MAX`` 1: by default glibc gives each thread that contends for
+      malloc its own arena; camera buffers (executor and DDS threads) and
+      inference tensors (worker threads) then fragment several arenas, and
+      resident memory creeps up by a few hundred MB before it levels off.
+      One arena, trimmed once per diagnostics period (:func:`trim_heap`),
+      keeps it within tens of MB.
+    - ``M_MMAP_THRESHOLD`` 256 MB and ``M_TRIM_THRESHOLD`` 512 MB: a frame's
+      multi-MB tensors (a neighbour's warp is 9.8 MB at 320x240) otherwise
+      come from ``mmap`` and go back at ``free``, and their pages fault in
+      again on every frame: 4600-7300 page faults per 320x240 frame, 3-7%
+      of its time. The heap keeps them until :func:`trim_heap`.
+
     Call it once, before the threads start.
     """
     if _LIBC is None:
         return False
-    return bool(_LIBC.mallopt(_M_ARENA_MAX, 1))
+    settings = (
+        (_M_ARENA_MAX, 1),
+        (_M_MMAP_THRESHOLD, _MMAP_THRESHOLD_BYTES),
+        (_M_TRIM_THRESHOLD, _TRIM_THRESHOLD_BYTES),
+    )
+    return all([bool(_LIBC.mallopt(param, value)) for param, value in settings])
 
 
 def trim_heap() -> bool:

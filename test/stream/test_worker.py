@@ -86,6 +86,47 @@ def test_malloc_helpers_apply_on_glibc_without_rclpy() -> None:
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
 
+_FAULTS_PER_FRAME = """
+import resource, sys
+import numpy as np
+from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator_config import EstimatorConfig
+from maskmvs_ros.stream.worker import tune_malloc
+from maskmvs_ros.types import PosedImage
+if sys.argv[1] == "tuned":
+    assert tune_malloc()
+est = DepthEstimator.from_config(EstimatorConfig(height=240, width=320))
+image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+K = np.array([[520.0, 0.0, 320.0], [0.0, 520.0, 240.0], [0.0, 0.0, 1.0]])
+poses = [np.eye(4) for _ in range(3)]
+for i, T in enumerate(poses):
+    T[0, 3] = 0.05 * i
+ref, *nbrs = [est.prepare(PosedImage(np.roll(image, 3 * i, axis=1), K, T)) for i, T in enumerate(poses)]
+for _ in range(5):
+    est.estimate(ref, nbrs)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(6):
+    est.estimate(ref, nbrs)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 6)
+"""
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc mallopt")
+def test_tuned_malloc_keeps_a_frames_tensors_off_fresh_pages() -> None:
+    """The estimator at 320x240 (a neighbour's warp is 9.8 MB): untuned, glibc maps its big tensors afresh and
+    gives them back, so thousands of pages fault in on every frame (measured: 4600-7300); tuned, a few dozen.
+    """
+
+    def faults_per_frame(mode: str) -> float:
+        run = subprocess.run([sys.executable, "-c", _FAULTS_PER_FRAME, mode], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        return float(run.stdout)
+
+    untuned, tuned = faults_per_frame("default"), faults_per_frame("tuned")
+    assert untuned > 2000, f"{untuned} page faults per frame untuned: the test no longer shows the cost"
+    assert tuned < 0.1 * untuned, f"{tuned} page faults per frame with tune_malloc, {untuned} without"
+
+
 def _pace(pacer: BatchPacer, arrivals_s: list[float], cost_s: float = 0.0) -> list[tuple[float, int]]:
     """Serve ``arrivals_s`` (sorted, s) as a draining callback would: (start time, messages taken) per callback."""
     now, i, calls = 0.0, 0, []
