@@ -157,6 +157,9 @@ class Trainer:
             if (self.model.config.height, self.model.config.width) != (m.height, m.width):
                 # The data is rendered at the config's size, so the weights' network size follows it.
                 self.model = self._with_config(height=m.height, width=m.width)
+            if self.model.config.masknet_pad_multiple != m.masknet_pad_multiple:
+                # The same networks on less (or more) padding: the config's model says which it trains.
+                self.model = self._with_config(masknet_pad_multiple=m.masknet_pad_multiple)
         else:
             planes_m = self._planes(stores)
             mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes_m], "plane_set": config.planes})

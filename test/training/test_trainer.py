@@ -121,6 +121,28 @@ def test_init_from_weights_at_another_size_trains_and_exports_that_size(tmp_path
     assert (read_weights_metadata(out)[0].height, read_weights_metadata(out)[0].width) == (48, 64)
 
 
+def test_init_from_weights_takes_the_configs_masknet_padding(tmp_path: Path) -> None:
+    """Weights padded to 64 fine-tuned with ``masknet_pad_multiple: 32``: same networks, and the export pads to 32."""
+    run = tmp_path / "run"
+    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    w = tmp_path / "w.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    source = load_weights(w)
+    assert source.config.masknet_pad_multiple == 64
+    pad32 = {**TINY["model"], "masknet_pad_multiple": 32}  # type: ignore[dict-item]
+    cfg = load_train_config(_config(tmp_path, model=pad32, masknet_steps=1, dispnet_steps=0, joint_steps=0))
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
+    assert t.model.config.masknet_pad_multiple == 32 and t.model.masknet.pad_multiple == 32
+    for k, v in source.state_dict().items():
+        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    t.run()
+    out = tmp_path / "w32.safetensors"
+    assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
+    assert read_weights_metadata(out)[0].masknet_pad_multiple == 32
+    assert load_weights(out).masknet.pad_multiple == 32
+
+
 def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:
     run = tmp_path / "run"
     assert (
