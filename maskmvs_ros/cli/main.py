@@ -66,13 +66,16 @@ _PYTHON_SHOWWARNING = warnings.showwarning
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``maskmvs`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
 
-    malloc is tuned as in the node (:func:`~maskmvs_ros.stream.worker.tune_malloc`), so that replay and
-    bench run the estimator as the node does.
+    malloc is tuned as in the node (:func:`~maskmvs_ros.stream.worker.tune_malloc`) for every command but
+    ``bench``: its same-run baseline is the code before issue 13, which ran on glibc's default allocator
+    (tuned, the baseline's float64 warp stops page-faulting: 112-116 against 129-130 ms per 128x160 frame),
+    and glibc cannot switch back within a process. The bench's current-code rows are thus conservative.
     """
     warnings.showwarning = _show_warning
     parser = build_parser()
     args = parser.parse_args(argv)
-    tune_malloc()
+    if args.command != "bench":
+        tune_malloc()
     try:
         return int(args.func(args))
     except MaskMVSError as err:

@@ -158,8 +158,8 @@ def tune_malloc() -> bool:
     - ``M_MMAP_THRESHOLD`` 256 MB and ``M_TRIM_THRESHOLD`` 512 MB: a frame's
       multi-MB tensors (a neighbour's warp is 9.8 MB at 320x240) otherwise
       come from ``mmap`` and go back at ``free``, and their pages fault in
-      again on every frame: 4600-7300 page faults per 320x240 frame, 3-7%
-      of its time. The heap keeps them until :func:`trim_heap`.
+      again on every frame: 4600-12300 page faults per 320x240 frame, 8-21
+      ms of system time. The heap keeps them until :func:`trim_heap`.
 
     Call it once, before the threads start.
     """
