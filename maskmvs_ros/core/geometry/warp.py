@@ -199,12 +199,13 @@ def _warp_planes_cv2(
     valid_np = valid.numpy().view(np.uint8)
     fourth_hw = np.empty((H, W), dtype=np.float32)
     border = (0.0, 0.0, 0.0, _OUTSIDE)
+    target_np = out.numpy() if scratch is None else scratch.numpy()  # what OpenCV warps into
+    out_pd = out.view(B * N * D, H, W, 4)
     for v in range(B * N):
         src_hw4 = cv2.merge([*src_vchw[v], ones_hw])  # RGB1 interleaved, in one SIMD pass
         for d0 in range(0, D, chunk):
             n = min(chunk, D - d0)
-            planes = out[v, d0 : d0 + n] if scratch is None else scratch[:n]
-            planes_np = planes.numpy()
+            planes_np = target_np[v] if scratch is None else target_np[:n]  # direct: one chunk of all D planes
             for k in range(n):
                 cv2.warpPerspective(
                     src_hw4,
@@ -215,8 +216,8 @@ def _warp_planes_cv2(
                     borderMode=cv2.BORDER_CONSTANT,
                     borderValue=border,
                 )
-            if words_vdhw is not None:
-                out[v, d0 : d0 + n].copy_(planes)
+            if scratch is not None:
+                out_pd[v * D + d0 : v * D + d0 + n].copy_(scratch[:n])
             for k in range(n):  # OpenCV's SIMD passes: about 5x faster than a strided torch.gt
                 # 255 where inside, made 1 below (OpenCV's stubs omit the scalar second operand)
                 if words_vdhw is None:
