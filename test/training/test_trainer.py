@@ -47,6 +47,21 @@ def _config(tmp_path: Path, **overrides: object) -> Path:
     return path
 
 
+def _one_step_weights(tmp_path: Path) -> Path:
+    """Weights exported (``maskmvs train export``) from a one-step ``maskmvs train run`` of :data:`TINY`."""
+    run, w = tmp_path / "run", tmp_path / "w.safetensors"
+    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    return w
+
+
+def _assert_same_networks(model: torch.nn.Module, source: torch.nn.Module) -> None:
+    """Every tensor of ``source``'s state dict is in ``model``'s, equal (``assert_close``, named by key)."""
+    for k, v in source.state_dict().items():
+        torch.testing.assert_close(model.state_dict()[k], v, msg=k)
+
+
 def test_two_stages_checkpoint_resume_and_export(tmp_path: Path) -> None:
     cfg_path = _config(tmp_path)
     run = tmp_path / "run"
@@ -82,16 +97,11 @@ def test_resume_restores_model_optimiser_step_and_rng(tmp_path: Path) -> None:
     resumed = Trainer(cfg, tmp_path / "b", quiet=True)
     assert resumed.resume() and resumed.step == 2
     resumed.run()
-    for k, v in straight.model.state_dict().items():
-        torch.testing.assert_close(resumed.model.state_dict()[k], v, msg=k)
+    _assert_same_networks(resumed.model, straight.model)
 
 
 def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
-    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
-    run = tmp_path / "run"
-    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
-    w = tmp_path / "w.safetensors"
-    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    w = _one_step_weights(tmp_path)
     cfg = load_train_config(_config(tmp_path, masknet_steps=2, dispnet_steps=0, joint_steps=0))
     t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
     assert not t.opt_mask.state_dict()["state"]
@@ -102,19 +112,14 @@ def test_init_from_weights_uses_a_fresh_optimiser(tmp_path: Path) -> None:
 
 def test_init_from_weights_at_another_size_trains_and_exports_that_size(tmp_path: Path) -> None:
     """A fine-tune at 48x64 from 32x48 weights: same networks, and the weights it exports default to 48x64."""
-    run = tmp_path / "run"
-    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
-    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
-    w = tmp_path / "w.safetensors"
-    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    w = _one_step_weights(tmp_path)
     source = load_weights(w)
     big = {**TINY["model"], "height": 48, "width": 64}  # type: ignore[dict-item]
     cfg = load_train_config(_config(tmp_path, model=big, masknet_steps=1, dispnet_steps=0, joint_steps=0))
     t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
     assert (t.model.config.height, t.model.config.width) == (48, 64)
     assert t.model.config.planes_m == source.config.planes_m
-    for k, v in source.state_dict().items():
-        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    _assert_same_networks(t.model, source)
     t.run()
     out = tmp_path / "w48.safetensors"
     assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
@@ -123,19 +128,14 @@ def test_init_from_weights_at_another_size_trains_and_exports_that_size(tmp_path
 
 def test_init_from_weights_takes_the_configs_masknet_padding(tmp_path: Path) -> None:
     """Weights padded to 64 fine-tuned with ``masknet_pad_multiple: 32``: same networks, and the export pads to 32."""
-    run = tmp_path / "run"
-    cfg_path = _config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)
-    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
-    w = tmp_path / "w.safetensors"
-    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    w = _one_step_weights(tmp_path)
     source = load_weights(w)
     assert source.config.masknet_pad_multiple == 64
     pad32 = {**TINY["model"], "masknet_pad_multiple": 32}  # type: ignore[dict-item]
     cfg = load_train_config(_config(tmp_path, model=pad32, masknet_steps=1, dispnet_steps=0, joint_steps=0))
     t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
     assert t.model.config.masknet_pad_multiple == 32 and t.model.masknet.pad_multiple == 32
-    for k, v in source.state_dict().items():
-        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    _assert_same_networks(t.model, source)
     t.run()
     out = tmp_path / "w32.safetensors"
     assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
@@ -144,23 +144,7 @@ def test_init_from_weights_takes_the_configs_masknet_padding(tmp_path: Path) -> 
 
 
 def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                "run",
-                "--config",
-                str(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0)),
-                "--run-dir",
-                str(run),
-                "--quiet",
-            ]
-        )
-        == 0
-    )
-    w = tmp_path / "w.safetensors"
-    assert main(["train", "export", "--run-dir", str(run), "--out", str(w)]) == 0
+    w = _one_step_weights(tmp_path)
     source = load_weights(w)
     cfg = load_train_config(
         _config(tmp_path, plane_min_depth_m=1.0, plane_max_depth_m=4.0, masknet_steps=1, dispnet_steps=0, joint_steps=0)
@@ -168,8 +152,7 @@ def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_pat
     t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True, planes_from_config=True)
     np.testing.assert_allclose(t.model.config.planes_m, resolve_planes("inverse", 1.0, 4.0, 16))
     assert t.model.config.plane_set == "inverse" and t.model.config.planes_m != source.config.planes_m
-    for k, v in source.state_dict().items():
-        torch.testing.assert_close(t.model.state_dict()[k], v, msg=k)
+    _assert_same_networks(t.model, source)
     assert torch.equal(t.planes_t, torch.as_tensor(t.model.config.planes_m, dtype=torch.float32))
 
 
