@@ -53,8 +53,16 @@ def mask_bce(
     return total
 
 
-def inv_depth_l1(preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor) -> torch.Tensor:
-    """Sum over scales of ``w_s * mean |inv_pred - inv_gt|`` over valid pixels (paper Eq. 4)."""
+def inv_depth_l1(
+    preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, relative: bool = False
+) -> torch.Tensor:
+    """Sum over scales of ``w_s * mean |inv_pred - inv_gt|`` over valid pixels (paper Eq. 4).
+
+    With ``relative`` each pixel's error is divided by ``inv_gt``, i.e.
+    weighted by its GT depth: ``|inv_pred - inv_gt| / inv_gt`` is, to first
+    order, the L1-rel depth error the evaluation reports, which the plain
+    inverse-depth L1 weights down by ``1 / depth`` at far pixels.
+    """
     inv_gt = torch.where(
         valid_b1hw, 1.0 / torch.nan_to_num(depth_b1hw, nan=1.0).clamp_min(1e-3), torch.zeros_like(depth_b1hw)
     )
@@ -63,5 +71,8 @@ def inv_depth_l1(preds: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw
         size = (int(p.shape[-2]), int(p.shape[-1]))
         g = downsample_nearest(inv_gt, size)
         v = (downsample_nearest(valid_b1hw.float(), size) > 0.5).to(p.dtype)
-        total = total + w * ((p - g).abs() * v).sum() / v.sum().clamp_min(1.0)
+        err = (p - g).abs()
+        if relative:
+            err = err / torch.where(v > 0, g, torch.ones_like(g))
+        total = total + w * (err * v).sum() / v.sum().clamp_min(1.0)
     return total

@@ -12,7 +12,7 @@ __all__ = ["plot_log"]
 
 
 def plot_log(log_path: Path, out: Path, overwrite: bool = False) -> Path:
-    """Draw training losses (BCE, inverse-depth L1) and validation L1-rel per step."""
+    """Draw training losses (BCE, the DispNet loss of the run) and validation L1-rel per step."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -24,9 +24,12 @@ def plot_log(log_path: Path, out: Path, overwrite: bool = False) -> Path:
         raise ConfigError(f"--out: {str(out)!r} exists; pass --overwrite to replace it")
     rows = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    relative = any("l1_rel_inv" in r for r in rows)  # dispnet_loss: relative_l1
     for ax, key, title in (
         (axes[0], "bce", "MaskNet BCE"),
-        (axes[1], "l1_inv", "DispNet multi-scale L1 (1/m)"),
+        (axes[1], "l1_rel_inv", "DispNet multi-scale relative L1")
+        if relative
+        else (axes[1], "l1_inv", "DispNet multi-scale L1 (1/m)"),
         (axes[2], "val_l1_rel", "validation L1-rel"),
     ):
         pts = [(r["step"], r[key]) for r in rows if key in r]

@@ -100,6 +100,9 @@ class DataSource:
 
 LR_SCHEDULES = ("constant", "cosine")
 TRAIN_PRECISIONS = ("fp32", "bf16")
+DISPNET_LOSSES = ("inverse_l1", "relative_l1")
+DISPNET_LOSS_KEYS = {"inverse_l1": "l1_inv", "relative_l1": "l1_rel_inv"}
+"""The name each DispNet loss is logged under (``log.jsonl``, ``maskmvs train plot``)."""
 
 
 @dataclass
@@ -143,6 +146,10 @@ class TrainConfig:
         precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
             channels_last networks (fp32 master weights, optimiser state and
             losses); about 2-3x faster on CPUs with AMX / AVX512-BF16.
+        dispnet_loss: ``inverse_l1`` (the paper's multi-scale inverse-depth
+            L1, 1/m) or ``relative_l1`` (the same with each pixel's error
+            divided by its GT inverse depth: to first order the L1-rel
+            metric, so far pixels count as much as near ones).
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -176,6 +183,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     precision: str = "fp32"
+    dispnet_loss: str = "inverse_l1"
 
     def validate(self) -> TrainConfig:
         """Return self, or raise ConfigError naming the bad field."""
@@ -189,6 +197,8 @@ class TrainConfig:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if self.precision not in TRAIN_PRECISIONS:
             raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
+        if self.dispnet_loss not in DISPNET_LOSSES:
+            raise ConfigError(f"dispnet_loss: expected one of {DISPNET_LOSSES}, got {self.dispnet_loss!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

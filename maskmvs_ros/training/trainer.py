@@ -44,7 +44,7 @@ from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
 from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
-from maskmvs_ros.training.train_config import DataSource, TrainConfig
+from maskmvs_ros.training.train_config import DISPNET_LOSS_KEYS, DataSource, TrainConfig
 
 __all__ = ["Trainer", "build_stores", "repo_path"]
 
@@ -346,31 +346,40 @@ class Trainer:
             self.opt_mask.step()
             out["bce"] = float(loss.detach())
             if self.cfg.dispnet_during_masknet:
-                out["l1_inv"] = self._disp_step(ref, masks[0].detach(), depth, valid, planes_bd)
+                out[self._disp_key] = self._disp_step(ref, masks[0].detach(), depth, valid, planes_bd)
         elif stage == "dispnet":
             self.model.masknet.eval()
             with torch.no_grad():
                 masks = self._masks(ref, warped)
-            out["l1_inv"] = self._disp_step(ref, masks[0], depth, valid, planes_bd)
+            out[self._disp_key] = self._disp_step(ref, masks[0], depth, valid, planes_bd)
         else:
             self.model.train()
             masks = self._masks(ref, warped)
             bce = mask_bce(masks, depth, valid, planes_bd)
             self.dispnet.train()
-            l1 = inv_depth_l1(self._inv_depth(ref, masks[0], planes_bd), depth, valid)
+            l1 = self._disp_loss(self._inv_depth(ref, masks[0], planes_bd), depth, valid)
             loss = l1 + 0.1 * bce
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            out.update(bce=float(bce.detach()), l1_inv=float(l1.detach()))
+            out.update({"bce": float(bce.detach()), self._disp_key: float(l1.detach())})
         self.step += 1
         return out
+
+    @property
+    def _disp_key(self) -> str:
+        """The log name of this run's DispNet loss (``l1_inv`` for the paper's)."""
+        return DISPNET_LOSS_KEYS[self.cfg.dispnet_loss]
+
+    def _disp_loss(self, preds: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """The configured DispNet loss (``dispnet_loss``) of multi-scale inverse-depth predictions (1/m)."""
+        return inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss == "relative_l1")
 
     def _disp_step(
         self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor
     ) -> float:
         self.model.dispnet.train()
-        loss = inv_depth_l1(self._inv_depth(ref, masks, planes_bd), depth, valid)
+        loss = self._disp_loss(self._inv_depth(ref, masks, planes_bd), depth, valid)
         self.opt_disp.zero_grad(set_to_none=True)
         loss.backward()
         self.opt_disp.step()

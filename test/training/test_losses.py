@@ -100,3 +100,23 @@ class TestInvDepthL1:
         valid = torch.isfinite(depth)
         pred = torch.where(valid, 1.0 / torch.nan_to_num(depth, nan=1.0), torch.full_like(depth, 99.0))
         assert inv_depth_l1([pred], depth, valid).item() == pytest.approx(0.0, abs=1e-7)
+
+    def test_relative_weights_each_error_by_its_depth(self) -> None:
+        """``relative``: the error at a pixel of depth z counts z times (hand values, one scale)."""
+        depth = _depth()  # valid depths 0.5, 2, 3, 5, 1.5 m
+        valid = torch.isfinite(depth)
+        inv = torch.where(valid, 1.0 / torch.nan_to_num(depth, nan=1.0), torch.zeros_like(depth))
+        pred = inv + 0.1
+        z = depth[valid]
+        assert inv_depth_l1([pred], depth, valid, relative=True).item() == pytest.approx(
+            DISP_SCALE_WEIGHTS[0] * (0.1 * z).mean().item()
+        )
+        assert inv_depth_l1([pred], depth, valid).item() == pytest.approx(DISP_SCALE_WEIGHTS[0] * 0.1)
+
+    def test_relative_is_the_l1_rel_of_a_small_depth_error(self) -> None:
+        """A 1% depth error everywhere costs about 0.01 per unit of scale weight, near or far."""
+        depth = torch.tensor([[[[0.5, 1.0], [4.0, 9.0]]]])
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        pred = 1.0 / (depth * 1.01)
+        loss = inv_depth_l1([pred], depth, valid, relative=True).item() / DISP_SCALE_WEIGHTS[0]
+        assert loss == pytest.approx(0.01, rel=0.02)
