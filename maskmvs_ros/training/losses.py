@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["gt_masks", "mask_bce", "inv_depth_l1", "downsample_nearest"]
+__all__ = ["BALANCE_MIN_SHARE", "gt_masks", "mask_bce", "inv_depth_l1", "downsample_nearest"]
 
 MASK_SCALE_WEIGHTS = (1.0, 0.5, 0.25, 0.125)
 DISP_SCALE_WEIGHTS = (0.5, 0.1, 0.1, 0.1, 0.1, 0.1)
@@ -32,14 +32,30 @@ def downsample_nearest(x_bchw: torch.Tensor, size: tuple[int, int]) -> torch.Ten
     return F.interpolate(x_bchw, size=size, mode="nearest")
 
 
+BALANCE_MIN_SHARE = 0.1
+"""``balanced`` BCE: a plane's share of positive pixels is clamped to [this, 1 - this] (weights <= 5)."""
+
+
 def mask_bce(
-    masks: list[torch.Tensor], depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, planes_d: torch.Tensor
+    masks: list[torch.Tensor],
+    depth_b1hw: torch.Tensor,
+    valid_b1hw: torch.Tensor,
+    planes_d: torch.Tensor,
+    balanced: bool = False,
 ) -> torch.Tensor:
     """Pixel-wise binary cross-entropy of neighbour-averaged masks vs GT masks.
 
     The finest scale has weight 1 (the paper's loss); coarser scales, which
     the paper's decoder also predicts, get 0.5, 0.25, 0.125 so they learn
     something useful to pass on.
+
+    With ``balanced`` each plane's positives (surface at or in front of it)
+    and negatives count half each: in a batch where a share ``p`` of a
+    plane's valid pixels is positive, they are weighted ``0.5 / p`` and
+    ``0.5 / (1 - p)`` (``p`` clamped by :data:`BALANCE_MIN_SHARE`; the mean
+    weight stays 1). The plain BCE teaches each plane the prior of the
+    training depths, nearly always 1 for far planes and 0 for near ones,
+    which pulls ambiguous pixels towards the depths training saw most.
     """
     total = depth_b1hw.new_zeros(())
     for w, m in zip(MASK_SCALE_WEIGHTS, masks):
@@ -49,7 +65,12 @@ def mask_bce(
         target = gt_masks(d, planes_d)
         bce = F.binary_cross_entropy(m.clamp(1e-6, 1 - 1e-6), target, reduction="none")
         vv = v.expand_as(bce).to(bce.dtype)
-        total = total + w * (bce * vv).sum() / vv.sum().clamp_min(1.0)
+        count = vv.sum().clamp_min(1.0)
+        if balanced:
+            share_d = (target * vv).sum(dim=(0, 2, 3)) / vv.sum(dim=(0, 2, 3)).clamp_min(1.0)
+            share = share_d.clamp(BALANCE_MIN_SHARE, 1.0 - BALANCE_MIN_SHARE).view(1, -1, 1, 1)
+            vv = vv * torch.where(target > 0.5, 0.5 / share, 0.5 / (1.0 - share))
+        total = total + w * (bce * vv).sum() / count
     return total
 
 

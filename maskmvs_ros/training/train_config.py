@@ -101,6 +101,7 @@ class DataSource:
 LR_SCHEDULES = ("constant", "cosine")
 TRAIN_PRECISIONS = ("fp32", "bf16")
 DISPNET_LOSSES = ("inverse_l1", "relative_l1")
+MASKNET_LOSSES = ("bce", "balanced_bce")
 DISPNET_LOSS_KEYS = {"inverse_l1": "l1_inv", "relative_l1": "l1_rel_inv"}
 """The name each DispNet loss is logged under (``log.jsonl``, ``maskmvs train plot``)."""
 
@@ -150,6 +151,10 @@ class TrainConfig:
             L1, 1/m) or ``relative_l1`` (the same with each pixel's error
             divided by its GT inverse depth: to first order the L1-rel
             metric, so far pixels count as much as near ones).
+        masknet_loss: ``bce`` (the paper's) or ``balanced_bce``: each plane's
+            positive and negative pixels weighted to count half each
+            (:func:`maskmvs_ros.training.losses.mask_bce`), so a plane does not
+            learn the training depths' prior.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -184,6 +189,7 @@ class TrainConfig:
     threads: int = 2
     precision: str = "fp32"
     dispnet_loss: str = "inverse_l1"
+    masknet_loss: str = "bce"
 
     def validate(self) -> TrainConfig:
         """Return self, or raise ConfigError naming the bad field."""
@@ -197,6 +203,8 @@ class TrainConfig:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if self.precision not in TRAIN_PRECISIONS:
             raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
+        if self.masknet_loss not in MASKNET_LOSSES:
+            raise ConfigError(f"masknet_loss: expected one of {MASKNET_LOSSES}, got {self.masknet_loss!r}")
         if self.dispnet_loss not in DISPNET_LOSSES:
             raise ConfigError(f"dispnet_loss: expected one of {DISPNET_LOSSES}, got {self.dispnet_loss!r}")
         if self.lr_schedule not in LR_SCHEDULES:

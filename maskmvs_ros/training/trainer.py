@@ -340,7 +340,7 @@ class Trainer:
         if stage == "masknet":
             self.model.masknet.train()
             masks = self._masks(ref, warped)
-            loss = mask_bce(masks, depth, valid, planes_bd)
+            loss = mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
             self.opt_mask.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_mask.step()
@@ -355,7 +355,7 @@ class Trainer:
         else:
             self.model.train()
             masks = self._masks(ref, warped)
-            bce = mask_bce(masks, depth, valid, planes_bd)
+            bce = mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
             self.dispnet.train()
             l1 = self._disp_loss(self._inv_depth(ref, masks[0], planes_bd), depth, valid)
             loss = l1 + 0.1 * bce

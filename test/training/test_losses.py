@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from maskmvs_ros.training.losses import (
+    BALANCE_MIN_SHARE,
     DISP_SCALE_WEIGHTS,
     MASK_SCALE_WEIGHTS,
     downsample_nearest,
@@ -75,6 +76,33 @@ class TestMaskBce:
         wrong_where_valid = perfect.clone()
         wrong_where_valid[..., 0, 0] = 1.0 - wrong_where_valid[..., 0, 0]
         assert mask_bce([wrong_where_valid], depth, valid, PLANES).item() > 1.0
+
+    def test_balanced_counts_each_planes_two_classes_half_each(self) -> None:
+        """Hand values: 1 positive among 4 pixels costs as much as the 3 negatives together."""
+        depth = torch.tensor([[[[1.5, 3.0], [3.0, 3.0]]]])  # plane 2 m: one pixel in front, three behind
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        planes = torch.tensor([2.0])
+        target = gt_masks(depth, planes)
+        masks = torch.where(target > 0.5, torch.full_like(target, 0.6), torch.full_like(target, 0.3))
+        bce_pos, bce_neg = -math.log(0.6), -math.log(0.7)
+        plain = mask_bce([masks], depth, valid, planes).item()
+        assert plain == pytest.approx((bce_pos + 3 * bce_neg) / 4, rel=1e-5)
+        balanced = mask_bce([masks], depth, valid, planes, balanced=True).item()
+        # share 1/4: positives weigh 0.5 / 0.25 = 2, negatives 0.5 / 0.75 = 2/3; the mean weight is 1
+        assert balanced == pytest.approx((2 * bce_pos + 3 * (2 / 3) * bce_neg) / 4, rel=1e-5)
+        assert balanced == pytest.approx(0.5 * bce_pos + 0.5 * bce_neg, rel=1e-5)
+
+    def test_balanced_clamps_a_rare_class(self) -> None:
+        """One positive among 100 pixels weighs 0.5 / 0.1 = 5, not 50; perfect masks still cost about 0."""
+        depth = torch.full((1, 1, 10, 10), 3.0)
+        depth[0, 0, 0, 0] = 1.0
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        planes = torch.tensor([2.0])
+        target = gt_masks(depth, planes)
+        assert mask_bce([target], depth, valid, planes, balanced=True).item() < 1e-5
+        masks = torch.where(target > 0.5, torch.full_like(target, 0.5), torch.full_like(target, 1e-6))
+        got = mask_bce([masks], depth, valid, planes, balanced=True).item()
+        assert got == pytest.approx(0.5 / BALANCE_MIN_SHARE * math.log(2.0) / 100, rel=1e-3)
 
 
 class TestInvDepthL1:

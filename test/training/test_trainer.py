@@ -62,16 +62,18 @@ def _assert_same_networks(model: torch.nn.Module, source: torch.nn.Module) -> No
         torch.testing.assert_close(model.state_dict()[k], v, msg=k)
 
 
-def test_relative_dispnet_loss_is_trained_and_logged_under_its_own_name(tmp_path: Path) -> None:
-    """``dispnet_loss: relative_l1`` drives every DispNet step (side training, stage 2, joint) and its curve."""
+def test_loss_options_train_and_the_relative_loss_has_its_own_name(tmp_path: Path) -> None:
+    """``dispnet_loss: relative_l1`` drives every DispNet step (side training, stage 2, joint) and its curve;
+    ``masknet_loss: balanced_bce`` trains MaskNet with finite losses."""
     run = tmp_path / "run"
-    cfg_path = _config(tmp_path, dispnet_loss="relative_l1")
+    cfg_path = _config(tmp_path, dispnet_loss="relative_l1", masknet_loss="balanced_bce")
     assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
     steps = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     steps = [r for r in steps if "stage" in r and "val_l1_rel" not in r]
     assert {r["stage"] for r in steps} == {"masknet", "dispnet", "joint"}
     assert all("l1_rel_inv" in r and "l1_inv" not in r for r in steps)
     assert all(np.isfinite(r["l1_rel_inv"]) and r["l1_rel_inv"] > 0 for r in steps)
+    assert all(np.isfinite(r["bce"]) and r["bce"] > 0 for r in steps if r["stage"] != "dispnet")
     assert main(["train", "plot", "--run-dir", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 0
 
@@ -193,6 +195,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"lr_schedule": "step"}, "lr_schedule"),
         ({"precision": "fp8"}, "precision"),
         ({"dispnet_loss": "l2"}, "dispnet_loss"),
+        ({"masknet_loss": "focal"}, "masknet_loss"),
         ({"plane_ratio_range": [0.5, 20.0]}, "plane_ratio_range"),
         ({"plane_ratio_range": [30.0, 20.0]}, "plane_ratio_range"),
         ({"plane_centre_range": [2.0, 0.5]}, "plane_centre_range"),
