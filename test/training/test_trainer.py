@@ -63,8 +63,11 @@ def _assert_same_networks(model: torch.nn.Module, source: torch.nn.Module) -> No
 
 
 def test_loss_options_train_and_the_relative_loss_has_its_own_name(tmp_path: Path) -> None:
-    """``dispnet_loss: relative_l1`` drives every DispNet step (side training, stage 2, joint) and its curve;
-    ``masknet_loss: balanced_bce`` trains MaskNet with finite losses."""
+    """The two loss options train.
+
+    ``dispnet_loss: relative_l1`` drives every DispNet step (side training, stage 2, joint) and its curve;
+    ``masknet_loss: balanced_bce`` trains MaskNet with finite losses.
+    """
     run = tmp_path / "run"
     cfg_path = _config(tmp_path, dispnet_loss="relative_l1", masknet_loss="balanced_bce")
     assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
