@@ -53,7 +53,7 @@ def mask_bce(
     and negatives count half each: in a batch where a share ``p`` of a
     plane's valid pixels is positive, they are weighted ``0.5 / p`` and
     ``0.5 / (1 - p)`` (``p`` clamped by :data:`BALANCE_MIN_SHARE`; the mean
-    weight stays 1). The plain BCE teaches each plane the prior of the
+    weight is 1 unless it is clamped). The plain BCE teaches each plane the prior of the
     training depths, nearly always 1 for far planes and 0 for near ones,
     which pulls ambiguous pixels towards the depths training saw most.
     """

@@ -340,7 +340,7 @@ class Trainer:
         if stage == "masknet":
             self.model.masknet.train()
             masks = self._masks(ref, warped)
-            loss = mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
+            loss = self._mask_loss(masks, depth, valid, planes_bd)
             self.opt_mask.zero_grad(set_to_none=True)
             loss.backward()
             self.opt_mask.step()
@@ -355,7 +355,7 @@ class Trainer:
         else:
             self.model.train()
             masks = self._masks(ref, warped)
-            bce = mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
+            bce = self._mask_loss(masks, depth, valid, planes_bd)
             self.dispnet.train()
             l1 = self._disp_loss(self._inv_depth(ref, masks[0], planes_bd), depth, valid)
             loss = l1 + 0.1 * bce
@@ -370,6 +370,12 @@ class Trainer:
     def _disp_key(self) -> str:
         """The log name of this run's DispNet loss (``l1_inv`` for the paper's)."""
         return DISPNET_LOSS_KEYS[self.cfg.dispnet_loss]
+
+    def _mask_loss(
+        self, masks: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor
+    ) -> torch.Tensor:
+        """The configured MaskNet loss (``masknet_loss``) of the multi-scale masks."""
+        return mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
 
     def _disp_loss(self, preds: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """The configured DispNet loss (``dispnet_loss``) of multi-scale inverse-depth predictions (1/m)."""
