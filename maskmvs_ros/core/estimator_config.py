@@ -28,11 +28,13 @@ __all__ = [
     "ModelConfig",
     "EstimatorConfig",
     "from_dict",
+    "parse_enum",
     "load_yaml",
     "resolve_planes",
 ]
 
 T = TypeVar("T")
+E = TypeVar("E", bound=enum.Enum)
 
 
 class Method(str, enum.Enum):
@@ -173,10 +175,10 @@ class EstimatorConfig:
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
-        self.method = _enum(Method, self.method, "method")
-        self.precision = _enum(Precision, self.precision, "precision")
-        self.cost = _enum(PhotoCost, self.cost, "cost")
-        self.thread_mode = _enum(ThreadMode, self.thread_mode, "thread_mode")
+        self.method = parse_enum(Method, self.method, "method")
+        self.precision = parse_enum(Precision, self.precision, "precision")
+        self.cost = parse_enum(PhotoCost, self.cost, "cost")
+        self.thread_mode = parse_enum(ThreadMode, self.thread_mode, "thread_mode")
         for name in ("weights", "device", "planes"):
             if not isinstance(getattr(self, name), str):
                 raise ConfigError(f"{name}: expected a string, got {getattr(self, name)!r}")
@@ -213,7 +215,8 @@ def _check_real(obj: object, name: str, prefix: str = "") -> None:
         raise ConfigError(f"{prefix}{name}: must be a finite number, got {v!r}")
 
 
-def _enum(cls: type[enum.Enum], value: Any, name: str) -> Any:
+def parse_enum(cls: type[E], value: Any, name: str) -> E:
+    """``cls(value)``, or a :class:`ConfigError` that names the field ``name``, the value and the choices."""
     try:
         return cls(value)
     except ValueError as err:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.training.train_config import DISPNET_LOSS_KEYS
+from maskmvs_ros.training.train_config import DispNetLoss
 
 __all__ = ["plot_log"]
 
@@ -25,13 +25,13 @@ def plot_log(log_path: Path, out: Path, overwrite: bool = False) -> Path:
         raise ConfigError(f"--out: {str(out)!r} exists; pass --overwrite to replace it")
     rows = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    relative_key = DISPNET_LOSS_KEYS["relative_l1"]
+    relative_key = DispNetLoss.RELATIVE_L1.log_key
     relative = any(relative_key in r for r in rows)
     for ax, key, title in (
         (axes[0], "bce", "MaskNet BCE"),
         (axes[1], relative_key, "DispNet multi-scale relative L1")
         if relative
-        else (axes[1], DISPNET_LOSS_KEYS["inverse_l1"], "DispNet multi-scale L1 (1/m)"),
+        else (axes[1], DispNetLoss.INVERSE_L1.log_key, "DispNet multi-scale L1 (1/m)"),
         (axes[2], "val_l1_rel", "validation L1-rel"),
     ):
         pts = [(r["step"], r[key]) for r in rows if key in r]

@@ -8,17 +8,27 @@ if TYPE_CHECKING:
     from maskmvs_ros.data.synthetic.scene import DepthProfile
     from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
 
+import enum
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
-from maskmvs_ros.core.estimator_config import ModelConfig, from_dict, load_yaml
+from maskmvs_ros.core.estimator_config import ModelConfig, from_dict, load_yaml, parse_enum
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig
 from maskmvs_ros.errors import ConfigError, DataError
 
-__all__ = ["DataSource", "TrainConfig", "load_train_config"]
+__all__ = [
+    "DataSource",
+    "DispNetLoss",
+    "LRSchedule",
+    "MaskNetLoss",
+    "SourceKind",
+    "TrainConfig",
+    "TrainPrecision",
+    "load_train_config",
+]
 
 
 def _check_scale_range(value: list[float], name: str) -> None:
@@ -26,13 +36,63 @@ def _check_scale_range(value: list[float], name: str) -> None:
         raise ConfigError(f"{name}: expected [lo, hi] with 0 < lo <= hi, got {value}")
 
 
+class SourceKind(str, enum.Enum):
+    """Where a data source's frames come from."""
+
+    SEVENSCENES = "7scenes"
+    TUM = "tum"
+    GENERIC = "generic"
+    """A dataset folder in the generic layout (:func:`maskmvs_ros.data.datasets.load_generic`)."""
+    SYNTHETIC = "synthetic"
+    """Sequences the synthetic generator renders at start."""
+
+
+class LRSchedule(str, enum.Enum):
+    """How a stage's learning rate moves over its steps."""
+
+    CONSTANT = "constant"
+    """The paper's: the stage's rate throughout."""
+    COSINE = "cosine"
+    """From the stage's rate down to ``lr_min_ratio`` times it, on a half cosine."""
+
+
+class TrainPrecision(str, enum.Enum):
+    """The precision of the training forward passes (weights, optimiser state and losses stay fp32)."""
+
+    FP32 = "fp32"
+    BF16 = "bf16"
+    """bf16 autocast with channels_last networks: about 2-3x faster on CPUs with AMX / AVX512-BF16."""
+
+
+class MaskNetLoss(str, enum.Enum):
+    """MaskNet's loss against the ground-truth masks (:func:`maskmvs_ros.training.losses.mask_bce`)."""
+
+    BCE = "bce"
+    """The paper's pixel-wise binary cross-entropy."""
+    BALANCED_BCE = "balanced_bce"
+    """Each plane's positive and negative pixels weighted to count half each."""
+
+
+class DispNetLoss(str, enum.Enum):
+    """DispNet's multi-scale loss (:func:`maskmvs_ros.training.losses.inv_depth_l1`)."""
+
+    INVERSE_L1 = "inverse_l1"
+    """The paper's inverse-depth L1 (Eq. 4), 1/m."""
+    RELATIVE_L1 = "relative_l1"
+    """The same with each pixel's error divided by its GT inverse depth (to first order L1-rel)."""
+
+    @property
+    def log_key(self) -> str:
+        """The name the loss is logged under (``log.jsonl``, ``maskmvs train plot``)."""
+        return "l1_rel_inv" if self is DispNetLoss.RELATIVE_L1 else "l1_inv"
+
+
 @dataclass
 class DataSource:
     """One entry of the data mix.
 
     Attributes:
-        kind: ``7scenes``, ``tum``, ``generic`` (a dataset folder) or
-            ``synthetic`` (pre-rendered generator sequences).
+        kind: :class:`SourceKind` (a dataset folder, or generator sequences rendered at start).
         path: dataset folder (``../shared/...`` paths are relative to the repo).
         frames: python slice ``A:B[:step]`` of frames to use.
         weight: sampling weight of this source in the mix.
@@ -48,7 +108,7 @@ class DataSource:
             surface textures (see :mod:`maskmvs_ros.data.synthetic.photos`).
     """
 
-    kind: str = "7scenes"
+    kind: SourceKind = SourceKind.SEVENSCENES
     path: str = ""
     frames: str = ":"
     weight: float = 1.0
@@ -67,19 +127,18 @@ class DataSource:
         """Return self, or raise ConfigError naming the bad field."""
         if self.scale_range is not None:
             _check_scale_range(self.scale_range, "data.scale_range")
-        if self.kind not in ("7scenes", "tum", "generic", "synthetic"):
-            raise ConfigError(f"data.kind: expected 7scenes, tum, generic or synthetic, got {self.kind!r}")
+        self.kind = parse_enum(SourceKind, self.kind, "data.kind")
         if self.weight <= 0:
             raise ConfigError(f"data.weight: must be > 0, got {self.weight}")
-        if self.kind != "synthetic" and not self.path:
-            raise ConfigError(f"data.path: required for kind {self.kind!r}")
+        if self.kind is not SourceKind.SYNTHETIC and not self.path:
+            raise ConfigError(f"data.path: required for kind {self.kind.value!r}")
         try:
             parse_frame_slice(self.frames)
         except DataError as err:
             raise ConfigError(f"data.frames: {err}") from err
         if not isinstance(self.trajectories, list) or not self.trajectories:
             raise ConfigError(f"data.trajectories: a non-empty list of trajectory kinds, got {self.trajectories!r}")
-        if self.kind == "synthetic":  # the generator's own checks, before anything renders
+        if self.kind is SourceKind.SYNTHETIC:  # the generator's own checks, before anything renders
             for trajectory in self.trajectories:
                 try:
                     SyntheticConfig(
@@ -93,17 +152,9 @@ class DataSource:
                     ).validate()
                 except DataError as err:
                     raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
-        if self.kind == "synthetic" and self.sequences < 1:
+        if self.kind is SourceKind.SYNTHETIC and self.sequences < 1:
             raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self
-
-
-LR_SCHEDULES = ("constant", "cosine")
-TRAIN_PRECISIONS = ("fp32", "bf16")
-DISPNET_LOSSES = ("inverse_l1", "relative_l1")
-MASKNET_LOSSES = ("bce", "balanced_bce")
-DISPNET_LOSS_KEYS = {"inverse_l1": "l1_inv", "relative_l1": "l1_rel_inv"}
-"""The name each DispNet loss is logged under (``log.jsonl``, ``maskmvs train plot``)."""
 
 
 @dataclass
@@ -122,8 +173,7 @@ class TrainConfig:
         dispnet_during_masknet: also train DispNet on detached current masks
             during stage 1 (costs ~12%; gives a usable model at any time).
         lr_masknet / lr_dispnet / lr_joint: Adam learning rates (paper 2e-4, 1e-4).
-        lr_schedule: ``constant`` (the paper) or ``cosine``: each stage's own
-            rate decays from its value to ``lr_min_ratio`` times it over that
+        lr_schedule: :class:`LRSchedule` of each stage's own rate, over that
             stage's steps (DispNet's side training during stage 1 stays constant).
         jitter: photometric jitter strength (0 = off).
         flip: probability of a left-right flip of a whole tuple (K and poses
@@ -144,17 +194,11 @@ class TrainConfig:
             (e.g. 0.5-2) it cannot.
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
-        precision: ``fp32``, or ``bf16``: forward passes under bf16 autocast with
-            channels_last networks (fp32 master weights, optimiser state and
-            losses); about 2-3x faster on CPUs with AMX / AVX512-BF16.
-        dispnet_loss: ``inverse_l1`` (the paper's multi-scale inverse-depth
-            L1, 1/m) or ``relative_l1`` (the same with each pixel's error
-            divided by its GT inverse depth: to first order the L1-rel
-            metric, so far pixels count as much as near ones).
-        masknet_loss: ``bce`` (the paper's) or ``balanced_bce``: each plane's
-            positive and negative pixels weighted to count half each
-            (:func:`maskmvs_ros.training.losses.mask_bce`), so a plane does not
-            learn the training depths' prior.
+        precision: :class:`TrainPrecision` of the forward passes.
+        dispnet_loss: :class:`DispNetLoss`; ``relative_l1`` makes far pixels
+            count as much as near ones.
+        masknet_loss: :class:`MaskNetLoss`; ``balanced_bce`` keeps a plane from
+            learning the training depths' prior.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -174,7 +218,7 @@ class TrainConfig:
     lr_masknet: float = 2e-4
     lr_dispnet: float = 1e-4
     lr_joint: float = 2e-5
-    lr_schedule: str = "constant"
+    lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_ratio: float = 0.05
     jitter: float = 1.0
     flip: float = 0.0
@@ -187,9 +231,9 @@ class TrainConfig:
     val_tuples: int = 16
     seed: int = 0
     threads: int = 2
-    precision: str = "fp32"
-    dispnet_loss: str = "inverse_l1"
-    masknet_loss: str = "bce"
+    precision: TrainPrecision = TrainPrecision.FP32
+    dispnet_loss: DispNetLoss = DispNetLoss.INVERSE_L1
+    masknet_loss: MaskNetLoss = MaskNetLoss.BCE
 
     def validate(self) -> TrainConfig:
         """Return self, or raise ConfigError naming the bad field."""
@@ -201,14 +245,10 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
-        if self.precision not in TRAIN_PRECISIONS:
-            raise ConfigError(f"precision: expected one of {TRAIN_PRECISIONS}, got {self.precision!r}")
-        if self.masknet_loss not in MASKNET_LOSSES:
-            raise ConfigError(f"masknet_loss: expected one of {MASKNET_LOSSES}, got {self.masknet_loss!r}")
-        if self.dispnet_loss not in DISPNET_LOSSES:
-            raise ConfigError(f"dispnet_loss: expected one of {DISPNET_LOSSES}, got {self.dispnet_loss!r}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise ConfigError(f"lr_schedule: expected one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        self.precision = parse_enum(TrainPrecision, self.precision, "precision")
+        self.masknet_loss = parse_enum(MaskNetLoss, self.masknet_loss, "masknet_loss")
+        self.dispnet_loss = parse_enum(DispNetLoss, self.dispnet_loss, "dispnet_loss")
+        self.lr_schedule = parse_enum(LRSchedule, self.lr_schedule, "lr_schedule")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
             raise ConfigError(f"lr_min_ratio: a fraction in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.flip <= 1.0:
@@ -225,6 +265,8 @@ class TrainConfig:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:
             raise ConfigError("data: the training mix is empty")
+        self.data = [src.validate() for src in self.data]
+        self.val = [src.validate() for src in self.val]
         return self
 
     @property
@@ -248,7 +290,7 @@ class TrainConfig:
     def lr_at(self, step: int) -> float:
         """Learning rate of ``step`` (0-based) under ``lr_schedule``."""
         _, start, length, lr = self.stage_at(step)
-        if self.lr_schedule == "constant" or length <= 1:
+        if self.lr_schedule is LRSchedule.CONSTANT or length <= 1:
             return lr
         progress = (step - start) / (length - 1)
         return lr * (self.lr_min_ratio + (1.0 - self.lr_min_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))

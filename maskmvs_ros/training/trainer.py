@@ -44,7 +44,14 @@ from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
 from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
-from maskmvs_ros.training.train_config import DISPNET_LOSS_KEYS, DataSource, TrainConfig
+from maskmvs_ros.training.train_config import (
+    DataSource,
+    DispNetLoss,
+    MaskNetLoss,
+    SourceKind,
+    TrainConfig,
+    TrainPrecision,
+)
 
 __all__ = ["Trainer", "build_stores", "repo_path"]
 
@@ -56,17 +63,17 @@ def repo_path(path: str) -> Path:
 
 def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]:
     size = (height, width)
-    if src.kind != "synthetic":
+    if src.kind is not SourceKind.SYNTHETIC:
         from maskmvs_ros.data.datasets import load_generic, load_sevenscenes, load_tum
 
-        loaders: dict[str, Callable[..., FrameSequence]] = {
-            "7scenes": load_sevenscenes,
-            "tum": load_tum,
-            "generic": load_generic,
+        loaders: dict[SourceKind, Callable[..., FrameSequence]] = {
+            SourceKind.SEVENSCENES: load_sevenscenes,
+            SourceKind.TUM: load_tum,
+            SourceKind.GENERIC: load_generic,
         }
         load = loaders[src.kind]
         frames = load(repo_path(src.path), frames=parse_frame_slice(src.frames), size=size)
-        return [FrameStore(frames, height, width, f"{src.kind}:{src.path}")]
+        return [FrameStore(frames, height, width, f"{src.kind.value}:{src.path}")]
     from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
 
     stores = []
@@ -89,10 +96,13 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
 
 
 def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[list[FrameStore], list[float]]:
-    """Load every source into frame stores; return stores and per-store weights."""
+    """Load every source (validated first: :class:`ConfigError` names a bad field) into frame stores.
+
+    Returns the stores and their sampling weights.
+    """
     stores, weights = [], []
     for src in sources:
-        group = _source_frames(src, height, width)
+        group = _source_frames(src.validate(), height, width)
         for store in group:
             store.scale_range = cast(tuple[float, float], tuple(src.scale_range)) if src.scale_range else None
         stores += group
@@ -195,7 +205,7 @@ class Trainer:
         """Make ``model`` the trained model: device, planes, DDP wrappers, fresh Adam optimisers."""
         c = self.cfg
         self.model = model.to(self.device)
-        if c.precision == "bf16":
+        if c.precision is TrainPrecision.BF16:
             self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         self.ref_inv_t = 1.0 / self.planes_t
@@ -310,7 +320,7 @@ class Trainer:
 
     def _autocast(self) -> contextlib.AbstractContextManager[None]:
         """bf16 autocast for the forward passes when ``precision: bf16`` (losses stay fp32)."""
-        if self.cfg.precision != "bf16":
+        if self.cfg.precision is not TrainPrecision.BF16:
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
@@ -369,17 +379,17 @@ class Trainer:
     @property
     def _disp_key(self) -> str:
         """The log name of this run's DispNet loss (``l1_inv`` for the paper's)."""
-        return DISPNET_LOSS_KEYS[self.cfg.dispnet_loss]
+        return self.cfg.dispnet_loss.log_key
 
     def _mask_loss(
         self, masks: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor
     ) -> torch.Tensor:
         """The configured MaskNet loss (``masknet_loss``) of the multi-scale masks."""
-        return mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss == "balanced_bce")
+        return mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss is MaskNetLoss.BALANCED_BCE)
 
     def _disp_loss(self, preds: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """The configured DispNet loss (``dispnet_loss``) of multi-scale inverse-depth predictions (1/m)."""
-        return inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss == "relative_l1")
+        return inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss is DispNetLoss.RELATIVE_L1)
 
     def _disp_step(
         self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor

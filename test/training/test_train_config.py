@@ -8,7 +8,16 @@ from pathlib import Path
 import pytest
 
 from maskmvs_ros.core.model import default_weights_path, read_weights_metadata
-from maskmvs_ros.training.train_config import DataSource, TrainConfig, load_train_config
+from maskmvs_ros.training.train_config import (
+    DataSource,
+    DispNetLoss,
+    LRSchedule,
+    MaskNetLoss,
+    SourceKind,
+    TrainConfig,
+    TrainPrecision,
+    load_train_config,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 LINEAGE = sorted((REPO / "config" / "training").glob("train_*.yaml"))
@@ -42,7 +51,23 @@ def test_training_recipe_is_valid(path: Path) -> None:
         assert getattr(cfg.model, key) == getattr(shipped, key), key
     assert (cfg.model.height, cfg.model.width) in {(shipped.height, shipped.width), (240, 320)}
     for src in cfg.data + cfg.val:
-        assert src.kind == "synthetic" or src.path.startswith("../shared/data/"), src.path
+        assert src.kind is SourceKind.SYNTHETIC or src.path.startswith("../shared/data/"), src.path
+
+
+def test_a_recipe_s_choices_load_as_enums(tmp_path: Path) -> None:
+    """The YAML's strings become enum members, in the sources too, even for sources built in code."""
+    path = tmp_path / "r.yaml"
+    path.write_text(
+        "lr_schedule: cosine\nprecision: bf16\nmasknet_loss: balanced_bce\ndispnet_loss: relative_l1\n"
+        "data:\n  - {kind: synthetic, sequences: 1}\nval:\n  - {kind: tum, path: ../shared/data/tum}\n"
+    )
+    cfg = load_train_config(path)
+    assert cfg.lr_schedule is LRSchedule.COSINE and cfg.precision is TrainPrecision.BF16
+    assert cfg.masknet_loss is MaskNetLoss.BALANCED_BCE and cfg.dispnet_loss is DispNetLoss.RELATIVE_L1
+    assert [s.kind for s in cfg.data + cfg.val] == [SourceKind.SYNTHETIC, SourceKind.TUM]
+    built = TrainConfig(data=[DataSource(kind="synthetic", sequences=1)]).validate()  # a str, as from code
+    assert built.data[0].kind is SourceKind.SYNTHETIC
+    assert built.dispnet_loss.log_key != cfg.dispnet_loss.log_key  # the two losses log under their own names
 
 
 def test_cosine_schedule_decays_within_each_stage() -> None:

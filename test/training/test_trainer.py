@@ -211,6 +211,8 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": ["spiral"]}]}, "trajectories"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": []}]}, "trajectories"),
+        ({"data": [{"kind": "kinect", "path": "x"}]}, "data.kind"),
+        ({"val": [{"kind": "kinect", "path": "x"}]}, "data.kind"),
     ],
 )
 def test_bad_training_config_is_a_clear_error(

@@ -191,22 +191,22 @@ def _warp_planes_cv2(
     ones_hw = np.ones((H, W), dtype=np.float32)
     out = torch.empty(B * N, D, H, W, 4, dtype=dtype)
     valid = torch.empty(B * N, D, H, W, dtype=torch.bool)
-    direct = dtype == torch.float32
+    direct = dtype == torch.float32  # OpenCV warps into ``out`` itself; else into float32 scratch, then cast
     chunk = D if direct else max(1, min(D, _CHUNK_BYTES // (H * W * 16)))
-    scratch = None if direct else _scratch_planes(chunk, H, W)
+    scratch = out if direct else _scratch_planes(chunk, H, W)
     # 16-bit: a pixel's four channels as one float64 whose sign is the fourth channel's (never NaN: finite halves).
     words_vdhw = None if direct else out.view(torch.int64).numpy().view(np.float64)
     valid_np = valid.numpy().view(np.uint8)
     fourth_hw = np.empty((H, W), dtype=np.float32)
     border = (0.0, 0.0, 0.0, _OUTSIDE)
-    target_np = out.numpy() if scratch is None else scratch.numpy()  # what OpenCV warps into
+    target_np = scratch.numpy()  # what OpenCV warps into
     plane = H * W * 4
     out_flat = out.view(-1)
     for v in range(B * N):
         src_hw4 = cv2.merge([*src_vchw[v], ones_hw])  # RGB1 interleaved, in one SIMD pass
         for d0 in range(0, D, chunk):
             n = min(chunk, D - d0)
-            planes_np = target_np[v] if scratch is None else target_np[:n]  # direct: one chunk of all D planes
+            planes_np = target_np[v] if direct else target_np[:n]  # direct: one chunk of all D planes
             for k in range(n):
                 cv2.warpPerspective(
                     src_hw4,
@@ -217,11 +217,11 @@ def _warp_planes_cv2(
                     borderMode=cv2.BORDER_CONSTANT,
                     borderValue=border,
                 )
-            if scratch is not None:  # flat: about 20% faster than torch's copy of the (n, H, W, 4) views
+            if not direct:  # flat: about 20% faster than torch's copy of the (n, H, W, 4) views
                 out_flat[(v * D + d0) * plane : (v * D + d0 + n) * plane].copy_(scratch.view(-1)[: n * plane])
             for k in range(n):  # OpenCV's SIMD passes: about 5x faster than a strided torch.gt
                 # 255 where inside, made 1 below (OpenCV's stubs omit the scalar second operand)
-                if words_vdhw is None:
+                if words_vdhw is None:  # direct
                     cv2.extractChannel(planes_np[k], 3, dst=fourth_hw)
                     cv2.compare(fourth_hw, 0.0, cv2.CMP_GT, dst=valid_np[v, d0 + k])  # type: ignore[call-overload]
                 else:
