@@ -1,4 +1,4 @@
-"""``maskmvs train run|export|plot``: two-stage training, weights export, curves."""
+"""``maskmvs train run|export|average|plot``: two-stage training, weights export, weight averages, curves."""
 
 from __future__ import annotations
 
@@ -34,6 +34,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--out", required=True)
     e.add_argument("--overwrite", action="store_true")
     e.set_defaults(func=run)
+    a = sub.add_parser(
+        "average",
+        help="write the weight average (model soup) of exported weights files with one model config",
+    )
+    a.add_argument("weights", nargs="+", help="two or more safetensors weights files (fine-tunes of one init)")
+    a.add_argument("--out", required=True)
+    a.add_argument("--overwrite", action="store_true")
+    a.set_defaults(func=run)
     pl = sub.add_parser("plot", help="draw loss and validation curves to PNG")
     pl.add_argument("--run-dir", required=True)
     pl.add_argument("--out", required=True)
@@ -47,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         return _run(args)
     if args.train_command == "export":
         return _export(args)
+    if args.train_command == "average":
+        return _average(args)
     return _plot(args)
 
 
@@ -101,6 +111,14 @@ def _export(args: argparse.Namespace) -> int:
     prov = {"step": int(state["step"]), "last_validation": last, "config": dataclasses.asdict(model.config)}
     out = save_weights(args.out, model, provenance=prov, overwrite=args.overwrite)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, step {state['step']})")
+    return 0
+
+
+def _average(args: argparse.Namespace) -> int:
+    from maskmvs_ros.training.average import average_weights
+
+    out = average_weights(args.weights, args.out, overwrite=args.overwrite)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, the mean of {len(args.weights)} files)")
     return 0
 
 

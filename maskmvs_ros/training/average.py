@@ -1,0 +1,74 @@
+"""Weight averages ("model soups") of exported weights files that share one model config."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+
+from maskmvs_ros.core.model import MaskMVSModel, load_weights, read_weights_metadata, save_weights
+from maskmvs_ros.errors import WeightsError
+
+__all__ = ["average_weights"]
+
+_HASH_CHUNK_BYTES = 1 << 20
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(_HASH_CHUNK_BYTES), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def average_weights(
+    inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], overwrite: bool = False
+) -> Path:
+    """Write the tensor-by-tensor mean of ``inputs`` (at least two weights files) to ``out``, atomically.
+
+    Every floating-point tensor is averaged in float64, BatchNorm's running
+    statistics included; integer tensors (BatchNorm's batch counters) are
+    taken from the first file. The inputs must have identical model configs
+    (planes, widths, resolution, ...): averaging makes sense only for
+    fine-tunes of one initialisation. The output's provenance lists each input
+    with its SHA-256 and its own provenance.
+
+    Raises:
+        WeightsError: fewer than two inputs, an unreadable input, configs that
+            differ (the message names the field and both files), or ``out``
+            exists without ``overwrite``.
+    """
+    paths = [Path(p) for p in inputs]
+    if len(paths) < 2:
+        raise WeightsError(f"weights to average: need at least 2 files, got {len(paths)}")
+    out_path = Path(out)
+    if out_path.exists() and not overwrite:
+        raise WeightsError(f"weights output {str(out_path)!r} exists; pass --overwrite to replace it")
+    first_cfg, _ = read_weights_metadata(paths[0])
+    first = dataclasses.asdict(first_cfg)
+    parts = []
+    for p in paths:
+        cfg, prov = read_weights_metadata(p)
+        other = dataclasses.asdict(cfg)
+        for key, value in first.items():
+            if other[key] != value:
+                raise WeightsError(
+                    f"weights to average: {key} is {other[key]!r} in {str(p)!r} but {value!r} in {str(paths[0])!r}"
+                )
+        parts.append({"path": p.name, "sha256": _sha256(p), "provenance": prov})
+    states = [load_weights(p).state_dict() for p in paths]
+    mean = {
+        key: torch.stack([s[key].double() for s in states]).mean(dim=0).to(tensor.dtype)
+        if tensor.is_floating_point()
+        else tensor
+        for key, tensor in states[0].items()
+    }
+    model = MaskMVSModel(first_cfg)
+    model.load_state_dict(mean)
+    provenance = {"average_of": parts, "config": first}
+    return save_weights(out_path, model, provenance=provenance, overwrite=overwrite)
