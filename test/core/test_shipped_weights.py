@@ -2,10 +2,10 @@
 
 A change that breaks the weights, the estimator or the neighbour selection
 fails here: on held-out 7-Scenes frames L1-rel must stay well inside the
-0.25 bar and beat the per-frame oracle median (measured 0.135 vs 0.393 with
-this selection). On TUM fr3 cabinet (a scene unlike the training data) it
-must beat the oracle too (measured 0.188 vs 0.233 here, 0.187 vs 0.219 on all
-frames in ``make eval``) and stay under 0.22.
+0.25 bar and beat the per-frame oracle median (measured with the weights of
+session 11: 0.117 vs 0.392 with this selection). On TUM fr3 cabinet (a scene
+unlike the training data) it must beat the oracle too (measured 0.192 vs 0.233
+here, 0.187 vs 0.218 on all frames in ``make eval``) and stay under 0.22.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
-# Session 10, issue 12: a sixth pair for the balanced BCE: run 35's recipe (600 MaskNet + 400 DispNet steps from
-# the shipped weights, bf16) with seed 47, `masknet_loss: balanced_bce`; run 48 is the same with the plain BCE.
-#   maskmvs train run --config experiments/train_w025_ft47_balanced_bce_seed47.yaml --run-dir ~/.cache/maskmvs/ft47 \
+# Session 11, issue 12: the shipped lineage's last recipe (run 47: balanced BCE, 600 + 400 steps, bf16) again, from
+# the session-11 weights (themselves the mean of the session-10 weights and run 47), seed 52: a second round of
+# fine-tune-then-average; its candidate is the mean of its export and the weights it starts from.
+#   maskmvs train run --config experiments/train_w025_ft52_balanced_bce_round2.yaml --run-dir ~/.cache/maskmvs/ft52 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
@@ -31,7 +32,7 @@ val_tuples: 64
 threads: 1
 precision: bf16
 masknet_loss: balanced_bce
-seed: 47
+seed: 52
 data:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen
