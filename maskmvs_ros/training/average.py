@@ -15,15 +15,10 @@ from maskmvs_ros.errors import WeightsError
 
 __all__ = ["average_weights"]
 
-_HASH_CHUNK_BYTES = 1 << 20
-
 
 def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
     with path.open("rb") as f:
-        for block in iter(lambda: f.read(_HASH_CHUNK_BYTES), b""):
-            digest.update(block)
-    return digest.hexdigest()
+        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 def average_weights(
