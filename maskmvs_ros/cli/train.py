@@ -13,7 +13,7 @@ __all__ = ["register", "run"]
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train`` subcommand."""
-    p = subparsers.add_parser("train", help="train MaskNet/DispNet, export weights, plot curves")
+    p = subparsers.add_parser("train", help="train MaskNet/DispNet, export and average weights, plot curves")
     sub = p.add_subparsers(dest="train_command", metavar="ACTION")
     sub.required = True
     r = sub.add_parser("run", help="train (resumable)")

@@ -224,8 +224,11 @@ def parse_enum(cls: type[E], value: Any, name: str) -> E:
         raise ConfigError(f"{name}: expected one of {choices}, got {value!r}") from err
 
 
-def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T:
-    """Build dataclass ``cls`` from a dict; unknown keys raise :class:`ConfigError`."""
+def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "", validate: bool = True) -> T:
+    """Build dataclass ``cls`` from a dict; unknown keys raise :class:`ConfigError`.
+
+    With ``validate`` the object's own ``validate()`` runs too (where it has one).
+    """
     data = dict(data or {})
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - names)
@@ -233,8 +236,8 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "") -> T
     if unknown:
         raise ConfigError(f"{prefix}{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
     obj = cls(**data)
-    validate = getattr(obj, "validate", None)
-    return validate() if validate else obj
+    check = getattr(obj, "validate", None) if validate else None
+    return check() if check else obj
 
 
 PLANE_SPECS = ("auto", "inverse", "adaptive", "paper")

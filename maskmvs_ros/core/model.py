@@ -98,6 +98,8 @@ def save_weights(
 ) -> Path:
     """Write ``model`` to a safetensors file atomically (fp16 tensors if ``half``)."""
     p = Path(path)
+    if p.is_dir():
+        raise WeightsError(f"weights output {str(p)!r} is a directory; name a .safetensors file")
     if p.exists() and not overwrite:
         raise WeightsError(f"weights output {str(p)!r} exists; pass --overwrite to replace it")
     tensors = {}

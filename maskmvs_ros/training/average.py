@@ -16,11 +16,6 @@ from maskmvs_ros.errors import WeightsError
 __all__ = ["average_weights"]
 
 
-def _sha256(path: Path) -> str:
-    with path.open("rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
 def average_weights(
     inputs: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], overwrite: bool = False
 ) -> Path:
@@ -31,19 +26,16 @@ def average_weights(
     taken from the first file. The inputs must have identical model configs
     (planes, widths, resolution, ...): averaging makes sense only for
     fine-tunes of one initialisation. The output's provenance lists each input
-    with its SHA-256 and its own provenance.
+    (its path as given) with its SHA-256 and its own provenance.
 
     Raises:
         WeightsError: fewer than two inputs, an unreadable input, configs that
-            differ (the message names the field and both files), or ``out``
-            exists without ``overwrite``.
+            differ (the message names the field and both files), ``out`` is a
+            directory, or ``out`` exists without ``overwrite``.
     """
     paths = [Path(p) for p in inputs]
     if len(paths) < 2:
         raise WeightsError(f"weights to average: need at least 2 files, got {len(paths)}")
-    out_path = Path(out)
-    if out_path.exists() and not overwrite:
-        raise WeightsError(f"weights output {str(out_path)!r} exists; pass --overwrite to replace it")
     first_cfg, _ = read_weights_metadata(paths[0])
     first = dataclasses.asdict(first_cfg)
     parts = []
@@ -55,7 +47,7 @@ def average_weights(
                 raise WeightsError(
                     f"weights to average: {key} is {other[key]!r} in {str(p)!r} but {value!r} in {str(paths[0])!r}"
                 )
-        parts.append({"path": p.name, "sha256": _sha256(p), "provenance": prov})
+        parts.append({"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "provenance": prov})
     states = [load_weights(p).state_dict() for p in paths]
     mean = {
         key: torch.stack([s[key].double() for s in states]).mean(dim=0).to(tensor.dtype)
@@ -66,4 +58,4 @@ def average_weights(
     model = MaskMVSModel(first_cfg)
     model.load_state_dict(mean)
     provenance = {"average_of": parts, "config": first}
-    return save_weights(out_path, model, provenance=provenance, overwrite=overwrite)
+    return save_weights(out, model, provenance=provenance, overwrite=overwrite)

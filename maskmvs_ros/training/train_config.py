@@ -123,21 +123,23 @@ class DataSource:
     texture_photos: list[str] = field(default_factory=list)
     photo_fraction: float = 0.0
 
-    def validate(self) -> DataSource:
-        """Return self, or raise ConfigError naming the bad field."""
+    def validate(self, section: str = "data") -> DataSource:
+        """Return self (``kind`` as a :class:`SourceKind`), or raise ConfigError naming ``section.field``."""
         if self.scale_range is not None:
-            _check_scale_range(self.scale_range, "data.scale_range")
-        self.kind = parse_enum(SourceKind, self.kind, "data.kind")
+            _check_scale_range(self.scale_range, f"{section}.scale_range")
+        self.kind = parse_enum(SourceKind, self.kind, f"{section}.kind")
         if self.weight <= 0:
-            raise ConfigError(f"data.weight: must be > 0, got {self.weight}")
+            raise ConfigError(f"{section}.weight: must be > 0, got {self.weight}")
         if self.kind is not SourceKind.SYNTHETIC and not self.path:
-            raise ConfigError(f"data.path: required for kind {self.kind.value!r}")
+            raise ConfigError(f"{section}.path: required for kind {self.kind.value!r}")
         try:
             parse_frame_slice(self.frames)
         except DataError as err:
-            raise ConfigError(f"data.frames: {err}") from err
+            raise ConfigError(f"{section}.frames: {err}") from err
         if not isinstance(self.trajectories, list) or not self.trajectories:
-            raise ConfigError(f"data.trajectories: a non-empty list of trajectory kinds, got {self.trajectories!r}")
+            raise ConfigError(
+                f"{section}.trajectories: a non-empty list of trajectory kinds, got {self.trajectories!r}"
+            )
         if self.kind is SourceKind.SYNTHETIC:  # the generator's own checks, before anything renders
             for trajectory in self.trajectories:
                 try:
@@ -151,9 +153,11 @@ class DataSource:
                         photo_fraction=self.photo_fraction,
                     ).validate()
                 except DataError as err:
-                    raise ConfigError(f"data: synthetic source with trajectories {self.trajectories}: {err}") from err
+                    raise ConfigError(
+                        f"{section}: synthetic source with trajectories {self.trajectories}: {err}"
+                    ) from err
         if self.kind is SourceKind.SYNTHETIC and self.sequences < 1:
-            raise ConfigError(f"data.sequences: need >= 1 synthetic sequence, got {self.sequences}")
+            raise ConfigError(f"{section}.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self
 
 
@@ -195,10 +199,8 @@ class TrainConfig:
         checkpoint_every / eval_every / log_every: intervals in steps.
         threads: torch CPU threads.
         precision: :class:`TrainPrecision` of the forward passes.
-        dispnet_loss: :class:`DispNetLoss`; ``relative_l1`` makes far pixels
-            count as much as near ones.
-        masknet_loss: :class:`MaskNetLoss`; ``balanced_bce`` keeps a plane from
-            learning the training depths' prior.
+        dispnet_loss: :class:`DispNetLoss`.
+        masknet_loss: :class:`MaskNetLoss`.
     """
 
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -235,8 +237,15 @@ class TrainConfig:
     dispnet_loss: DispNetLoss = DispNetLoss.INVERSE_L1
     masknet_loss: MaskNetLoss = MaskNetLoss.BCE
 
+    def __post_init__(self) -> None:
+        """The choices as enums from the start (strings from YAML, code or ``dataclasses.replace``)."""
+        self.precision = parse_enum(TrainPrecision, self.precision, "precision")
+        self.masknet_loss = parse_enum(MaskNetLoss, self.masknet_loss, "masknet_loss")
+        self.dispnet_loss = parse_enum(DispNetLoss, self.dispnet_loss, "dispnet_loss")
+        self.lr_schedule = parse_enum(LRSchedule, self.lr_schedule, "lr_schedule")
+
     def validate(self) -> TrainConfig:
-        """Return self, or raise ConfigError naming the bad field."""
+        """Return self, or raise ConfigError naming the bad field (sources as ``data[i]`` / ``val[i]``)."""
         if self.neighbours not in (1, 2):
             raise ConfigError(f"neighbours: expected 1 or 2, got {self.neighbours}")
         for name in ("batch_size", "checkpoint_every", "eval_every", "log_every", "val_tuples"):
@@ -245,10 +254,6 @@ class TrainConfig:
         for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
-        self.precision = parse_enum(TrainPrecision, self.precision, "precision")
-        self.masknet_loss = parse_enum(MaskNetLoss, self.masknet_loss, "masknet_loss")
-        self.dispnet_loss = parse_enum(DispNetLoss, self.dispnet_loss, "dispnet_loss")
-        self.lr_schedule = parse_enum(LRSchedule, self.lr_schedule, "lr_schedule")
         if not 0.0 <= self.lr_min_ratio <= 1.0:
             raise ConfigError(f"lr_min_ratio: a fraction in [0, 1], got {self.lr_min_ratio}")
         if not 0.0 <= self.flip <= 1.0:
@@ -265,8 +270,8 @@ class TrainConfig:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
         if not self.data:
             raise ConfigError("data: the training mix is empty")
-        self.data = [src.validate() for src in self.data]
-        self.val = [src.validate() for src in self.val]
+        self.data = [src.validate(f"data[{i}]") for i, src in enumerate(self.data)]
+        self.val = [src.validate(f"val[{i}]") for i, src in enumerate(self.val)]
         return self
 
     @property
@@ -301,7 +306,7 @@ def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None)
     raw = load_yaml(path)
     raw.update(overrides or {})
     model = from_dict(ModelConfig, raw.pop("model", {}), "model")
-    data = [from_dict(DataSource, d, "data") for d in raw.pop("data", [])]
-    val = [from_dict(DataSource, d, "val") for d in raw.pop("val", [])]
+    data = [from_dict(DataSource, d, f"data[{i}]", validate=False) for i, d in enumerate(raw.pop("data", []))]
+    val = [from_dict(DataSource, d, f"val[{i}]", validate=False) for i, d in enumerate(raw.pop("val", []))]
     cfg = from_dict(TrainConfig, {**raw, "model": model, "data": data, "val": val})
     return cfg

@@ -137,7 +137,7 @@ class Trainer:
         replay or the node runs at by default) is the config's ``model`` size,
         the size the training data is rendered at.
         """
-        self.cfg = config
+        self.cfg = config.validate()
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.quiet = quiet

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,8 @@ def _weights(path: Path, seed: int, config: ModelConfig = SMALL) -> Path:
         for name, t in model.state_dict().items():
             if t.is_floating_point():
                 t.copy_(torch.rand_like(t) + 0.5 if "running_var" in name else torch.randn_like(t))
+            else:
+                t.fill_(seed)  # BatchNorm's batch counters
     return save_weights(path, model, provenance={"step": seed})
 
 
@@ -38,11 +41,14 @@ def test_average_is_the_mean_of_every_tensor(tmp_path: Path, capsys: pytest.Capt
     for key in floats:
         mean = sum(s[key].double() for s in states) / 3
         assert torch.allclose(soup[key].double(), mean, rtol=1e-3, atol=1e-3), key  # fp16 in the file
+    counters = [k for k, t in soup.items() if not t.is_floating_point()]
+    assert counters and all(torch.equal(soup[k], states[0][k]) for k in counters)  # the first file's
     cfg, prov = read_weights_metadata(out)
     assert dataclasses.asdict(cfg) == dataclasses.asdict(SMALL)
-    assert [p["path"] for p in prov["average_of"]] == [p.name for p in ins]
-    assert [p["provenance"] for p in prov["average_of"]] == [{"step": 1}, {"step": 2}, {"step": 3}]
-    assert all(len(p["sha256"]) == 64 for p in prov["average_of"])
+    parts = prov["average_of"]
+    assert [p["path"] for p in parts] == [str(p) for p in ins]
+    assert [p["provenance"] for p in parts] == [{"step": 1}, {"step": 2}, {"step": 3}]
+    assert [p["sha256"] for p in parts] == [hashlib.sha256(p.read_bytes()).hexdigest() for p in ins]
 
 
 def test_average_refuses_what_it_cannot_average(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -56,6 +62,8 @@ def test_average_refuses_what_it_cannot_average(tmp_path: Path, capsys: pytest.C
     assert "at least 2" in capsys.readouterr().err
     assert main(["train", "average", str(a), str(tmp_path / "missing.safetensors"), "--out", str(out)]) == 2
     assert "missing.safetensors" in capsys.readouterr().err and not out.exists()
+    assert main(["train", "average", str(a), str(a), "--out", str(tmp_path), "--overwrite"]) == 2
+    assert "is a directory" in capsys.readouterr().err
     out.write_bytes(b"keep")
     assert main(["train", "average", str(a), str(a), "--out", str(out)]) == 2
     assert "--overwrite" in capsys.readouterr().err and out.read_bytes() == b"keep"

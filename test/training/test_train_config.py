@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
 import pytest
 
 from maskmvs_ros.core.model import default_weights_path, read_weights_metadata
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training.train_config import (
     DataSource,
     DispNetLoss,
@@ -68,6 +70,12 @@ def test_a_recipe_s_choices_load_as_enums(tmp_path: Path) -> None:
     built = TrainConfig(data=[DataSource(kind="synthetic", sequences=1)]).validate()  # a str, as from code
     assert built.data[0].kind is SourceKind.SYNTHETIC
     assert built.dispnet_loss.log_key != cfg.dispnet_loss.log_key  # the two losses log under their own names
+    # Strings given in code or through dataclasses.replace are enums at once, before any validate().
+    flat = TrainConfig(lr_schedule="constant", masknet_steps=100)
+    assert flat.lr_schedule is LRSchedule.CONSTANT and flat.lr_at(99) == flat.lr_masknet
+    assert dataclasses.replace(flat, precision="bf16").precision is TrainPrecision.BF16
+    with pytest.raises(ConfigError, match="lr_schedule: expected one of constant, cosine, got 'step'"):
+        dataclasses.replace(flat, lr_schedule="step")
 
 
 def test_cosine_schedule_decays_within_each_stage() -> None:

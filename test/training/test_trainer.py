@@ -206,13 +206,14 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"scale_range": [1.5, 0.7]}, "scale_range"),
         ({"scale_range": [0.0, 1.0]}, "scale_range"),
         ({"scale_range": [1.0]}, "scale_range"),
-        ({"data": [{"kind": "synthetic", "sequences": 1, "scale_range": [2.0, 1.0]}]}, "data.scale_range"),
+        ({"data": [{"kind": "synthetic", "sequences": 1, "scale_range": [2.0, 1.0]}]}, "data[0].scale_range"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "low_texture_fraction": 2.0}]}, "low_texture_fraction"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": ["spiral"]}]}, "trajectories"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "trajectories": []}]}, "trajectories"),
-        ({"data": [{"kind": "kinect", "path": "x"}]}, "data.kind"),
-        ({"val": [{"kind": "kinect", "path": "x"}]}, "data.kind"),
+        ({"data": [{"kind": "kinect", "path": "x"}]}, "data[0].kind"),
+        ({"val": [{"kind": "synthetic", "sequences": 1}, {"kind": "kinect", "path": "x"}]}, "val[1].kind"),
+        ({"val": [{"kind": "tum"}]}, "val[0].path"),
     ],
 )
 def test_bad_training_config_is_a_clear_error(
