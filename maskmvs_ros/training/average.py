@@ -30,25 +30,18 @@ def average_weights(
 
     Raises:
         WeightsError: fewer than two inputs, an unreadable input, configs that
-            differ (the message names the field and both files), ``out`` is a
+            differ from the first file's (the message names the file and the field), ``out`` is a
             directory, or ``out`` exists without ``overwrite``.
     """
     paths = [Path(p) for p in inputs]
     if len(paths) < 2:
         raise WeightsError(f"weights to average: need at least 2 files, got {len(paths)}")
     first_cfg, _ = read_weights_metadata(paths[0])
-    first = dataclasses.asdict(first_cfg)
-    parts = []
+    states, parts = [], []
     for p in paths:
-        cfg, prov = read_weights_metadata(p)
-        other = dataclasses.asdict(cfg)
-        for key, value in first.items():
-            if other[key] != value:
-                raise WeightsError(
-                    f"weights to average: {key} is {other[key]!r} in {str(p)!r} but {value!r} in {str(paths[0])!r}"
-                )
+        states.append(load_weights(p, first_cfg).state_dict())  # refuses a file of another config
+        _, prov = read_weights_metadata(p)
         parts.append({"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "provenance": prov})
-    states = [load_weights(p).state_dict() for p in paths]
     mean = {
         key: torch.stack([s[key].double() for s in states]).mean(dim=0).to(tensor.dtype)
         if tensor.is_floating_point()
@@ -57,5 +50,5 @@ def average_weights(
     }
     model = MaskMVSModel(first_cfg)
     model.load_state_dict(mean)
-    provenance = {"average_of": parts, "config": first}
+    provenance = {"average_of": parts, "config": dataclasses.asdict(first_cfg)}
     return save_weights(out, model, provenance=provenance, overwrite=overwrite)

@@ -57,7 +57,7 @@ def test_average_refuses_what_it_cannot_average(tmp_path: Path, capsys: pytest.C
     out = tmp_path / "soup.safetensors"
     assert main(["train", "average", str(a), str(b), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "height is 64" in err and "b.safetensors" in err and not out.exists()
+    assert "height: file 64 vs requested 32" in err and "b.safetensors" in err and not out.exists()
     assert main(["train", "average", str(a), "--out", str(out)]) == 2
     assert "at least 2" in capsys.readouterr().err
     assert main(["train", "average", str(a), str(tmp_path / "missing.safetensors"), "--out", str(out)]) == 2
