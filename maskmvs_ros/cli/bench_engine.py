@@ -31,6 +31,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.estimator_config import ModelConfig
+from maskmvs_ros.core.images import SourceImages
 from maskmvs_ros.core.methods import MaskMVSMethod
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.precision import Precision
@@ -87,7 +88,7 @@ def matmul_peak_gflops(
 
 
 def legacy_warp_to_planes(
-    src_bnchw: torch.Tensor,
+    src: SourceImages,
     K_b33: torch.Tensor,
     src_T_ref_bn44: torch.Tensor,
     depths_d: torch.Tensor,
@@ -96,8 +97,10 @@ def legacy_warp_to_planes(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The warp before issue 13, for the baseline only: float64, per pixel and plane, masked afterwards.
 
-    ``dtype`` as for :func:`warp_to_planes` (the baseline's fp32 networks take float32).
+    It reads the normalised images; arguments as for :func:`warp_images_to_planes` (the baseline's fp32
+    networks take float32).
     """
+    src_bnchw = src.normalised_bn3hw
     B, N, C, H, W = src_bnchw.shape
     D = depths_d.numel()
     K = K_b33.to(torch.float64)
@@ -341,10 +344,10 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
     ns = [est.prepare(n) for n in job.neighbours]
     est.use_threads()
     with torch.inference_mode():
-        ref_b3hw, src_bn3hw, K_b33, K_src, T = est.inputs(ref, ns)
+        ref_b3hw, src, K_b33, K_src, T = est.inputs(ref, ns)
         if est.workers:
-            views = [(src_bn3hw[:, i : i + 1], T[:, i : i + 1], K_src[:, i : i + 1]) for i in range(len(ns))]
-            warps = [est.sweep_warp(src, K_b33, t, k) for src, t, k in views]
+            views = [(src.neighbours(slice(i, i + 1)), T[:, i : i + 1], K_src[:, i : i + 1]) for i in range(len(ns))]
+            warps = [est.sweep_warp(s, K_b33, t, k) for s, t, k in views]
             masks = method.masks(ref_b3hw, warps[0][0])
             return {
                 "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
@@ -352,13 +355,13 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
                 "masknet": 1e3 * time_call(lambda: [method.masks(ref_b3hw, w) for w, _ in warps], dev, repeats),
                 "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
                 "sweep": 1e3
-                * time_call(lambda: est._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src, T), dev, repeats),
+                * time_call(lambda: est._sweep_per_neighbour(ref_b3hw, src, K_b33, K_src, T), dev, repeats),
             }
-        warped, valid = est.sweep_warp(src_bn3hw, K_b33, T, K_src)
+        warped, valid = est.sweep_warp(src, K_b33, T, K_src)
         masks = method.masks(ref_b3hw, warped)
         return {
             "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-            "warp": 1e3 * time_call(lambda: est.sweep_warp(src_bn3hw, K_b33, T, K_src), dev, repeats),
+            "warp": 1e3 * time_call(lambda: est.sweep_warp(src, K_b33, T, K_src), dev, repeats),
             "masknet": 1e3 * time_call(lambda: method.masks(ref_b3hw, warped), dev, repeats),
             "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
         }
@@ -370,8 +373,8 @@ def _gflop(est: DepthEstimator, job) -> float:
     fp32 = MaskMVSMethod(method.source_model, Precision.FP32, est.device)
     ns = [est.prepare(n) for n in job.neighbours]
     with torch.inference_mode():
-        ref_b3hw, src_bn3hw, K_b33, K_src, T = est.inputs(est.prepare(job.ref), ns)
-        warped, _ = est.warp(src_bn3hw, K_b33, T, est._planes_t, K_src)
+        ref_b3hw, src, K_b33, K_src, T = est.inputs(est.prepare(job.ref), ns)
+        warped, _ = est.warp(src, K_b33, T, est._planes_t, K_src)
         with FlopCounterMode(display=False) as counter:
             fp32.inverse_depth(ref_b3hw, fp32.masks(ref_b3hw, warped))
     return counter.get_total_flops() / 1e9

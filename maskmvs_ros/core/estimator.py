@@ -5,8 +5,9 @@
 each with its own pixel intrinsics and camera-to-world pose in metres),
 resizes them to the network resolution (scaling K to match), uploads the
 uint8 images and the geometry once (pinned, non-blocking on CUDA), normalises
-them per image on the device, warps every neighbour through every plane in
-one batched ``grid_sample`` and runs the selected method under
+them per image on the device, warps every neighbour through every plane
+(:func:`~maskmvs_ros.core.geometry.warp.warp_images_to_planes`: OpenCV on
+the CPU, one batched ``grid_sample`` elsewhere) and runs the selected method under
 ``torch.inference_mode`` at the configured precision. It returns metric depth
 at network resolution with the matching K, brought back in one
 device-to-host copy; the loop has no other host synchronisation.
@@ -27,7 +28,8 @@ import torch
 from maskmvs_ros.core.device import default_threads, resolve_device
 from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, ThreadMode, resolve_planes
 from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
-from maskmvs_ros.core.geometry.warp import warp_to_planes
+from maskmvs_ros.core.geometry.warp import warp_images_to_planes
+from maskmvs_ros.core.images import SourceImages, image_stats, normalise_images
 from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
 from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
@@ -36,7 +38,7 @@ from maskmvs_ros.core.precision import Precision, resolve_precision
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.types import PosedImage
 
-__all__ = ["DepthEstimator", "DepthResult", "normalise_image", "normalise_images", "resize_view"]
+__all__ = ["DepthEstimator", "DepthResult", "resize_view"]
 
 
 @dataclass(frozen=True)
@@ -72,34 +74,6 @@ def resize_view(view: PosedImage, height: int, width: int) -> PosedImage:
     out = cv2.resize(img, (width, height), interpolation=interp)
     K = scale_intrinsics(view.K_33, (h, w), (height, width))
     return PosedImage(out, K, view.world_T_cam, view.stamp_ns)
-
-
-_MIN_STD = 2.55
-"""Smallest per-channel std used to normalise (grey levels; 0.01 of the range), so flat images stay finite."""
-
-
-def normalise_images(images_bhw3: torch.Tensor) -> torch.Tensor:
-    """uint8 RGB (B, H, W, 3) -> float32 (B, 3, H, W), zero mean and unit std per image and channel.
-
-    The std is the unbiased one (N - 1), at least :data:`_MIN_STD` grey levels. On the CPU the
-    statistics come from ``cv2.meanStdDev`` on the uint8 images (integer sums: exact, and about
-    80x faster than ``torch.std_mean`` at 320x240), elsewhere from ``torch.std_mean``.
-    """
-    B, H, W, _ = images_bhw3.shape
-    x = images_bhw3.permute(0, 3, 1, 2).to(torch.float32, memory_format=torch.contiguous_format)
-    if images_bhw3.device.type == "cpu":
-        stats = [cv2.meanStdDev(np.ascontiguousarray(im)) for im in images_bhw3.numpy()]
-        n = H * W
-        mean = torch.from_numpy(np.stack([m.ravel() for m, _ in stats])).view(B, 3, 1, 1)
-        std = torch.from_numpy(np.stack([sd.ravel() for _, sd in stats])).view(B, 3, 1, 1) * np.sqrt(n / max(n - 1, 1))
-    else:
-        std, mean = torch.std_mean(x, dim=(2, 3), keepdim=True)
-    return x.sub_(mean.to(x)).div_(std.clamp_min(_MIN_STD).to(x))
-
-
-def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
-    """uint8 RGB (H, W, 3) -> float32 (3, H, W), zero mean and unit std per channel."""
-    return normalise_images(torch.from_numpy(np.ascontiguousarray(image_hw3))[None])[0]
 
 
 _MAX_PP_OFFSET = 0.2
@@ -153,7 +127,7 @@ class DepthEstimator:
     ) -> None:
         self.method = method
         self.precision = precision
-        self.warp = warp_to_planes
+        self.warp = warp_images_to_planes
         self.planes_m = np.asarray(planes_m, dtype=np.float64)
         self.adaptive = AdaptivePlanes(self.planes_m) if adaptive else None
         self.height = int(height)
@@ -217,10 +191,10 @@ class DepthEstimator:
         return cast(torch.dtype, getattr(self.method, "warp_dtype", torch.float32))
 
     def sweep_warp(
-        self, src_bn3hw: torch.Tensor, K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, K_src_bn33: torch.Tensor
+        self, src: SourceImages, K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, K_src_bn33: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """:attr:`warp` of neighbour views onto the current planes, in :attr:`warp_dtype` (warped, valid)."""
-        return self.warp(src_bn3hw, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33, dtype=self.warp_dtype)
+        return self.warp(src, K_b33, src_T_ref_bn44, self._planes_t, K_src_bn33, dtype=self.warp_dtype)
 
     def reset_planes(self) -> None:
         """Return adaptive planes to their initial set (tracking loss, keyframe reset)."""
@@ -266,12 +240,12 @@ class DepthEstimator:
         ns = [resize_view(n, self.height, self.width) for n in neighbours]
         self.use_threads()
         with torch.inference_mode():
-            ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
+            ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
             if self.workers:
-                masks, coverage = self._sweep_per_neighbour(ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44)
+                masks, coverage = self._sweep_per_neighbour(ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44)
                 out = cast(MaskMVSMethod, self.method).infer_from_masks(ref_b3hw, masks, coverage, self._planes_t)
             else:
-                warped, valid = self.sweep_warp(src_bn3hw, K_b33, src_T_ref_bn44, K_src_bn33)
+                warped, valid = self.sweep_warp(src, K_b33, src_T_ref_bn44, K_src_bn33)
                 out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
             inv = out.inv_depth_b1hw[0].float()
             depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
@@ -291,7 +265,7 @@ class DepthEstimator:
     def _sweep_per_neighbour(
         self,
         ref_b3hw: torch.Tensor,
-        src_bn3hw: torch.Tensor,
+        src: SourceImages,
         K_b33: torch.Tensor,
         K_src_bn33: torch.Tensor,
         src_T_ref_bn44: torch.Tensor,
@@ -308,10 +282,10 @@ class DepthEstimator:
         def one(n: int) -> tuple[torch.Tensor, torch.Tensor]:
             with torch.inference_mode():
                 sl = slice(n, n + 1)
-                warped, valid = self.sweep_warp(src_bn3hw[:, sl], K_b33, src_T_ref_bn44[:, sl], K_src_bn33[:, sl])
+                warped, valid = self.sweep_warp(src.neighbours(sl), K_b33, src_T_ref_bn44[:, sl], K_src_bn33[:, sl])
                 return method.masks(ref_b3hw, warped), inside_count(valid)
 
-        N = src_bn3hw.shape[1]
+        N = src.images_bnhw3.shape[1]
         if self._pool is None:
             parts = [one(n) for n in range(N)]
         else:
@@ -340,15 +314,18 @@ class DepthEstimator:
             self.planes_m = self.adaptive.update(depth_hw).copy()
             self._planes_t = torch.as_tensor(self.planes_m, dtype=torch.float32, device=self.device)
 
-    def inputs(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> tuple[torch.Tensor, ...]:
+    def inputs(
+        self, ref: PosedImage, neighbours: Sequence[PosedImage]
+    ) -> tuple[torch.Tensor, SourceImages, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Device tensors for views at network resolution.
 
-        They are ``ref_b3hw``, ``src_bn3hw`` (normalised), ``K_b33``, ``K_src_bn33`` (px) and
+        They are ``ref_b3hw`` (normalised), ``src`` (the neighbours' uint8 images and statistics,
+        :class:`~maskmvs_ros.core.images.SourceImages`), ``K_b33``, ``K_src_bn33`` (px) and
         ``src_T_ref_bn44`` (m).
 
         The uint8 images and the float64 geometry (``K_ref``, every ``K_src``,
         every ``src_T_ref``) go to the device in one copy each, from pinned
-        memory and non-blocking on CUDA; normalisation runs on the device.
+        memory and non-blocking on CUDA; the statistics and normalisation run on the device.
         """
         N = len(neighbours)
         images = torch.from_numpy(np.stack([ref.image_hw3] + [n.image_hw3 for n in neighbours]))
@@ -362,10 +339,10 @@ class DepthEstimator:
         if self.device.type == "cuda":
             images = images.pin_memory().to(self.device, non_blocking=True)
             geometry = geometry.pin_memory().to(self.device, non_blocking=True)
-        x_b3hw = normalise_images(images)
+        mean, std = image_stats(images)
         return (
-            x_b3hw[:1],
-            x_b3hw[1:].unsqueeze(0),
+            normalise_images(images[:1], (mean[:1], std[:1])),
+            SourceImages(images[1:].unsqueeze(0), mean[1:].unsqueeze(0), std[1:].unsqueeze(0)),
             geometry[:9].view(1, 3, 3),
             geometry[9 : 9 + 9 * N].view(1, N, 3, 3),
             geometry[9 + 9 * N :].view(1, N, 4, 4),

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 import torch
 
-from maskmvs_ros.core.estimator import normalise_image
 from maskmvs_ros.core.geometry.poses import relative_pose
+from maskmvs_ros.core.images import normalise_image
 from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame

@@ -11,7 +11,7 @@ import pytest
 import torch
 from geometry.test_warp import FINE_TEXTURE, pinhole, pose, render_plane
 
-from maskmvs_ros.core.estimator import DepthEstimator, normalise_image, resize_view
+from maskmvs_ros.core.estimator import DepthEstimator, resize_view
 from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
 from maskmvs_ros.core.model import MaskMVSModel, save_weights
 from maskmvs_ros.core.planes import inverse_depth_planes
@@ -173,22 +173,6 @@ class TestMaskMVSMethod:
 
 
 class TestHelpers:
-    def test_normalise_image(self) -> None:
-        rng = np.random.default_rng(0)
-        img = rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)
-        x = normalise_image(img)
-        assert x.shape == (3, 20, 30) and x.dtype == torch.float32
-        torch.testing.assert_close(x.mean(dim=(1, 2)), torch.zeros(3), atol=1e-5, rtol=0)
-        torch.testing.assert_close(x.std(dim=(1, 2)), torch.ones(3), atol=1e-5, rtol=0)
-        # A per-image gain and offset does not change the normalised image.
-        half = img // 2
-        for changed in (half + 40, half * 2):
-            same = normalise_image(changed.astype(np.uint8))
-            torch.testing.assert_close(same, normalise_image(half), atol=1e-5, rtol=0)
-
-    def test_flat_image_does_not_divide_by_zero(self) -> None:
-        assert torch.all(normalise_image(np.full((8, 8, 3), 77, np.uint8)) == 0)
-
     def test_resize_view(self) -> None:
         view = PosedImage(np.zeros((480, 640, 3), np.uint8), pinhole(500.0, 480, 640), np.eye(4), 5)
         small = resize_view(view, 240, 320)

@@ -95,7 +95,7 @@ from maskmvs_ros.stream.worker import tune_malloc
 from maskmvs_ros.types import PosedImage
 if sys.argv[1] == "tuned":
     assert tune_malloc()
-est = DepthEstimator.from_config(EstimatorConfig(height=240, width=320))
+est = DepthEstimator.from_config(EstimatorConfig(height=240, width=320, precision="fp32"))
 image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
 K = np.array([[520.0, 0.0, 320.0], [0.0, 520.0, 240.0], [0.0, 0.0, 1.0]])
 poses = [np.eye(4) for _ in range(3)]
@@ -113,8 +113,10 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 6)
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc mallopt")
 def test_tuned_malloc_keeps_a_frames_tensors_off_fresh_pages() -> None:
-    """The estimator at 320x240 (a neighbour's warp is 9.8 MB): untuned, glibc maps its big tensors afresh and
-    gives them back, so thousands of pages fault in on every frame (measured: 4600-7300); tuned, a few dozen.
+    """The estimator at 320x240 in fp32 (a neighbour's float32 warp is 19.7 MB): untuned, glibc maps its big
+    tensors afresh and gives them back, so thousands of pages fault in on every frame (measured: 23000-28000);
+    tuned, a few hundred at most. The bf16 default, whose uint8 warp allocates less, faulted 0-780 times per
+    frame untuned, too few to show the difference.
     """
 
     def faults_per_frame(mode: str) -> float:

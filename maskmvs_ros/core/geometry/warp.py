@@ -28,7 +28,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["plane_homographies", "plane_sweep_affine", "rgbw_buffer", "warp_to_planes"]
+from maskmvs_ros.core.images import SourceImages
+
+__all__ = ["plane_homographies", "plane_sweep_affine", "rgbw_buffer", "warp_images_to_planes", "warp_to_planes"]
 
 _MIN_Z = 1e-6
 """Smallest projective depth (source camera z per reference z) counted as in front of the source."""
@@ -135,6 +137,30 @@ def _workspace(bn: int, d: int, p: int, dtype: torch.dtype, device: torch.device
 _CV2_FLAGS = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
 
+def _cv2_homographies(
+    K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, depths_d: torch.Tensor, K_src_bn33: torch.Tensor | None
+) -> np.ndarray:
+    """(B, N, D, 3, 3) float64 homographies for OpenCV (a few 3x3 per view)."""
+    return plane_homographies(
+        K_b33.to(torch.float64),
+        src_T_ref_bn44.to(torch.float64),
+        depths_d.to(torch.float64),
+        None if K_src_bn33 is None else K_src_bn33.to(torch.float64),
+    ).numpy()
+
+
+def _in_front(H_bnd33: np.ndarray, height: int, width: int) -> bool:
+    """Whether every plane point seen by an (H, W) reference is in front of its source camera.
+
+    The projective depth is affine in the pixel, so it is positive on the whole image when it is at the
+    four corner pixels.
+    """
+    corners_34 = np.array(
+        [[0.0, width - 1.0, 0.0, width - 1.0], [0.0, 0.0, height - 1.0, height - 1.0], [1.0, 1.0, 1.0, 1.0]]
+    )
+    return bool((H_bnd33[..., 2, :] @ corners_34).min() > _MIN_Z)
+
+
 def _scratch_planes(n: int, height: int, width: int) -> torch.Tensor:
     """A per-thread float32 (n, H, W, 4) buffer that OpenCV warps into before the cast (reused: never returned)."""
     cached = getattr(_WORKSPACE, "planes", None)
@@ -183,8 +209,7 @@ def _warp_planes_cv2(
     """
     B, N, C, H, W = src_bnchw.shape
     D = H_bnd33.shape[2]
-    corners_34 = np.array([[0.0, W - 1.0, 0.0, W - 1.0], [0.0, 0.0, H - 1.0, H - 1.0], [1.0, 1.0, 1.0, 1.0]])
-    if C != 3 or (H_bnd33[..., 2, :] @ corners_34).min() <= _MIN_Z:
+    if C != 3 or not _in_front(H_bnd33, H, W):
         return None
     M_vd33 = H_bnd33.reshape(B * N, D, 3, 3)
     src_vchw = src_bnchw.reshape(B * N, C, H, W).numpy()
@@ -229,6 +254,117 @@ def _warp_planes_cv2(
     np.bitwise_and(valid_np, 1, out=valid_np)
     warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
     return warped, valid.view(B, N, D, H, W)
+
+
+def _normalising_lut(mean_3: np.ndarray, std_3: np.ndarray, dtype: torch.dtype) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The (1, 256, 4) uint16 table (``dtype``'s bits) that :func:`_warp_planes_cv2_u8` maps a warped RGBA pixel by.
+
+    RGB: ``(v - mean) / std`` computed in float32 and rounded once to
+    ``dtype``, as the normalised float32 warp would be; the channel's
+    rounded mean, which is also the border value, maps to exactly 0 (a
+    sample outside the source is 0, as on the float path). Alpha: 1 for
+    255 (all of the footprint in the source), else -1, so the fourth
+    channel's sign is the valid flag, as on the float path.
+    Also returns the border value (the rounded means and alpha 0).
+    """
+    v = np.arange(256, dtype=np.float32)
+    table = np.empty((1, 256, 4), dtype=np.float32)
+    border = np.clip(np.rint(mean_3), 0, 255).astype(np.int64)
+    for c in range(3):
+        table[0, :, c] = (v - np.float32(mean_3[c])) / np.float32(std_3[c])
+        table[0, border[c], c] = 0.0
+    table[0, :, 3] = -1.0
+    table[0, 255, 3] = 1.0
+    bits = torch.from_numpy(table).to(dtype).view(torch.int16).numpy().view(np.uint16)
+    return bits, (*(int(b) for b in border), 0)
+
+
+def _warp_planes_cv2_u8(
+    images_vhw3: np.ndarray, mean_v3: np.ndarray, std_v3: np.ndarray, M_vd33: np.ndarray, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`warp_images_to_planes` on the CPU: each plane warped in uint8, then normalised into ``dtype``.
+
+    OpenCV warps the RGBA source (alpha 255, the border its rounded means
+    and alpha 0) into a uint8 scratch plane, ``cv2.LUT`` maps that plane
+    through its view's :func:`_normalising_lut` into the 16-bit buffer,
+    and the valid mask is the sign of each pixel's four 16-bit channels
+    read as one 64-bit word, as in :func:`_warp_planes_cv2`. Source,
+    scratch and output plane (0.3, 0.3 and 0.6 MB at 320x240) stay in a
+    2 MB L2 cache, where the float32 warp's 1.2 MB source and scratch
+    do not.
+
+    Args:
+        images_vhw3: (V, H, W, 3) uint8 RGB sources.
+        mean_v3: their float32 (V, 3) channel means (grey levels).
+        std_v3: their float32 (V, 3) channel stds (grey levels).
+        M_vd33: (V, D, 3, 3) float64 homographies, reference px -> source px; every plane
+            point in front of its source camera.
+        dtype: a 16-bit float dtype.
+
+    Returns:
+        The (V, D, H, W, 4) ``dtype`` buffer and the (V, D, H, W) bool valid mask.
+    """
+    V, H, W, _ = images_vhw3.shape
+    D = M_vd33.shape[1]
+    out = torch.empty(V, D, H, W, 4, dtype=dtype)
+    valid = torch.empty(V, D, H, W, dtype=torch.bool)
+    out_u16 = out.view(torch.int16).numpy().view(np.uint16)
+    words_vdhw = out.view(torch.int64).numpy().view(np.float64)  # never NaN: finite 16-bit channels
+    valid_np = valid.numpy().view(np.uint8)
+    scratch_hw4 = np.empty((H, W, 4), dtype=np.uint8)
+    for v in range(V):
+        lut, border = _normalising_lut(mean_v3[v], std_v3[v], dtype)
+        src_hw4 = cv2.cvtColor(images_vhw3[v], cv2.COLOR_RGB2RGBA)  # alpha 255
+        for d in range(D):
+            cv2.warpPerspective(
+                src_hw4,
+                M_vd33[v, d],
+                (W, H),
+                dst=scratch_hw4,
+                flags=_CV2_FLAGS,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=border,
+            )
+            cv2.LUT(scratch_hw4, lut, dst=out_u16[v, d])
+            cv2.compare(words_vdhw[v, d], 0.0, cv2.CMP_GT, dst=valid_np[v, d])  # type: ignore[call-overload]
+    np.bitwise_and(valid_np, 1, out=valid_np)
+    return out, valid
+
+
+def warp_images_to_planes(
+    src: SourceImages,
+    K_b33: torch.Tensor,
+    src_T_ref_bn44: torch.Tensor,
+    depths_d: torch.Tensor,
+    K_src_bn33: torch.Tensor | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`warp_to_planes` of normalised source images, read from their uint8 originals where it can.
+
+    On the CPU for a 16-bit ``dtype`` each plane is warped in uint8 and
+    normalised through a table (:func:`_warp_planes_cv2_u8`): the samples
+    are OpenCV's uint8 bilinear ones (rounded to whole grey levels)
+    normalised and rounded once to ``dtype``, and a sample is valid where
+    less than 1/510 of its footprint lies outside the source (alpha 255),
+    against 1e-4 on the float path. Elsewhere, and for a plane point
+    behind a source camera, this is :func:`warp_to_planes` of
+    ``src.normalised_bn3hw``. Arguments and returns as for :func:`warp_to_planes`.
+    """
+    if src.images_bnhw3.device.type == "cpu" and dtype.itemsize == 2 and dtype.is_floating_point:
+        B, N, H, W, _ = src.images_bnhw3.shape
+        H_bnd33 = _cv2_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)
+        if _in_front(H_bnd33, H, W):
+            D = H_bnd33.shape[2]
+            out, valid = _warp_planes_cv2_u8(
+                src.images_bnhw3.reshape(B * N, H, W, 3).numpy(),
+                src.mean_bn3.reshape(B * N, 3).numpy(),
+                src.std_bn3.reshape(B * N, 3).numpy(),
+                H_bnd33.reshape(B * N, D, 3, 3),
+                dtype,
+            )
+            warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
+            return warped, valid.view(B, N, D, H, W)
+    return warp_to_planes(src.normalised_bn3hw, K_b33, src_T_ref_bn44, depths_d, K_src_bn33, dtype)
 
 
 def rgbw_buffer(warped_bnd3hw: torch.Tensor) -> torch.Tensor | None:
@@ -278,14 +414,7 @@ def warp_to_planes(
     if src_bnchw.dim() != 5:
         raise ValueError(f"src_bnchw: expected (B, N, C, H, W), got {tuple(src_bnchw.shape)}")
     if src_bnchw.device.type == "cpu" and src_bnchw.dtype == torch.float32 and not src_bnchw.requires_grad:
-        # Plain float64 homographies for OpenCV (a few 3x3 per view).
-        H_bnd33 = plane_homographies(
-            K_b33.to(torch.float64),
-            src_T_ref_bn44.to(torch.float64),
-            depths_d.to(torch.float64),
-            None if K_src_bn33 is None else K_src_bn33.to(torch.float64),
-        )
-        fast = _warp_planes_cv2(src_bnchw, H_bnd33.numpy(), dtype)
+        fast = _warp_planes_cv2(src_bnchw, _cv2_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33), dtype)
         if fast is not None:
             return fast
     warped, valid = _warp_planes_grid(src_bnchw, K_b33, src_T_ref_bn44, depths_d, K_src_bn33)

@@ -17,7 +17,16 @@ import pytest
 import torch
 
 from maskmvs_ros.core.geometry.poses import invert_pose, relative_pose
-from maskmvs_ros.core.geometry.warp import _warp_planes_grid, plane_homographies, rgbw_buffer, warp_to_planes
+from maskmvs_ros.core.geometry.warp import (
+    _EDGE_TOL_PX,
+    _OUTSIDE,
+    _warp_planes_grid,
+    plane_homographies,
+    rgbw_buffer,
+    warp_images_to_planes,
+    warp_to_planes,
+)
+from maskmvs_ros.core.images import SourceImages
 
 Texture = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -340,3 +349,76 @@ class TestWarpToPlanes:
             warp_to_planes(
                 torch.zeros(1, 3, 8, 8), torch.eye(3)[None], torch.eye(4)[None, None], torch.tensor([1.0, 2.0])
             )
+
+
+def _uint8_sources(height: int, width: int, *world_T_srcs: np.ndarray) -> SourceImages:
+    """uint8 renders of the fine-textured plane from each source pose, as (1, N) :class:`SourceImages`."""
+    K_hw = pinhole(F * width / W, height, width)
+    images = [render_plane(K_hw, T, height, width, D_TRUE, FINE_TEXTURE)[0] for T in world_T_srcs]
+    u8 = np.clip(np.rint(np.stack(images)), 0, 255).astype(np.uint8)
+    return SourceImages.from_images(torch.from_numpy(u8)[None])
+
+
+class TestWarpImagesToPlanes:
+    @pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+    def test_uint8_warp_is_the_normalised_warp_within_a_grey_level(self, dtype: torch.dtype) -> None:
+        """640x480, every plane part-way out of view: OpenCV's uint8 samples, normalised through the table, are
+        the float32 warp of the normalised image within one grey level (measured: 0.98 at most, 0.25 on
+        average, the rounding to whole grey levels); outside the source they are exactly 0, and the valid mask
+        adds only samples with less than 1/510 of their footprint outside.
+        """
+        h, w = 480, 640
+        src = _uint8_sources(h, w, WORLD_T_SRC)
+        K_b33, T_bn44 = _as_batch(pinhole(F * w / W, h, w), relative_pose(WORLD_T_REF, WORLD_T_SRC))
+        depths = torch.tensor([0.6, 1.3, 2.0, 3.5, 9.0])
+        fast, fast_valid = warp_images_to_planes(src, K_b33, T_bn44, depths, dtype=dtype)
+        assert fast.dtype == dtype and rgbw_buffer(fast) is not None
+        ref, ref_valid = warp_to_planes(src.normalised_bn3hw, K_b33, T_bn44, depths)
+        err_grey = (fast.float() - ref)[0, 0].abs() * src.std_bn3[0, 0].view(1, 3, 1, 1)
+        inside = ref_valid[0, 0].unsqueeze(1).expand_as(err_grey)
+        assert 0.3 < inside.float().mean() < 0.95
+        assert err_grey[inside].max() <= 1.0 and err_grey[inside].mean() <= 0.3
+        fourth_dhw = rgbw_buffer(ref)[0, 0, ..., 3]  # type: ignore[index]
+        misses = fourth_dhw == _OUTSIDE
+        assert misses.any() and torch.all(fast[0, 0].permute(0, 2, 3, 1)[misses] == 0)
+        assert not (ref_valid & ~fast_valid).any()
+        added = fast_valid[0, 0] & ~ref_valid[0, 0]
+        assert torch.all(fourth_dhw[added] > 1.0 - (1.0 / 510) / _EDGE_TOL_PX)
+        assert added.sum() <= 4 * len(depths)
+
+    def test_views_are_normalised_with_their_own_statistics(self) -> None:
+        """Two neighbours of different brightness: each (b, n) warp equals the same warp done alone."""
+        h, w = 120, 160
+        other = pose(rvec_rad=(-0.01, 0.02, 0.0), t_m=(-0.1, 0.03, 0.02))
+        src = _uint8_sources(h, w, WORLD_T_SRC, other)
+        dim = SourceImages.from_images((src.images_bnhw3.float() * 0.5).to(torch.uint8))
+        src = SourceImages(
+            torch.cat([src.images_bnhw3[:, :1], dim.images_bnhw3[:, 1:]], dim=1),
+            torch.cat([src.mean_bn3[:, :1], dim.mean_bn3[:, 1:]], dim=1),
+            torch.cat([src.std_bn3[:, :1], dim.std_bn3[:, 1:]], dim=1),
+        )
+        K_b33 = torch.as_tensor(pinhole(F * w / W, h, w))[None]
+        T = torch.as_tensor(np.stack([relative_pose(WORLD_T_REF, WORLD_T_SRC), relative_pose(WORLD_T_REF, other)]))
+        depths = torch.tensor([0.8, 2.0, 5.0])
+        both, valid = warp_images_to_planes(src, K_b33, T[None], depths, dtype=torch.bfloat16)
+        for n in range(2):
+            one, v1 = warp_images_to_planes(
+                src.neighbours(slice(n, n + 1)), K_b33, T[None, n : n + 1], depths, dtype=torch.bfloat16
+            )
+            assert torch.equal(both[0, n], one[0, 0]) and torch.equal(valid[0, n], v1[0, 0])
+
+    @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+    def test_falls_back_to_the_normalised_warp(self, dtype: torch.dtype) -> None:
+        """float32 samples, or a plane point behind the source camera: the normalised images' warp, bit for bit."""
+        src = _uint8_sources(20, 30, WORLD_T_SRC)
+        K_b33 = torch.as_tensor(pinhole(25.0, 20, 30))[None]
+        depths = torch.tensor([1.0, 4.0])
+        facing_away = relative_pose(np.eye(4), pose(rvec_rad=(0.0, np.pi, 0.0)))
+        for src_T_ref, behind in ((relative_pose(WORLD_T_REF, WORLD_T_SRC), False), (facing_away, True)):
+            T_bn44 = torch.as_tensor(src_T_ref)[None, None]
+            if dtype == torch.bfloat16 and not behind:
+                continue  # the uint8 path's own case
+            got, valid = warp_images_to_planes(src, K_b33, T_bn44, depths, dtype=dtype)
+            want, want_valid = warp_to_planes(src.normalised_bn3hw, K_b33, T_bn44, depths, dtype=dtype)
+            assert torch.equal(got, want) and torch.equal(valid, want_valid)
+            assert behind == (not valid.any())
