@@ -256,27 +256,25 @@ def _warp_planes_cv2(
     return warped, valid.view(B, N, D, H, W)
 
 
-def _normalising_lut(mean_3: np.ndarray, std_3: np.ndarray, dtype: torch.dtype) -> tuple[np.ndarray, tuple[int, ...]]:
-    """The (1, 256, 4) uint16 table (``dtype``'s bits) that :func:`_warp_planes_cv2_u8` maps a warped RGBA pixel by.
+def _normalising_luts(
+    mean_3: np.ndarray, std_3: np.ndarray, dtype: torch.dtype
+) -> tuple[list[np.ndarray], tuple[int, ...]]:
+    """Per RGB channel the 256-entry uint16 table (``dtype``'s bits) of ``(v - mean) / std``, and the border value.
 
-    RGB: ``(v - mean) / std`` computed in float32 and rounded once to
-    ``dtype``, as the normalised float32 warp would be; the channel's
-    rounded mean, which is also the border value, maps to exactly 0 (a
-    sample outside the source is 0, as on the float path). Alpha: 1 for
-    255 (all of the footprint in the source), else -1, so the fourth
-    channel's sign is the valid flag, as on the float path.
-    Also returns the border value (the rounded means and alpha 0).
+    Each entry is computed in float32 and rounded once to ``dtype``, as the
+    normalised float32 warp would be; the channel's rounded mean, which is
+    also the border value, maps to exactly 0 (a sample outside the source
+    is 0, as on the float path). The border value is the rounded means and
+    alpha 0.
     """
     v = np.arange(256, dtype=np.float32)
-    table = np.empty((1, 256, 4), dtype=np.float32)
     border = np.clip(np.rint(mean_3), 0, 255).astype(np.int64)
+    tables = []
     for c in range(3):
-        table[0, :, c] = (v - np.float32(mean_3[c])) / np.float32(std_3[c])
-        table[0, border[c], c] = 0.0
-    table[0, :, 3] = -1.0
-    table[0, 255, 3] = 1.0
-    bits = torch.from_numpy(table).to(dtype).view(torch.int16).numpy().view(np.uint16)
-    return bits, (*(int(b) for b in border), 0)
+        table = (v - np.float32(mean_3[c])) / np.float32(std_3[c])
+        table[border[c]] = 0.0
+        tables.append(torch.from_numpy(table).to(dtype).view(torch.int16).numpy().view(np.uint16))
+    return tables, (*(int(b) for b in border), 0)
 
 
 def _warp_planes_cv2_u8(
@@ -285,13 +283,14 @@ def _warp_planes_cv2_u8(
     """:func:`warp_images_to_planes` on the CPU: each plane warped in uint8, then normalised into ``dtype``.
 
     OpenCV warps the RGBA source (alpha 255, the border its rounded means
-    and alpha 0) into a uint8 scratch plane, ``cv2.LUT`` maps that plane
-    through its view's :func:`_normalising_lut` into the 16-bit buffer,
-    and the valid mask is the sign of each pixel's four 16-bit channels
-    read as one 64-bit word, as in :func:`_warp_planes_cv2`. Source,
-    scratch and output plane (0.3, 0.3 and 0.6 MB at 320x240) stay in a
-    2 MB L2 cache, where the float32 warp's 1.2 MB source and scratch
-    do not.
+    and alpha 0) into a uint8 scratch plane; its channels are split, each
+    RGB channel goes through its view's table (:func:`_normalising_luts`,
+    a one-channel ``cv2.LUT``: 22 us a 320x240 channel, against 150 us for
+    a four-channel table over the RGBA plane), and ``cv2.merge``
+    interleaves them with a fourth channel of zeros into the 16-bit
+    buffer. A sample is valid where its alpha is 255. Source, scratch and
+    output plane (0.3, 0.3 and 0.6 MB at 320x240) stay in a 2 MB L2 cache,
+    where the float32 warp's 1.2 MB source and scratch do not.
 
     Args:
         images_vhw3: (V, H, W, 3) uint8 RGB sources.
@@ -309,11 +308,12 @@ def _warp_planes_cv2_u8(
     out = torch.empty(V, D, H, W, 4, dtype=dtype)
     valid = torch.empty(V, D, H, W, dtype=torch.bool)
     out_u16 = out.view(torch.int16).numpy().view(np.uint16)
-    words_vdhw = out.view(torch.int64).numpy().view(np.float64)  # never NaN: finite 16-bit channels
     valid_np = valid.numpy().view(np.uint8)
     scratch_hw4 = np.empty((H, W, 4), dtype=np.uint8)
+    channels_u8 = [np.empty((H, W), dtype=np.uint8) for _ in range(4)]
+    channels_u16 = [np.empty((H, W), dtype=np.uint16) for _ in range(3)] + [np.zeros((H, W), dtype=np.uint16)]
     for v in range(V):
-        lut, border = _normalising_lut(mean_v3[v], std_v3[v], dtype)
+        tables, border = _normalising_luts(mean_v3[v], std_v3[v], dtype)
         src_hw4 = cv2.cvtColor(images_vhw3[v], cv2.COLOR_RGB2RGBA)  # alpha 255
         for d in range(D):
             cv2.warpPerspective(
@@ -325,9 +325,12 @@ def _warp_planes_cv2_u8(
                 borderMode=cv2.BORDER_CONSTANT,
                 borderValue=border,
             )
-            cv2.LUT(scratch_hw4, lut, dst=out_u16[v, d])
-            cv2.compare(words_vdhw[v, d], 0.0, cv2.CMP_GT, dst=valid_np[v, d])  # type: ignore[call-overload]
-    np.bitwise_and(valid_np, 1, out=valid_np)
+            cv2.split(scratch_hw4, channels_u8)
+            for c in range(3):
+                cv2.LUT(channels_u8[c], tables[c], dst=channels_u16[c])
+            cv2.merge(channels_u16, out_u16[v, d])
+            cv2.compare(channels_u8[3], 254, cv2.CMP_GT, dst=valid_np[v, d])  # type: ignore[call-overload]
+    np.bitwise_and(valid_np, 1, out=valid_np)  # 255 -> 1
     return out, valid
 
 
