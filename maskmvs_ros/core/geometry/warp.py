@@ -15,7 +15,12 @@ pixels with the centre of the top-left pixel at (0, 0).
 On the CPU, outside autograd, each plane's warp is one
 ``cv2.warpPerspective`` call instead (:func:`_warp_planes_cv2`): OpenCV
 computes the sample positions row by row in its own SIMD loop, about 5x
-faster than the tensor arithmetic at 320x240, with the same samples.
+faster than the tensor arithmetic at 320x240, with the same samples. The
+estimator's warp, :func:`warp_images_to_planes`, reads the neighbours'
+uint8 images there for a 16-bit network input: OpenCV warps them in
+uint8 and a table per view and channel normalises each plane into the
+network's dtype (:func:`_warp_planes_cv2_u8`, a quarter less time than
+warping the normalised float32 images at 320x240).
 """
 
 from __future__ import annotations
