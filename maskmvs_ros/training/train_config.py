@@ -197,6 +197,9 @@ class TrainConfig:
             to their centre and makes adaptive planes follow themselves; wide
             (e.g. 0.5-2) it cannot.
         checkpoint_every / eval_every / log_every: intervals in steps.
+        snapshot_every: every this many steps also write the weights to
+            ``<run_dir>/snapshots/step_NNNNNN.safetensors`` for a weight average along the run
+            (stochastic weight averaging: ``maskmvs train average``); 0 writes none.
         threads: torch CPU threads.
         precision: :class:`TrainPrecision` of the forward passes.
         dispnet_loss: :class:`DispNetLoss`.
@@ -228,6 +231,7 @@ class TrainConfig:
     plane_ratio_range: list[float] | None = None
     plane_centre_range: list[float] = field(default_factory=lambda: [0.8, 1.25])
     checkpoint_every: int = 100
+    snapshot_every: int = 0
     eval_every: int = 250
     log_every: int = 10
     val_tuples: int = 16
@@ -251,7 +255,7 @@ class TrainConfig:
         for name in ("batch_size", "checkpoint_every", "eval_every", "log_every", "val_tuples"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}: must be >= 1, got {getattr(self, name)}")
-        for name in ("masknet_steps", "dispnet_steps", "joint_steps"):
+        for name in ("masknet_steps", "dispnet_steps", "joint_steps", "snapshot_every"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.lr_min_ratio <= 1.0:

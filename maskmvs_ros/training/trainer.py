@@ -2,7 +2,10 @@
 
 Checkpoints (model, both Adam states, step, RNG states) go to
 ``<run_dir>/checkpoint.pt`` every ``checkpoint_every`` steps, written
-atomically and loaded with ``torch.load(weights_only=True)``. Logs are JSONL
+atomically and loaded with ``torch.load(weights_only=True)``; with
+``snapshot_every`` the weights alone also go to
+``<run_dir>/snapshots/step_NNNNNN.safetensors``, for weight averages along
+the run. Logs are JSONL
 (``<run_dir>/log.jsonl``). Under ``torchrun`` (``WORLD_SIZE > 1``) both
 networks are wrapped in DistributedDataParallel (gloo on CPU, nccl on CUDA)
 and each rank draws its own tuples.
@@ -37,7 +40,7 @@ from tqdm import tqdm
 from maskmvs_ros.core.estimator_config import ModelConfig, resolve_planes
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.metrics import average_metrics, compute_metrics
-from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks
+from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks, save_weights
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
 from maskmvs_ros.data.datasets.common import parse_frame_slice
@@ -243,6 +246,15 @@ class Trainer:
         tmp = self.ckpt.with_suffix(".pt.partial")
         torch.save(state, tmp)
         os.replace(tmp, self.ckpt)
+
+    def save_snapshot(self) -> Path | None:
+        """Write the weights at this step to ``<run_dir>/snapshots/step_NNNNNN.safetensors`` (rank 0 only)."""
+        if self.rank != 0:
+            return None
+        path = self.run_dir / "snapshots" / f"step_{self.step:06d}.safetensors"
+        path.parent.mkdir(exist_ok=True)
+        prov = {"step": self.step, "run_dir": str(self.run_dir), "config": asdict(self.model.config)}
+        return save_weights(path, self.model, provenance=prov, overwrite=True)
 
     def resume(self) -> bool:
         """Load ``checkpoint.pt`` if present; return whether it was loaded."""
@@ -451,6 +463,8 @@ class Trainer:
                     self._log({"step": self.step, "stage": stage, **self.evaluate()})
                 if self.step % c.checkpoint_every == 0 or self.step == total:
                     self.save_checkpoint()
+                if c.snapshot_every and self.step % c.snapshot_every == 0:
+                    self.save_snapshot()
         except KeyboardInterrupt:
             self.save_checkpoint()
             raise

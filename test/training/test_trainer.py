@@ -104,6 +104,27 @@ def test_two_stages_checkpoint_resume_and_export(tmp_path: Path) -> None:
     assert png.stat().st_size > 1000
 
 
+def test_snapshots_along_the_run_average_into_weights(tmp_path: Path) -> None:
+    """``snapshot_every: 2`` of a 6-step run: the weights at steps 2, 4 and 6, the last equal to the export, and
+    ``maskmvs train average`` of them loads as an estimator's weights.
+    """
+    run = tmp_path / "run"
+    cfg_path = _config(tmp_path, snapshot_every=2)
+    assert main(["train", "run", "--config", str(cfg_path), "--run-dir", str(run), "--quiet"]) == 0
+    snaps = sorted((run / "snapshots").glob("*.safetensors"))
+    assert [p.name for p in snaps] == [f"step_{k:06d}.safetensors" for k in (2, 4, 6)]
+    assert [read_weights_metadata(p)[1]["step"] for p in snaps] == [2, 4, 6]
+    out = tmp_path / "final.safetensors"
+    assert main(["train", "export", "--run-dir", str(run), "--out", str(out)]) == 0
+    _assert_same_networks(load_weights(snaps[-1]), load_weights(out))
+    first, last = load_weights(snaps[0]).state_dict(), load_weights(snaps[-1]).state_dict()
+    assert any(not torch.equal(first[k], last[k]) for k in first)
+    swa = tmp_path / "swa.safetensors"
+    assert main(["train", "average", *map(str, snaps), "--out", str(swa)]) == 0
+    est = DepthEstimator.from_config(EstimatorConfig(method="maskmvs", weights=str(swa), device="cpu"))
+    assert (est.height, est.width) == (32, 48)
+
+
 def test_resume_restores_model_optimiser_step_and_rng(tmp_path: Path) -> None:
     cfg = load_train_config(_config(tmp_path, masknet_steps=4, dispnet_steps=0, joint_steps=0, checkpoint_every=2))
     straight = Trainer(cfg, tmp_path / "a", quiet=True)
@@ -194,6 +215,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
     [
         ({"neighbours": 3}, "neighbours"),
         ({"flip": 1.5}, "flip"),
+        ({"snapshot_every": -1}, "snapshot_every"),
         ({"jitter": -1.0}, "jitter"),
         ({"lr_schedule": "step"}, "lr_schedule"),
         ({"precision": "fp8"}, "precision"),
