@@ -330,13 +330,21 @@ class _Runner:
         )
 
 
+def _uncached(src: SourceImages) -> SourceImages:
+    """The same images without their normalised copy, so that a timed warp that reads it pays for making it."""
+    return SourceImages(src.images_bnhw3, src.mean_bn3, src.std_bn3)
+
+
 def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
     """Ms of the estimator's stages on one job's inputs (median of ``repeats``).
 
     In thread mode ``neighbours`` (``est.workers`` > 0) ``warp`` and
     ``masknet`` are the single-threaded passes of every neighbour one after
     another (the frame's work), and ``sweep`` is the wall time of their
-    concurrent run on the workers, as the estimator runs them.
+    concurrent run on the workers, as the estimator runs them. ``warp``
+    includes normalising the neighbours where the warp reads them
+    normalised (fp32, a GPU, the baseline), as ``upload`` did before the
+    CPU's uint8 warp.
     """
     dev = est.device
     method = cast(MaskMVSMethod, est.method)  # bench profiles need method maskmvs
@@ -351,7 +359,8 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
             masks = method.masks(ref_b3hw, warps[0][0])
             return {
                 "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-                "warp": 1e3 * time_call(lambda: [est.sweep_warp(s, K_b33, t, k) for s, t, k in views], dev, repeats),
+                "warp": 1e3
+                * time_call(lambda: [est.sweep_warp(_uncached(s), K_b33, t, k) for s, t, k in views], dev, repeats),
                 "masknet": 1e3 * time_call(lambda: [method.masks(ref_b3hw, w) for w, _ in warps], dev, repeats),
                 "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
                 "sweep": 1e3
@@ -361,7 +370,7 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
         masks = method.masks(ref_b3hw, warped)
         return {
             "upload": 1e3 * time_call(lambda: est.inputs(ref, ns), dev, repeats),
-            "warp": 1e3 * time_call(lambda: est.sweep_warp(src, K_b33, T, K_src), dev, repeats),
+            "warp": 1e3 * time_call(lambda: est.sweep_warp(_uncached(src), K_b33, T, K_src), dev, repeats),
             "masknet": 1e3 * time_call(lambda: method.masks(ref_b3hw, warped), dev, repeats),
             "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
         }

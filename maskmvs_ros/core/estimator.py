@@ -4,8 +4,9 @@
 :class:`~maskmvs_ros.types.PosedImage` and neighbour PosedImages (any size,
 each with its own pixel intrinsics and camera-to-world pose in metres),
 resizes them to the network resolution (scaling K to match), uploads the
-uint8 images and the geometry once (pinned, non-blocking on CUDA), normalises
-them per image on the device, warps every neighbour through every plane
+uint8 images and the geometry once (pinned, non-blocking on CUDA), takes
+each image's channel statistics and normalises the reference on the device
+(the neighbours when a warp reads them normalised), warps every neighbour through every plane
 (:func:`~maskmvs_ros.core.geometry.warp.warp_images_to_planes`: OpenCV on
 the CPU, one batched ``grid_sample`` elsewhere) and runs the selected method under
 ``torch.inference_mode`` at the configured precision. It returns metric depth
@@ -105,7 +106,8 @@ class DepthEstimator:
 
     Build it with :meth:`from_config`; it holds the method, the planes, the
     network resolution, the device and the precision, loaded once.
-    ``warp`` is the plane-sweep warp (:func:`warp_to_planes`). ``workers`` > 0
+    ``warp`` is the plane-sweep warp of :class:`~maskmvs_ros.core.images.SourceImages`
+    (:func:`~maskmvs_ros.core.geometry.warp.warp_images_to_planes`). ``workers`` > 0
     runs a ``maskmvs`` method per neighbour on that many threads, each op
     single-threaded (thread mode ``neighbours``); 0 runs one batched pass on
     ``intra_op_threads`` torch threads (0 = leave torch's setting).

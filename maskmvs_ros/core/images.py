@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import cv2
@@ -48,14 +47,15 @@ def normalise_image(image_hw3: np.ndarray) -> torch.Tensor:
     return normalise_images(torch.from_numpy(np.ascontiguousarray(image_hw3))[None])[0]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SourceImages:
     """Neighbour (source) images at network resolution, as the warp reads them.
 
     The uint8 originals with each image's :func:`image_stats`; the
     normalised float32 images (:func:`normalise_images`) are made on first
     use, so a warp that reads the uint8 ones (``warp_images_to_planes``
-    on the CPU) never pays for them.
+    on the CPU) never pays for them. Each neighbour task of the estimator
+    has its own instance (:meth:`neighbours`).
 
     Attributes:
         images_bnhw3: uint8 RGB (B, N, H, W, 3).
@@ -74,12 +74,25 @@ class SourceImages:
         mean, std = image_stats(images_bnhw3.reshape(B * N, H, W, 3))
         return cls(images_bnhw3, mean.view(B, N, 3), std.view(B, N, 3))
 
-    @functools.cached_property
+    def __post_init__(self) -> None:
+        """Check shapes and dtypes (values are not read: no host sync on a GPU)."""
+        im, mean, std = self.images_bnhw3, self.mean_bn3, self.std_bn3
+        if im.dim() != 5 or im.shape[-1] != 3 or im.dtype != torch.uint8:
+            raise ValueError(f"images_bnhw3: expected uint8 (B, N, H, W, 3), got {im.dtype} {tuple(im.shape)}")
+        for name, t in (("mean_bn3", mean), ("std_bn3", std)):
+            if tuple(t.shape) != (*im.shape[:2], 3) or t.dtype != torch.float32:
+                raise ValueError(f"{name}: expected float32 {(*im.shape[:2], 3)}, got {t.dtype} {tuple(t.shape)}")
+
+    @property
     def normalised_bn3hw(self) -> torch.Tensor:
-        """float32 (B, N, 3, H, W): zero mean and unit std per image and channel."""
-        B, N, H, W, _ = self.images_bnhw3.shape
-        stats = (self.mean_bn3.reshape(B * N, 3), self.std_bn3.reshape(B * N, 3))
-        return normalise_images(self.images_bnhw3.reshape(B * N, H, W, 3), stats).view(B, N, 3, H, W)
+        """float32 (B, N, 3, H, W): zero mean and unit std per image and channel (made once, on first use)."""
+        cached = self.__dict__.get("_normalised_bn3hw")
+        if cached is None:
+            B, N, H, W, _ = self.images_bnhw3.shape
+            stats = (self.mean_bn3.reshape(B * N, 3), self.std_bn3.reshape(B * N, 3))
+            cached = normalise_images(self.images_bnhw3.reshape(B * N, H, W, 3), stats).view(B, N, 3, H, W)
+            object.__setattr__(self, "_normalised_bn3hw", cached)  # frozen: set once, lock-free
+        return cached
 
     def neighbours(self, sl: slice) -> SourceImages:
         """The neighbours ``sl`` of every batch element (dimension N sliced)."""

@@ -248,13 +248,13 @@ class Trainer:
         os.replace(tmp, self.ckpt)
 
     def save_snapshot(self) -> Path | None:
-        """Write the weights at this step to ``<run_dir>/snapshots/step_NNNNNN.safetensors`` (rank 0 only)."""
+        """Write the float32 weights at this step to ``<run_dir>/snapshots/step_NNNNNN.safetensors`` (rank 0 only)."""
         if self.rank != 0:
             return None
         path = self.run_dir / "snapshots" / f"step_{self.step:06d}.safetensors"
         path.parent.mkdir(exist_ok=True)
         prov = {"step": self.step, "run_dir": str(self.run_dir), "config": asdict(self.model.config)}
-        return save_weights(path, self.model, provenance=prov, overwrite=True)
+        return save_weights(path, self.model, provenance=prov, half=False, overwrite=True)
 
     def resume(self) -> bool:
         """Load ``checkpoint.pt`` if present; return whether it was loaded."""
@@ -274,7 +274,24 @@ class Trainer:
         torch.set_rng_state(rng["torch"])
         random.setstate((3, tuple(rng["python"]), None))
         self.sampler.rng.bit_generator.state = json.loads(rng["numpy"])
+        self._set_aside_later_snapshots()
         return True
+
+    def _set_aside_later_snapshots(self) -> None:
+        """Move snapshots past the resumed step to ``snapshots/after_step_NNNNNN/``.
+
+        The resumed run writes its own, so an average of ``snapshots/*.safetensors`` never mixes two runs;
+        nothing is deleted.
+        """
+        folder = self.run_dir / "snapshots"
+        if self.rank != 0 or not folder.is_dir():
+            return
+        later = [p for p in folder.glob("step_*.safetensors") if int(p.stem.split("_")[1]) > self.step]
+        if later:
+            aside = folder / f"after_step_{self.step:06d}"
+            aside.mkdir(exist_ok=True)
+            for p in later:
+                os.replace(p, aside / p.name)
 
     def _make_joint(self) -> torch.optim.Optimizer:
         if self.opt_joint is None:

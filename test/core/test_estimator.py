@@ -13,6 +13,7 @@ from geometry.test_warp import FINE_TEXTURE, pinhole, pose, render_plane
 
 from maskmvs_ros.core.estimator import DepthEstimator, resize_view
 from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
+from maskmvs_ros.core.images import image_stats, normalise_images
 from maskmvs_ros.core.model import MaskMVSModel, save_weights
 from maskmvs_ros.core.planes import inverse_depth_planes
 from maskmvs_ros.errors import EstimatorError, WeightsError
@@ -173,6 +174,26 @@ class TestMaskMVSMethod:
 
 
 class TestHelpers:
+    def test_inputs_normalise_each_view_with_its_own_statistics(self, est, scene) -> None:
+        """The reference, normalised, and the neighbours' uint8 images with their own statistics, each view
+        brightened differently so that a view normalised with another's statistics shows.
+        """
+        ref, neighbours = scene
+        views = [
+            dataclasses.replace(v, image_hw3=(v.image_hw3 // (k + 1)).astype(np.uint8))
+            for k, v in enumerate([ref, *neighbours])
+        ]
+        ref_b3hw, src, K_b33, K_src, T = est.inputs(views[0], views[1:])
+        u8 = [torch.from_numpy(v.image_hw3)[None] for v in views]
+        assert torch.equal(ref_b3hw, normalise_images(u8[0]))
+        assert src.images_bnhw3.shape == (1, 2, H, W, 3)
+        for n in range(2):
+            mean, std = image_stats(u8[n + 1])
+            assert torch.equal(src.images_bnhw3[0, n], u8[n + 1][0])
+            assert torch.equal(src.mean_bn3[0, n], mean[0]) and torch.equal(src.std_bn3[0, n], std[0])
+            assert torch.equal(src.normalised_bn3hw[0, n], normalise_images(u8[n + 1])[0])
+        assert K_b33.shape == (1, 3, 3) and K_src.shape == (1, 2, 3, 3) and T.shape == (1, 2, 4, 4)
+
     def test_resize_view(self) -> None:
         view = PosedImage(np.zeros((480, 640, 3), np.uint8), pinhole(500.0, 480, 640), np.eye(4), 5)
         small = resize_view(view, 240, 320)

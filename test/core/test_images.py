@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from maskmvs_ros.core.images import MIN_STD, SourceImages, image_stats, normalise_image, normalise_images
@@ -42,10 +43,23 @@ def test_source_images_normalise_lazily_and_slice_by_neighbour() -> None:
     rng = np.random.default_rng(2)
     u8 = torch.from_numpy(rng.integers(0, 256, (1, 3, 16, 20, 3), dtype=np.uint8))
     src = SourceImages.from_images(u8)
-    assert "normalised_bn3hw" not in src.__dict__  # made on first use only
+    assert "_normalised_bn3hw" not in src.__dict__  # made on first use only
     x = src.normalised_bn3hw
     assert x.shape == (1, 3, 3, 16, 20) and src.normalised_bn3hw is x
     for n in range(3):
         assert torch.equal(x[0, n], normalise_images(u8[0, n : n + 1])[0])
     last = src.neighbours(slice(1, 3))
     assert last.images_bnhw3.shape[1] == 2 and torch.equal(last.normalised_bn3hw, x[:, 1:3])
+
+
+def test_source_images_reject_wrong_shapes_and_dtypes() -> None:
+    u8 = torch.zeros(1, 2, 8, 10, 3, dtype=torch.uint8)
+    stats = torch.ones(1, 2, 3)
+    for images, mean, std, field in (
+        (u8.float(), stats, stats, "images_bnhw3"),
+        (u8[0], stats, stats, "images_bnhw3"),
+        (u8, stats[:, :1], stats, "mean_bn3"),
+        (u8, stats, stats.double(), "std_bn3"),
+    ):
+        with pytest.raises(ValueError, match=field):
+            SourceImages(images, mean, std)

@@ -116,13 +116,49 @@ def test_snapshots_along_the_run_average_into_weights(tmp_path: Path) -> None:
     assert [read_weights_metadata(p)[1]["step"] for p in snaps] == [2, 4, 6]
     out = tmp_path / "final.safetensors"
     assert main(["train", "export", "--run-dir", str(run), "--out", str(out)]) == 0
-    _assert_same_networks(load_weights(snaps[-1]), load_weights(out))
+    last_sd, out_sd = load_weights(snaps[-1]).state_dict(), load_weights(out).state_dict()
+    floats = [k for k, v in last_sd.items() if v.is_floating_point()]
+    assert floats and all(not torch.equal(last_sd[k].half().float(), last_sd[k]) for k in floats[:1])  # float32
+    for k, v in last_sd.items():  # the export is the last snapshot in fp16
+        assert torch.equal(v.half().float() if v.is_floating_point() else v, out_sd[k]), k
     first, last = load_weights(snaps[0]).state_dict(), load_weights(snaps[-1]).state_dict()
     assert any(not torch.equal(first[k], last[k]) for k in first)
     swa = tmp_path / "swa.safetensors"
     assert main(["train", "average", *map(str, snaps), "--out", str(swa)]) == 0
     est = DepthEstimator.from_config(EstimatorConfig(method="maskmvs", weights=str(swa), device="cpu"))
     assert (est.height, est.width) == (32, 48)
+
+
+def test_resume_sets_aside_snapshots_past_the_checkpoint(tmp_path: Path) -> None:
+    """A run killed after its step-2 checkpoint and a step-3 snapshot: resumed at step 2, the step-3 file moves
+    to ``snapshots/after_step_000002/`` and the resumed run writes its own.
+    """
+    cfg = load_train_config(_config(tmp_path, masknet_steps=4, dispnet_steps=0, joint_steps=0, snapshot_every=1))
+    run = tmp_path / "run"
+    part = Trainer(cfg, run, quiet=True)
+    for _ in range(2):
+        part.train_step()
+        part.save_snapshot()
+    part.save_checkpoint()
+    part.train_step()
+    killed = part.save_snapshot()
+    assert killed is not None and killed.name == "step_000003.safetensors"
+    killed_weights = load_weights(killed).state_dict()
+    resumed = Trainer(cfg, run, quiet=True)
+    assert resumed.resume() and resumed.step == 2
+    aside = run / "snapshots" / "after_step_000002" / "step_000003.safetensors"
+    assert aside.is_file() and not killed.exists()
+    assert sorted(p.name for p in (run / "snapshots").glob("*.safetensors")) == [
+        "step_000001.safetensors",
+        "step_000002.safetensors",
+    ]
+    resumed.run()
+    assert sorted(p.name for p in (run / "snapshots").glob("*.safetensors"))[-2:] == [
+        "step_000003.safetensors",
+        "step_000004.safetensors",
+    ]
+    moved = load_weights(aside).state_dict()  # moved, not rewritten
+    assert all(torch.equal(moved[k], v) for k, v in killed_weights.items())
 
 
 def test_resume_restores_model_optimiser_step_and_rng(tmp_path: Path) -> None:

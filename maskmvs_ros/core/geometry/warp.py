@@ -141,6 +141,10 @@ def _workspace(bn: int, d: int, p: int, dtype: torch.dtype, device: torch.device
 
 _CV2_FLAGS = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
 
+_MIN_UINT8_STD = 8.0
+"""Smallest channel std (grey levels) for the uint8 warp: below it a grey level is more than 1/8 of the
+normalised unit, and :func:`warp_images_to_planes` warps the normalised float32 images instead."""
+
 
 def _cv2_homographies(
     K_b33: torch.Tensor, src_T_ref_bn44: torch.Tensor, depths_d: torch.Tensor, K_src_bn33: torch.Tensor | None
@@ -354,11 +358,19 @@ def warp_images_to_planes(
     are OpenCV's uint8 bilinear ones (rounded to whole grey levels)
     normalised and rounded once to ``dtype``, and a sample is valid where
     less than 1/510 of its footprint lies outside the source (alpha 255),
-    against 1e-4 on the float path. Elsewhere, and for a plane point
-    behind a source camera, this is :func:`warp_to_planes` of
-    ``src.normalised_bn3hw``. Arguments and returns as for :func:`warp_to_planes`.
+    against 1e-4 on the float path. The rounding costs up to a grey level,
+    ``1 / std`` in normalised units, so a view with a channel std below
+    :data:`_MIN_UINT8_STD` grey levels (a dark or flat image) takes the
+    float path. Elsewhere, and for a plane point behind a source camera,
+    this is :func:`warp_to_planes` of ``src.normalised_bn3hw``. Arguments
+    and returns as for :func:`warp_to_planes`.
     """
-    if src.images_bnhw3.device.type == "cpu" and dtype.itemsize == 2 and dtype.is_floating_point:
+    if (
+        src.images_bnhw3.device.type == "cpu"
+        and dtype.itemsize == 2
+        and dtype.is_floating_point
+        and float(src.std_bn3.min()) >= _MIN_UINT8_STD
+    ):
         B, N, H, W, _ = src.images_bnhw3.shape
         H_bnd33 = _cv2_homographies(K_b33, src_T_ref_bn44, depths_d, K_src_bn33)
         if _in_front(H_bnd33, H, W):
@@ -376,7 +388,11 @@ def warp_images_to_planes(
 
 
 def rgbw_buffer(warped_bnd3hw: torch.Tensor) -> torch.Tensor | None:
-    """The (B, N, D, H, W, 4) buffer (any dtype) behind a warp from :func:`_warp_planes_cv2`, else None."""
+    """The (B, N, D, H, W, 4) buffer (any dtype) behind an OpenCV warp, else None.
+
+    That is a warp from :func:`_warp_planes_cv2` (fourth channel: the valid sign) or :func:`_warp_planes_cv2_u8`
+    (fourth channel: zeros).
+    """
     B, N, D, C, H, W = warped_bnd3hw.shape
     strides = (N * D * H * W * 4, D * H * W * 4, H * W * 4, 1, W * 4, 4)
     if C != 3 or warped_bnd3hw.stride() != strides or warped_bnd3hw.storage_offset() != 0:

@@ -407,6 +407,21 @@ class TestWarpImagesToPlanes:
             )
             assert torch.equal(both[0, n], one[0, 0]) and torch.equal(valid[0, n], v1[0, 0])
 
+    def test_a_low_contrast_view_takes_the_float_path(self) -> None:
+        """A view with a channel std under 8 grey levels, where a grey level is over 1/8 of the normalised unit:
+        the normalised images' bf16 warp, bit for bit (the uint8 path would round by up to 1/std).
+        """
+        src = _uint8_sources(60, 80, WORLD_T_SRC)
+        flat = (src.images_bnhw3.float() * 0.1 + 100).to(torch.uint8)  # std about 3.8 grey levels
+        low = SourceImages.from_images(flat)
+        assert float(low.std_bn3.min()) < 8.0 <= float(src.std_bn3.min())
+        K_b33 = torch.as_tensor(pinhole(F * 80 / W, 60, 80))[None]
+        T_bn44 = torch.as_tensor(relative_pose(WORLD_T_REF, WORLD_T_SRC))[None, None]
+        depths = torch.tensor([0.8, 2.0, 5.0])
+        got, valid = warp_images_to_planes(low, K_b33, T_bn44, depths, dtype=torch.bfloat16)
+        want, want_valid = warp_to_planes(low.normalised_bn3hw, K_b33, T_bn44, depths, dtype=torch.bfloat16)
+        assert torch.equal(got, want) and torch.equal(valid, want_valid)
+
     @pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
     def test_falls_back_to_the_normalised_warp(self, dtype: torch.dtype) -> None:
         """float32 samples, or a plane point behind the source camera: the normalised images' warp, bit for bit."""
