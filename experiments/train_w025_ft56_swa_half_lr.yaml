@@ -1,0 +1,71 @@
+# Session 12, issue 12: run 55 (stochastic weight averaging along one trajectory) at half its learning rates. The
+# lineage's last recipe (run 47: balanced BCE, bf16) from the session-11 weights at constant learning rates
+# for 1600 + 1000 steps, seed 56; its weights every 100 steps are kept (`snapshot_every`) and the candidates are
+# means of them, with and without the weights it starts from: does a lower constant rate move the averages'
+# trade between 7-Scenes and TUM?
+#   maskmvs train run --config experiments/train_w025_ft56_swa_half_lr.yaml --run-dir ~/.cache/maskmvs/ft56 \
+#     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
+model:
+  masknet_width: 0.25
+  dispnet_width: 0.25
+  height: 128
+  width: 160
+  min_depth_m: 0.1
+  max_depth_m: 100.0
+planes: histogram        # with --init-weights the weights' planes are kept
+theta_min: 0.02
+theta_max: 1.0
+batch_size: 4
+neighbours: 2
+masknet_steps: 1600
+dispnet_steps: 1000
+joint_steps: 0
+dispnet_during_masknet: true
+lr_masknet: 2.5e-5
+lr_dispnet: 1.5e-5
+lr_schedule: constant
+flip: 0.5
+scale_range: [0.6, 1.6]
+checkpoint_every: 100
+snapshot_every: 100
+eval_every: 500
+log_every: 10
+val_tuples: 64
+threads: 1
+precision: bf16
+masknet_loss: balanced_bce
+seed: 56
+data:
+  - kind: 7scenes
+    path: ../shared/data/7scenes-redkitchen
+    frames: "0:760"
+    weight: 0.45
+    scale_range: [1.0, 1.0]
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 1000
+    weight: 0.15
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 3000
+    trajectories: [orbit, orbit, handheld]
+    low_texture_fraction: 0.5
+    motion_blur: 0.3
+    weight: 0.2
+  - kind: synthetic
+    sequences: 48
+    frames_per_sequence: 30
+    profile: indoor
+    seed: 5000
+    trajectories: [orbit, handheld]
+    low_texture_fraction: 0.4
+    motion_blur: 0.3
+    weight: 0.2
+val:
+  - kind: 7scenes
+    path: ../shared/data/7scenes-redkitchen
+    frames: "760:800"
