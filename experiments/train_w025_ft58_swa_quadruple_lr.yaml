@@ -1,9 +1,9 @@
-# Session 12, issue 12: run 55 (stochastic weight averaging along one run, constant rates) at twice its
-# learning rates (run 56 at half of them averaged worse on TUM: does a higher rate, a wider walk, average
-# better?). The lineage's last recipe (balanced BCE, bf16) from the session-11 weights, 1200 + 800 steps,
-# seed 57, weights every 100 steps (`snapshot_every`); candidates are means of them, with and without the
-# weights it starts from.
-#   maskmvs train run --config experiments/train_w025_ft57_swa_double_lr.yaml --run-dir ~/.cache/maskmvs/ft57 \
+# Session 12, issue 12: run 55 (stochastic weight averaging along one run, constant rates) at four times its
+# learning rates (2e-4 / 1.2e-4): runs 56, 55 and 57 at half, one and two times them averaged better on TUM the
+# higher the rate. The lineage's last recipe (balanced BCE, bf16) from the session-11 weights, 1200 + 800
+# steps, seed 58, weights every 100 steps (`snapshot_every`); candidates are means of them, with and without
+# the weights it starts from.
+#   maskmvs train run --config experiments/train_w025_ft58_swa_quadruple_lr.yaml --run-dir ~/.cache/maskmvs/ft58 \
 #     --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
   masknet_width: 0.25
@@ -21,8 +21,8 @@ masknet_steps: 1200
 dispnet_steps: 800
 joint_steps: 0
 dispnet_during_masknet: true
-lr_masknet: 1.0e-4
-lr_dispnet: 6.0e-5
+lr_masknet: 2.0e-4
+lr_dispnet: 1.2e-4
 lr_schedule: constant
 flip: 0.5
 scale_range: [0.6, 1.6]
@@ -34,7 +34,7 @@ val_tuples: 64
 threads: 1
 precision: bf16
 masknet_loss: balanced_bce
-seed: 57
+seed: 58
 data:
   - kind: 7scenes
     path: ../shared/data/7scenes-redkitchen
