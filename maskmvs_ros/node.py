@@ -71,8 +71,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.context import Context
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -103,7 +105,15 @@ from maskmvs_ros.stream.params import (
 from maskmvs_ros.stream.pipeline import DepthPipeline, DropReason, Job
 from maskmvs_ros.stream.worker import BatchPacer, LatestSlot, trim_heap, tune_malloc
 
-__all__ = ["NODE_NAME", "MaskMVSNode", "large_images_profile", "qos_from_param", "tf_message_class", "main"]
+__all__ = [
+    "NODE_NAME",
+    "MaskMVSNode",
+    "large_images_profile",
+    "qos_from_param",
+    "spin_until_shutdown",
+    "tf_message_class",
+    "main",
+]
 
 NODE_NAME = "maskmvs_node"
 _RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")  # declared by rclpy's Node itself
@@ -560,6 +570,21 @@ def ros_session(args: list[str] | None) -> Iterator[None]:
         rclpy.try_shutdown()
 
 
+def spin_until_shutdown(executor: Executor, context: Context) -> None:
+    """``executor.spin()`` until the context shuts down (Ctrl-C, SIGTERM: rclpy's signal handlers).
+
+    A signal can shut the context down between the executor's check of it and its making the next wait
+    set; rclpy 7.1 then raises ``RCLError`` ("the given context is not valid") instead of
+    ``ExternalShutdownException``. Once the context is down that is a clean stop too; with the context up,
+    an ``RCLError`` is a real error and propagates.
+    """
+    try:
+        executor.spin()
+    except _rclpy.RCLError:
+        if context.ok():
+            raise
+
+
 def main(args: list[str] | None = None) -> int:
     """Console entry point ``maskmvs_node``: 0 on Ctrl-C / SIGTERM, 2 on a bad parameter or device."""
     tune_malloc()
@@ -569,7 +594,7 @@ def main(args: list[str] | None = None) -> int:
             try:
                 executor = SingleThreadedExecutor()
                 executor.add_node(node)
-                executor.spin()
+                spin_until_shutdown(executor, node.context)
             finally:
                 node.close()
                 node.destroy_node()
