@@ -261,8 +261,7 @@ def _warp_planes_cv2(
                 else:
                     cv2.compare(words_vdhw[v, d0 + k], 0.0, cv2.CMP_GT, dst=valid_np[v, d0 + k])  # type: ignore[call-overload]
     np.bitwise_and(valid_np, 1, out=valid_np)
-    warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
-    return warped, valid.view(B, N, D, H, W)
+    return _rgb_view(out.view(B, N, D, H, W, 4)), valid.view(B, N, D, H, W)
 
 
 def _normalising_luts(
@@ -382,9 +381,13 @@ def warp_images_to_planes(
                 H_bnd33.reshape(B * N, D, 3, 3),
                 dtype,
             )
-            warped = out.view(B, N, D, H, W, 4)[..., :3].permute(0, 1, 2, 5, 3, 4)
-            return warped, valid.view(B, N, D, H, W)
+            return _rgb_view(out.view(B, N, D, H, W, 4)), valid.view(B, N, D, H, W)
     return warp_to_planes(src.normalised_bn3hw, K_b33, src_T_ref_bn44, depths_d, K_src_bn33, dtype)
+
+
+def _rgb_view(rgbw_bndhw4: torch.Tensor) -> torch.Tensor:
+    """The (B, N, D, 3, H, W) view of an OpenCV warp's (B, N, D, H, W, 4) buffer; :func:`rgbw_buffer` inverts it."""
+    return rgbw_bndhw4[..., :3].permute(0, 1, 2, 5, 3, 4)
 
 
 def rgbw_buffer(warped_bnd3hw: torch.Tensor) -> torch.Tensor | None:
