@@ -38,6 +38,12 @@
     compile: false
     # neighbour keyframes per reference frame
     num_neighbours: 2
+    # temporal fusion: each estimate is averaged (inverse depth) with those of the last N frames that agree
+    # with it after reprojection into the new camera (static scene); 0 = off
+    fusion_frames: 8
+    # temporal fusion: largest relative inverse-depth difference of a reprojected earlier estimate that is
+    # averaged in
+    fusion_tolerance: 0.3
     # depth below this confidence is published as NaN (0..1) [live]
     min_confidence: 0.0
     # published depth size: paired (camera size / an integer, nearest the network size: what

@@ -11,7 +11,8 @@ configuration under test so that load changes hit both alike: today's
 path before issue 13, i.e. fp32 eager networks with BatchNorm, MaskNet
 padding to 64, and the float64 per-pixel warp kept here (:func:`legacy_warp_to_planes`)
 for this comparison only. The stage breakdown times the estimator's own
-stages (upload, warp, MaskNet, DispNet) on the last frame's inputs; the
+stages (upload, warp, MaskNet, DispNet) and the pipeline's temporal fusion on
+the last frame's inputs; the
 roofline compares the networks' achieved GFLOP/s with dense fp32 and bf16
 matmul peaks measured in the same process.
 """
@@ -29,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
-from maskmvs_ros.core.estimator import DepthEstimator
+from maskmvs_ros.core.estimator import DepthEstimator, DepthResult
 from maskmvs_ros.core.estimator_config import ModelConfig
 from maskmvs_ros.core.images import SourceImages
 from maskmvs_ros.core.methods import MaskMVSMethod
@@ -289,6 +290,7 @@ class _Runner:
         self.decoder = FrameDecoder.from_params(params)
         self.times: list[tuple[float, float, float]] = []
         self.last_job: Job | None = None
+        self.last_result: DepthResult | None = None
 
     def frame(self, msgs: FrameMessages, record: bool) -> None:
         from maskmvs_ros.msgs import camera_info_from_K, depth_to_image, stamp_ns
@@ -311,7 +313,7 @@ class _Runner:
         depth_to_image(out.depth_hw, job.token, self.types)
         camera_info_from_K(out.K_33, w, h, job.token, self.types)
         t3 = time.perf_counter()
-        self.last_job = job
+        self.last_job, self.last_result = job, out.result
         if record:
             self.times.append((t1 - t0, t2 - t1, t3 - t2))
 
@@ -326,8 +328,20 @@ class _Runner:
             decode_ms,
             estimate_ms,
             output_ms,
-            stages_ms=_stage_times(est, self.last_job, repeats),
+            stages_ms=_stage_times(est, self.last_job, repeats) | self._fusion_ms(repeats),
         )
+
+    def _fusion_ms(self, repeats: int) -> dict[str, float]:
+        """``fusion``: ms of the pipeline's temporal fusion of the last estimate, on a copy of its kept frames."""
+        fusion, job, result = self.pipeline.fusion, self.last_job, self.last_result
+        if fusion is None or job is None or result is None:
+            return {}
+        probe = copy.deepcopy(fusion)  # a full ring stays full: every timed call does the same work
+
+        def fuse() -> np.ndarray:
+            return probe.fuse(result.depth_hw, result.K_33, job.ref.world_T_cam)
+
+        return {"fusion": 1e3 * time_call(fuse, torch.device("cpu"), repeats)}
 
 
 def _uncached(src: SourceImages) -> SourceImages:

@@ -89,6 +89,22 @@ PARAMS: tuple[ParamSpec, ...] = (
         "torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile",
     ),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
+    ParamSpec(
+        "fusion_frames",
+        8,
+        "temporal fusion: each estimate is averaged (inverse depth) with those of the last N frames that agree "
+        "with it after reprojection into the new camera (static scene); 0 = off",
+        0,
+        64,
+    ),
+    ParamSpec(
+        "fusion_tolerance",
+        0.3,
+        "temporal fusion: largest relative inverse-depth difference of a reprojected earlier estimate that is "
+        "averaged in",
+        0.01,
+        1.0,
+    ),
     ParamSpec("min_confidence", 0.0, "depth below this confidence is published as NaN (0..1)", 0.0, 1.0, live=True),
     ParamSpec(
         "output_resolution",

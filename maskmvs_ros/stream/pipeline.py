@@ -2,8 +2,9 @@
 
 Per image: associate a camera-to-world pose (pose buffer), resize to network
 resolution, pick neighbours from the keyframe buffer, offer the frame as a
-keyframe, then (possibly in another thread) estimate depth, drop
-low-confidence pixels and scale to the published resolution
+keyframe, then (possibly in another thread) estimate depth, average it
+with the recent estimates that agree with it (``fusion_frames``,
+:class:`~maskmvs_ros.core.fusion.DepthFusion`), drop low-confidence pixels and scale to the published resolution
 (``output_resolution``; the default ``paired`` size divides the camera image
 by an integer, see :func:`paired_size`). The node and
 replay feed it the same decoded inputs, so the same frames and neighbours
@@ -22,6 +23,7 @@ import cv2
 import numpy as np
 
 from maskmvs_ros.core.estimator import DepthEstimator, DepthResult
+from maskmvs_ros.core.fusion import DepthFusion
 from maskmvs_ros.core.geometry.poses import scale_intrinsics
 from maskmvs_ros.stream.keyframes import KeyframeBuffer, NoNeighbourReason, ResetReason
 from maskmvs_ros.stream.params import NodeParams
@@ -118,7 +120,8 @@ class DepthPipeline:
         self.poses = PoseBuffer(params.pose_buffer_config())
         self.keyframes = KeyframeBuffer(params.keyframe_config())
         self.median_depth_m: float | None = None
-        self._planes_reset_at = 0  # keyframe resets seen: adaptive planes restart with them
+        self.fusion = DepthFusion(params.fusion_frames, params.fusion_tolerance) if params.fusion_frames else None
+        self._planes_reset_at = 0  # keyframe resets seen: adaptive planes and fusion restart with them
         self._lock = threading.Lock()
 
     def update_params(self, params: NodeParams) -> None:
@@ -179,10 +182,14 @@ class DepthPipeline:
         if self.keyframes.resets != self._planes_reset_at:
             self._planes_reset_at = self.keyframes.resets
             self.estimator.reset_planes()
+            if self.fusion is not None:
+                self.fusion.reset()
 
     def _publishable(self, job: Job, result: DepthResult) -> DepthOutput:
         p = self.params
         dense = result.depth_hw
+        if self.fusion is not None:
+            dense = self.fusion.fuse(dense, result.K_33, job.ref.world_T_cam)
         conf = result.confidence_hw
         finite = dense[np.isfinite(dense)]
         if finite.size:

@@ -61,7 +61,11 @@ class TrainPrecision(str, enum.Enum):
 
     FP32 = "fp32"
     BF16 = "bf16"
-    """bf16 autocast with channels_last networks: about 2-3x faster on CPUs with AMX / AVX512-BF16."""
+    """bf16 autocast with channels_last networks: about 2-3x faster on CPUs with AMX / AVX512-BF16.
+
+    On a CPU without those units bf16 is emulated: about 10x slower than fp32 (the trainer warns)."""
+    AUTO = "auto"
+    """bf16 on a CPU with bf16 units (AMX / AVX512-BF16) or a GPU with bf16, else fp32."""
 
 
 class MaskNetLoss(str, enum.Enum):

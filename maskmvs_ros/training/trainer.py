@@ -27,6 +27,7 @@ import json
 import os
 import random
 import time
+import warnings
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any, cast
@@ -43,6 +44,7 @@ from maskmvs_ros.core.metrics import average_metrics, compute_metrics
 from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks, save_weights
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
+from maskmvs_ros.core.precision import cpu_bf16_units
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
@@ -113,6 +115,25 @@ def build_stores(sources: list[DataSource], height: int, width: int) -> tuple[li
     return stores, weights
 
 
+def _uses_bf16(precision: TrainPrecision, device: torch.device) -> bool:
+    """Whether the forward passes run in bf16 autocast: ``precision`` resolved for ``device``.
+
+    ``auto`` picks bf16 on a CPU with bf16 units or a GPU with bf16. An explicit
+    ``bf16`` on a CPU without the units is kept, with a warning: it is emulated there.
+    """
+    fast = torch.cuda.is_bf16_supported() if device.type == "cuda" else cpu_bf16_units() is not None
+    if precision is TrainPrecision.AUTO:
+        return fast
+    if precision is TrainPrecision.BF16 and not fast:
+        warnings.warn(
+            f"precision: bf16 on {device}, which has no bf16 units (AMX / AVX512-BF16), is emulated: about 10x "
+            "slower than fp32 (an AMD EPYC without AVX-512: 29 s against 2.9 s a step); precision: auto picks fp32",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return precision is TrainPrecision.BF16
+
+
 def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
     return {
         "torch": torch.get_rng_state(),
@@ -151,6 +172,7 @@ class Trainer:
         self.device = torch.device(
             f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
         )
+        self.bf16 = _uses_bf16(config.precision, self.device)
         if config.threads:
             torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)  # identical initial weights on every rank
@@ -208,7 +230,7 @@ class Trainer:
         """Make ``model`` the trained model: device, planes, DDP wrappers, fresh Adam optimisers."""
         c = self.cfg
         self.model = model.to(self.device)
-        if c.precision is TrainPrecision.BF16:
+        if self.bf16:
             self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.planes_t = torch.as_tensor(model.config.planes_m, dtype=torch.float32, device=self.device)
         self.ref_inv_t = 1.0 / self.planes_t
@@ -348,8 +370,8 @@ class Trainer:
         return b.ref_b3hw.to(dev), warped, depth, gt_valid, planes_bd
 
     def _autocast(self) -> contextlib.AbstractContextManager[None]:
-        """bf16 autocast for the forward passes when ``precision: bf16`` (losses stay fp32)."""
-        if self.cfg.precision is not TrainPrecision.BF16:
+        """bf16 autocast for the forward passes when ``precision`` resolves to bf16 (losses stay fp32)."""
+        if not self.bf16:
             return contextlib.nullcontext()
         return torch.autocast(self.device.type, dtype=torch.bfloat16)
 

@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 import torch
 
+from maskmvs_ros.core import precision
 from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.core.precision import Precision, _cpuinfo_flags, cpu_bf16_units, resolve_precision
+from maskmvs_ros.core.precision import (
+    Precision,
+    _cpuinfo_flags,
+    cpu_bf16_convolutions,
+    cpu_bf16_units,
+    resolve_precision,
+)
 from maskmvs_ros.errors import ConfigError, DeviceError
 from maskmvs_ros.stream.params import validate_params
 from maskmvs_ros.types import PosedImage
@@ -43,7 +50,29 @@ class TestValidation:
 
     def test_explicit_precisions_on_a_cpu(self) -> None:
         assert resolve_precision("fp32", CPU) is Precision.FP32
-        assert resolve_precision(Precision.BF16, CPU) is Precision.BF16
+        if cpu_bf16_convolutions():
+            assert resolve_precision(Precision.BF16, CPU) is Precision.BF16
+        else:
+            with pytest.raises(DeviceError, match="bf16 needs a CPU on which oneDNN runs bf16 convolutions"):
+                resolve_precision(Precision.BF16, CPU)
+
+    def test_bf16_convolutions_follow_onednn(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        """The probe says what the bf16 estimator does on this CPU: run, or raise in oneDNN."""
+        supported = cpu_bf16_convolutions()
+        monkeypatch.setattr(precision, "cpu_bf16_convolutions", lambda: True)  # let bf16 through to oneDNN
+        est = DepthEstimator.from_config(EstimatorConfig(device="cpu", precision="bf16"))
+        rng = np.random.default_rng(0)
+        K = np.array([[150.0, 0.0, 79.5], [0.0, 150.0, 63.5], [0.0, 0.0, 1.0]])
+        views = []
+        for x_m in (0.0, 0.1):
+            pose = np.eye(4)
+            pose[0, 3] = x_m
+            views.append(PosedImage(rng.integers(0, 256, (128, 160, 3), dtype=np.uint8), K, pose, 0))
+        if supported:
+            assert np.isfinite(est.estimate(views[0], views[1:]).depth_hw).all()
+        else:
+            with pytest.raises(RuntimeError, match="bf16"):
+                est.estimate(views[0], views[1:])
 
 
 class TestAuto:

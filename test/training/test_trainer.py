@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,9 @@ from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.estimator_config import EstimatorConfig, resolve_planes
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.model import load_weights, read_weights_metadata
-from maskmvs_ros.training.train_config import DataSource, load_train_config
-from maskmvs_ros.training.trainer import Trainer, build_stores
+from maskmvs_ros.training import trainer as trainer_module
+from maskmvs_ros.training.train_config import DataSource, TrainPrecision, load_train_config
+from maskmvs_ros.training.trainer import Trainer, _uses_bf16, build_stores
 
 TINY = {
     "model": {"masknet_width": 0.05, "dispnet_width": 0.05, "height": 32, "width": 48},
@@ -382,3 +384,24 @@ def test_plane_ratio_range_sweeps_each_tuple_with_its_own_planes(tmp_path: Path,
     torch.testing.assert_close(warped[:1], own)
     losses = [trainer.train_step() for _ in range(cfg.masknet_steps + 1)]
     assert all(np.isfinite(list(step.values())).all() for step in losses)
+
+
+class TestPrecisionChoice:
+    """``precision`` resolved per device: ``auto`` follows the bf16 units; emulated bf16 warns."""
+
+    def test_auto_follows_the_cpu_bf16_units(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        for units, expected in (("amx_bf16", True), (None, False)):
+            monkeypatch.setattr(trainer_module, "cpu_bf16_units", lambda units=units: units)
+            assert _uses_bf16(TrainPrecision.AUTO, torch.device("cpu")) is expected
+
+    def test_explicit_bf16_without_units_is_kept_with_a_warning(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch.setattr(trainer_module, "cpu_bf16_units", lambda: None)
+        with pytest.warns(RuntimeWarning, match="no bf16 units .* is emulated"):
+            assert _uses_bf16(TrainPrecision.BF16, torch.device("cpu")) is True
+        assert _uses_bf16(TrainPrecision.FP32, torch.device("cpu")) is False
+
+    def test_explicit_bf16_with_units_is_quiet(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch.setattr(trainer_module, "cpu_bf16_units", lambda: "amx_bf16")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert _uses_bf16(TrainPrecision.BF16, torch.device("cpu")) is True

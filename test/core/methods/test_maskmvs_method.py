@@ -13,7 +13,7 @@ from maskmvs_ros.core.methods.maskmvs import dispnet_input, inference_model, int
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks import DispNet, MaskNet
 from maskmvs_ros.core.networks.blocks import pad_to_multiple
-from maskmvs_ros.core.precision import Precision, cpu_bf16_units
+from maskmvs_ros.core.precision import Precision, cpu_bf16_convolutions, cpu_bf16_units
 from maskmvs_ros.errors import ConfigError
 
 CPU = torch.device("cpu")
@@ -147,6 +147,7 @@ def test_interleaved_first_conv_is_masknets_convolution() -> None:
     assert block[0].in_channels == 4 * D
 
 
+@pytest.mark.skipif(not cpu_bf16_convolutions(), reason="oneDNN runs no bf16 convolutions on this CPU")
 def test_bf16_method_fuses_masknets_relus_with_the_same_masks(model: MaskMVSModel, monkeypatch) -> None:
     import maskmvs_ros.core.methods.maskmvs as maskmvs_module
 
@@ -172,6 +173,7 @@ def test_one_pass_dispnet_input_equals_dispnets_own_concatenation(h: int, w: int
     assert torch.equal(x, own)
 
 
+@pytest.mark.skipif(not cpu_bf16_convolutions(), reason="oneDNN runs no bf16 convolutions on this CPU")
 def test_bf16_one_pass_inputs_give_the_networks_own_results(model: MaskMVSModel) -> None:
     """The bf16 method's interleaved input buffers and reordered first convolution change only the order of
     the first convolution's sums: masks and inverse depth as the networks' own concatenation gives them.
