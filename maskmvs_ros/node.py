@@ -251,7 +251,8 @@ class MaskMVSNode(Node):
         self.get_logger().info(
             f"{est.describe()} output_resolution={p.output_resolution} input_qos={p.input_qos} "
             f"output_qos={p.output_qos} image_transport={p.image_transport} pose_source={p.pose_source} "
-            f"pose_wait_s={p.pose_wait_s} publish_points={p.publish_points}"
+            f"pose_wait_s={p.pose_wait_s} publish_points={p.publish_points} fusion_frames={p.fusion_frames} "
+            f"fusion_tolerance={p.fusion_tolerance}"
         )
         self._stats = NodeStats(DropReason, BadInputReason, rate_window_s=5.0)
         tf_world = p.world_frame if p.pose_source == "tf" else None

@@ -336,7 +336,9 @@ class _Runner:
         fusion, job, result = self.pipeline.fusion, self.last_job, self.last_result
         if fusion is None or job is None or result is None:
             return {}
-        probe = copy.deepcopy(fusion)  # a full ring stays full: every timed call does the same work
+        probe = copy.deepcopy(fusion)
+        while len(probe) < probe.frames:  # a full ring stays full: every timed call does the same work
+            probe.fuse(result.depth_hw, result.K_33, job.ref.world_T_cam)
 
         def fuse() -> np.ndarray:
             return probe.fuse(result.depth_hw, result.K_33, job.ref.world_T_cam)

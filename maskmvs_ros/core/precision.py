@@ -69,11 +69,11 @@ def cpu_bf16_units() -> str | None:
 
 @functools.lru_cache(maxsize=1)
 def cpu_bf16_convolutions() -> bool:
-    """Whether oneDNN runs bf16 convolutions on this CPU at all.
+    """Whether oneDNN has bf16 convolution primitives on this CPU (AVX-512 BW/VL/DQ or AVX-NE-CONVERT).
 
-    It needs AVX-512 (BW, VL, DQ) or AVX-NE-CONVERT. A CPU without them (an
-    AVX2-only AMD EPYC, say) raises in every bf16 convolution, while one with
-    them but without bf16 units (:func:`cpu_bf16_units`) runs them, slowly.
+    Without them (an AVX2-only AMD EPYC, say) torch still runs bf16
+    convolutions, emulated, but oneDNN's own calls, such as the fused
+    convolution + ReLU of :func:`maskmvs_ros.core.networks.blocks.fuse_activations`, raise.
     """
     probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
     return bool(probe()) if probe is not None else cpu_bf16_units() is not None
@@ -83,8 +83,8 @@ def resolve_precision(spec: Precision | str, device: torch.device) -> Precision:
     """Turn a precision spec into fp32, bf16 or fp16 for ``device``.
 
     Raises :class:`DeviceError` for fp16 on a CPU (no fast fp16 convolutions
-    there), for bf16 on a CPU whose oneDNN has no bf16 convolutions
-    (:func:`cpu_bf16_convolutions`) and for bf16 on a GPU that lacks bf16.
+    there) and for bf16 on a GPU that lacks bf16. An explicit bf16 on a CPU
+    without bf16 units runs, emulated and slowly.
     """
     try:
         p = Precision(spec)
@@ -97,11 +97,6 @@ def resolve_precision(spec: Precision | str, device: torch.device) -> Precision:
         return Precision.BF16 if cpu_bf16_units() else Precision.FP32
     if p is Precision.FP16 and not cuda:
         raise DeviceError(f"precision: fp16 needs a CUDA device, got device {device}; use bf16 or fp32 on a CPU")
-    if p is Precision.BF16 and not cuda and not cpu_bf16_convolutions():
-        raise DeviceError(
-            "precision: bf16 needs a CPU on which oneDNN runs bf16 convolutions (AVX-512 BW/VL/DQ or "
-            "AVX-NE-CONVERT); this one has neither: use fp32, or auto (which picks fp32 here)"
-        )
     if p is Precision.BF16 and cuda and not torch.cuda.is_bf16_supported():
         raise DeviceError(f"precision: bf16 requested but {torch.cuda.get_device_name(device)} has no bf16 support")
     return p

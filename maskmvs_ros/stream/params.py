@@ -95,7 +95,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         "temporal fusion: each estimate is averaged (inverse depth) with those of the last N frames that agree "
         "with it after reprojection into the new camera (static scene); 0 = off",
         0,
-        64,
+        32,
     ),
     ParamSpec(
         "fusion_tolerance",

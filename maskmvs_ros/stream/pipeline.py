@@ -61,6 +61,8 @@ class Job:
         camera_K_33: intrinsics of the (rectified) input image, px.
         camera_hw: input image size (H, W), px.
         token: opaque caller data (the node keeps the image header here).
+        resets: the keyframe buffer's reset count when the job was prepared: a job
+            prepared before a reset (tracking loss, jump) is not fused into the new chain.
     """
 
     ref: PosedImage
@@ -68,6 +70,7 @@ class Job:
     camera_K_33: np.ndarray
     camera_hw: tuple[int, int]
     token: object = None
+    resets: int = 0
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,7 @@ class DepthOutput:
     Attributes:
         depth_hw: float32 m, NaN where invalid or below ``min_confidence``.
         confidence_hw: float32 in [0, 1].
-        dense_depth_hw: float32 m, unfiltered (for metrics).
+        dense_depth_hw: float32 m, fused but not confidence-filtered (for metrics).
         K_33: intrinsics (px) of the published resolution.
         result: the estimator's raw result (network resolution).
     """
@@ -119,7 +122,7 @@ class DepthPipeline:
         self.estimator = estimator or DepthEstimator.from_config(params.estimator_config())
         self.poses = PoseBuffer(params.pose_buffer_config())
         self.keyframes = KeyframeBuffer(params.keyframe_config())
-        self.median_depth_m: float | None = None
+        self.median_depth_m: float | None = None  # of the last published (fused) depth, m: baseline_depth_m scaling
         self.fusion = DepthFusion(params.fusion_frames, params.fusion_tolerance) if params.fusion_frames else None
         self._planes_reset_at = 0  # keyframe resets seen: adaptive planes and fusion restart with them
         self._lock = threading.Lock()
@@ -162,7 +165,14 @@ class DepthPipeline:
             self.keyframes.add(view)
         if not sel.neighbours:
             return Drop(DropReason.NO_NEIGHBOURS, sel.reason or NoNeighbourReason.EMPTY)
-        return Job(view, list(sel.neighbours), np.asarray(K_33, dtype=np.float64), tuple(image_hw3.shape[:2]), token)
+        return Job(
+            view,
+            list(sel.neighbours),
+            np.asarray(K_33, dtype=np.float64),
+            tuple(image_hw3.shape[:2]),
+            token,
+            self.keyframes.resets,
+        )
 
     def run(self, job: Job) -> DepthOutput:
         """Estimate depth for a prepared job and shape it for publishing."""
@@ -172,7 +182,7 @@ class DepthPipeline:
     def restore(self, job: Job, result: DepthResult) -> DepthOutput:
         """What :meth:`run` returned for ``job`` when its estimate was ``result``, without the inference.
 
-        The state changes are the same (planes, median depth): a resumed replay's journaled frames.
+        The state changes are the same (planes, fusion, median depth): a resumed replay's journaled frames.
         """
         self._sync_planes()
         self.estimator.restore(result)
@@ -188,7 +198,7 @@ class DepthPipeline:
     def _publishable(self, job: Job, result: DepthResult) -> DepthOutput:
         p = self.params
         dense = result.depth_hw
-        if self.fusion is not None:
+        if self.fusion is not None and job.resets == self.keyframes.resets:
             dense = self.fusion.fuse(dense, result.K_33, job.ref.world_T_cam)
         conf = result.confidence_hw
         finite = dense[np.isfinite(dense)]

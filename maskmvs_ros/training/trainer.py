@@ -121,13 +121,15 @@ def _uses_bf16(precision: TrainPrecision, device: torch.device) -> bool:
     ``auto`` picks bf16 on a CPU with bf16 units or a GPU with bf16. An explicit
     ``bf16`` on a CPU without the units is kept, with a warning: it is emulated there.
     """
-    fast = torch.cuda.is_bf16_supported() if device.type == "cuda" else cpu_bf16_units() is not None
+    cuda = device.type == "cuda"
+    fast = torch.cuda.is_bf16_supported(including_emulation=False) if cuda else cpu_bf16_units() is not None
     if precision is TrainPrecision.AUTO:
         return fast
     if precision is TrainPrecision.BF16 and not fast:
+        units = "a GPU without native bf16" if cuda else "a CPU without bf16 units (AMX / AVX512-BF16)"
         warnings.warn(
-            f"precision: bf16 on {device}, which has no bf16 units (AMX / AVX512-BF16), is emulated: about 10x "
-            "slower than fp32 (an AMD EPYC without AVX-512: 29 s against 2.9 s a step); precision: auto picks fp32",
+            f"precision: bf16 on {device}, {units}, is emulated: much slower than fp32 (an AVX2-only AMD EPYC: "
+            "29 s against 2.9 s a step); precision: auto picks fp32 there",
             RuntimeWarning,
             stacklevel=3,
         )

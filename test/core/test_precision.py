@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from maskmvs_ros.core import precision
 from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.estimator_config import EstimatorConfig
+from maskmvs_ros.core.networks.blocks import _FusedConvReLU
 from maskmvs_ros.core.precision import (
     Precision,
     _cpuinfo_flags,
@@ -50,17 +50,18 @@ class TestValidation:
 
     def test_explicit_precisions_on_a_cpu(self) -> None:
         assert resolve_precision("fp32", CPU) is Precision.FP32
-        if cpu_bf16_convolutions():
-            assert resolve_precision(Precision.BF16, CPU) is Precision.BF16
-        else:
-            with pytest.raises(DeviceError, match="bf16 needs a CPU on which oneDNN runs bf16 convolutions"):
-                resolve_precision(Precision.BF16, CPU)
+        assert resolve_precision(Precision.BF16, CPU) is Precision.BF16
 
-    def test_bf16_convolutions_follow_onednn(self, monkeypatch: pytest.MonkeyPatch) -> None:
-        """The probe says what the bf16 estimator does on this CPU: run, or raise in oneDNN."""
-        supported = cpu_bf16_convolutions()
-        monkeypatch.setattr(precision, "cpu_bf16_convolutions", lambda: True)  # let bf16 through to oneDNN
+    def test_bf16_runs_on_any_cpu_fused_only_where_onednn_has_bf16(self) -> None:
+        """bf16 depth on this CPU, emulated if need be; the probe says what oneDNN's fused call does.
+
+        An AVX2-only AMD EPYC (session 13) has no oneDNN bf16 primitives: the fused convolution + ReLU raises
+        there, so the estimator leaves MaskNet unfused.
+        """
         est = DepthEstimator.from_config(EstimatorConfig(device="cpu", precision="bf16"))
+        masknet = est.method.model.masknet  # type: ignore[attr-defined]
+        fused = any(type(m).__name__ == "_FusedConvReLU" for m in masknet.modules())
+        assert fused is cpu_bf16_convolutions()
         rng = np.random.default_rng(0)
         K = np.array([[150.0, 0.0, 79.5], [0.0, 150.0, 63.5], [0.0, 0.0, 1.0]])
         views = []
@@ -68,11 +69,15 @@ class TestValidation:
             pose = np.eye(4)
             pose[0, 3] = x_m
             views.append(PosedImage(rng.integers(0, 256, (128, 160, 3), dtype=np.uint8), K, pose, 0))
-        if supported:
-            assert np.isfinite(est.estimate(views[0], views[1:]).depth_hw).all()
+        assert np.isfinite(est.estimate(views[0], views[1:]).depth_hw).all()
+        conv = torch.nn.Conv2d(3, 4, 3).to(torch.bfloat16, memory_format=torch.channels_last)
+        x = torch.zeros(1, 3, 8, 8, dtype=torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        call = _FusedConvReLU(conv)
+        if cpu_bf16_convolutions():
+            assert call(x).dtype is torch.bfloat16
         else:
             with pytest.raises(RuntimeError, match="bf16"):
-                est.estimate(views[0], views[1:])
+                call(x)
 
 
 class TestAuto:

@@ -13,7 +13,7 @@ from maskmvs_ros.core.methods.base import MethodOutput
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks.blocks import fold_batchnorm, fuse_activations
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
-from maskmvs_ros.core.precision import Precision
+from maskmvs_ros.core.precision import Precision, cpu_bf16_convolutions
 
 __all__ = [
     "MaskMVSMethod",
@@ -58,7 +58,9 @@ def inference_model(model: MaskMVSModel, precision: Precision, device: torch.dev
     are cast once (autocast would cast them on every call) and the model and
     its padded inputs use channels_last, the layout oneDNN's bf16 and cuDNN's
     fp16 convolutions are fast in; on a CPU each MaskNet convolution and its
-    ReLU then run as one oneDNN call (:func:`fuse_activations`, same values).
+    ReLU then run as one oneDNN call (:func:`fuse_activations`, same values)
+    where oneDNN has bf16 convolutions (:func:`cpu_bf16_convolutions`; elsewhere
+    bf16 runs unfused and emulated, slowly).
     """
     m = fold_batchnorm(copy.deepcopy(model).eval()).to(device)
     for p in m.parameters():
@@ -66,7 +68,7 @@ def inference_model(model: MaskMVSModel, precision: Precision, device: torch.dev
     if precision is not Precision.FP32:
         m = m.to(dtype=precision.dtype, memory_format=torch.channels_last)  # type: ignore[call-overload]
         m.masknet.memory_format = m.dispnet.memory_format = torch.channels_last
-        if device.type == "cpu":
+        if device.type == "cpu" and cpu_bf16_convolutions():
             fuse_activations(m.masknet)  # DispNet's LeakyReLU convolutions measured slower fused
     return cast(MaskMVSModel, m)
 

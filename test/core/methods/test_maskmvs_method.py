@@ -173,7 +173,6 @@ def test_one_pass_dispnet_input_equals_dispnets_own_concatenation(h: int, w: int
     assert torch.equal(x, own)
 
 
-@pytest.mark.skipif(not cpu_bf16_convolutions(), reason="oneDNN runs no bf16 convolutions on this CPU")
 def test_bf16_one_pass_inputs_give_the_networks_own_results(model: MaskMVSModel) -> None:
     """The bf16 method's interleaved input buffers and reordered first convolution change only the order of
     the first convolution's sums: masks and inverse depth as the networks' own concatenation gives them.
