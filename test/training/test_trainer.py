@@ -396,7 +396,7 @@ class TestPrecisionChoice:
 
     def test_explicit_bf16_without_units_is_kept_with_a_warning(self, monkeypatch: pytest.MonkeyPatch) -> None:
         monkeypatch.setattr(trainer_module, "cpu_bf16_units", lambda: None)
-        with pytest.warns(RuntimeWarning, match="no bf16 units .* is emulated"):
+        with pytest.warns(RuntimeWarning, match="without bf16 units .* is emulated"):
             assert _uses_bf16(TrainPrecision.BF16, torch.device("cpu")) is True
         assert _uses_bf16(TrainPrecision.FP32, torch.device("cpu")) is False
 
