@@ -70,6 +70,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _gflops(v: float) -> str:
+    """A GFLOP/s figure: whole numbers, two digits below 10 (an emulated bf16 peak is a fraction of one)."""
+    return f"{v:.0f}" if v >= 10 else f"{v:.2g}"
+
+
 def _print_profile(r) -> None:
     print(
         f"\nprofile {r.name}: network {r.network_hw[0]}x{r.network_hw[1]}, camera {r.camera_hw[0]}x{r.camera_hw[1]}, "
@@ -99,7 +104,7 @@ def _print_profile(r) -> None:
     )
     if r.speedup is not None:
         print(f"speedup over the baseline (end to end, same run): {r.speedup:.2f}x")
-    peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({v:.0f})" for k, v in r.peaks_gflops.items())
+    peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({_gflops(v)})" for k, v in r.peaks_gflops.items())
     print(
         f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, "
         f"MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}"
@@ -153,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
             peaks["fp16"] = matmul_peak_gflops(device, torch.float16, n=n)
         print(
             f"device {device}, torch threads {torch.get_num_threads()}, dense {n}x{n} matmul peaks (measured now): "
-            + ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in peaks.items())
+            + ", ".join(f"{k} {_gflops(v)} GFLOP/s" for k, v in peaks.items())
         )
         print(f"rendering {args.warmup + args.frames} synthetic {args.camera[0]}x{args.camera[1]} frames ...")
         messages = synthetic_messages(args.camera, args.warmup + args.frames)
