@@ -99,7 +99,7 @@ class DepthFusion:
         with torch.inference_mode():
             depth_t = torch.from_numpy(depth)
             X_4n = _camera_points(depth_t, K)
-            fused = self._fused(depth_t, X_4n, pose) if self._kept else depth.copy()
+            fused = self._fused(depth_t, X_4n, pose) if self._kept else depth
             self._kept.append(_Kept(X_4n, K.copy(), pose.copy()))
         return fused
 
@@ -114,11 +114,10 @@ class DepthFusion:
         for start in range(0, len(kept), _CHUNK):
             part = kept[start : start + _CHUNK]
             n = len(part)
-            kept_T_new = np.stack([np.linalg.inv(k.world_T_cam) @ world_T_cam for k in part])
+            new_T_kept = cam_T_world @ np.stack([k.world_T_cam for k in part])
             # Every new pixel's point in every kept camera, and the pixel it lands on there.
-            P_f33 = torch.from_numpy(np.stack([k.K_33 for k in part]) @ kept_T_new[:, :3, :3]).float()
-            p_f31 = torch.from_numpy(np.stack([k.K_33 for k in part]) @ kept_T_new[:, :3, 3:]).float()
-            uvz_f3n = torch.baddbmm(p_f31, P_f33, X_4n[:3].expand(n, 3, -1))
+            KT_f34 = torch.from_numpy(np.stack([k.K_33 for k in part]) @ np.linalg.inv(new_T_kept)[:, :3]).float()
+            uvz_f3n = torch.baddbmm(KT_f34[:, :, 3:], KT_f34[:, :, :3], X_4n[:3].expand(n, 3, -1))
             z_fn = uvz_f3n[:, 2]
             u_fn = torch.round(uvz_f3n[:, 0] / z_fn)
             v_fn = torch.round(uvz_f3n[:, 1] / z_fn)
@@ -127,7 +126,6 @@ class DepthFusion:
             points_f4n = torch.stack([k.points_4n for k in part])
             S_f4n = torch.gather(points_f4n, 2, index_fn.unsqueeze(1).expand(n, 4, h * w))
             # Those kept points' depth in the new camera (m): the third row of new_T_kept.
-            new_T_kept = cam_T_world @ np.stack([k.world_T_cam for k in part])
             row_f31 = torch.from_numpy(new_T_kept[:, 2, :3]).float().unsqueeze(2)
             z_kept_fn = (row_f31 * S_f4n[:, :3]).sum(dim=1) + torch.from_numpy(new_T_kept[:, 2, 3:]).float()
             inv_kept_fn = 1.0 / z_kept_fn

@@ -124,7 +124,7 @@ class DepthPipeline:
         self.keyframes = KeyframeBuffer(params.keyframe_config())
         self.median_depth_m: float | None = None  # of the last published (fused) depth, m: baseline_depth_m scaling
         self.fusion = DepthFusion(params.fusion_frames, params.fusion_tolerance) if params.fusion_frames else None
-        self._planes_reset_at = 0  # keyframe resets seen: adaptive planes and fusion restart with them
+        self._resets_seen = 0  # keyframe resets seen: adaptive planes and fusion restart with them
         self._lock = threading.Lock()
 
     def update_params(self, params: NodeParams) -> None:
@@ -176,7 +176,7 @@ class DepthPipeline:
 
     def run(self, job: Job) -> DepthOutput:
         """Estimate depth for a prepared job and shape it for publishing."""
-        self._sync_planes()
+        self._sync_resets()
         return self._publishable(job, self.estimator.estimate(job.ref, job.neighbours))
 
     def restore(self, job: Job, result: DepthResult) -> DepthOutput:
@@ -184,13 +184,13 @@ class DepthPipeline:
 
         The state changes are the same (planes, fusion, median depth): a resumed replay's journaled frames.
         """
-        self._sync_planes()
+        self._sync_resets()
         self.estimator.restore(result)
         return self._publishable(job, result)
 
-    def _sync_planes(self) -> None:
-        if self.keyframes.resets != self._planes_reset_at:
-            self._planes_reset_at = self.keyframes.resets
+    def _sync_resets(self) -> None:
+        if self.keyframes.resets != self._resets_seen:
+            self._resets_seen = self.keyframes.resets
             self.estimator.reset_planes()
             if self.fusion is not None:
                 self.fusion.reset()
