@@ -26,6 +26,7 @@ __all__ = [
     "PhotoCost",
     "ThreadMode",
     "ModelConfig",
+    "MASKNET_COSTS",
     "EstimatorConfig",
     "from_dict",
     "parse_enum",
@@ -66,6 +67,10 @@ class ThreadMode(str, enum.Enum):
     OPS = "ops"
 
 
+MASKNET_COSTS = ("none", "absdiff")
+"""Values of :attr:`ModelConfig.masknet_cost`."""
+
+
 @dataclass
 class ModelConfig:
     """Everything needed to rebuild a trained MaskMVS model (weights metadata).
@@ -81,6 +86,9 @@ class ModelConfig:
         masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
             32 is all its five stride-2 stages need, but weights trained with 64
             (every weights file before this key existed) lose accuracy without it.
+        masknet_cost: extra MaskNet input per plane; ``none`` (every weights
+            file before this key existed) or ``absdiff``: the mean over RGB of
+            ``|reference - warped|`` (normalised units), one channel per plane.
     """
 
     planes_m: list[float] = field(default_factory=lambda: list(PAPER_HIST16_M))
@@ -93,6 +101,7 @@ class ModelConfig:
     max_depth_m: float = 100.0
     plane_set: str = "paper"
     masknet_pad_multiple: int = 64
+    masknet_cost: str = "none"
 
     def validate(self) -> ModelConfig:
         """Raise :class:`ConfigError` on a bad value; return self."""
@@ -113,6 +122,9 @@ class ModelConfig:
         m = self.masknet_pad_multiple
         if isinstance(m, bool) or not isinstance(m, int) or m < 32 or m % 32:
             raise ConfigError(f"model.masknet_pad_multiple: must be a positive multiple of 32 px, got {m!r}")
+        if self.masknet_cost not in MASKNET_COSTS:
+            known = ", ".join(MASKNET_COSTS)
+            raise ConfigError(f"model.masknet_cost: expected one of {known}, got {self.masknet_cost!r}")
         if self.normalisation != "per_image":
             raise ConfigError(f"model.normalisation: only 'per_image' is supported, got {self.normalisation!r}")
         if not 0 < self.min_depth_m < self.max_depth_m:

@@ -22,11 +22,13 @@ from safetensors.torch import load_file, save_file
 from maskmvs_ros.atomic import atomic_output
 from maskmvs_ros.core.estimator_config import ModelConfig, from_dict
 from maskmvs_ros.core.networks import DispNet, MaskNet
+from maskmvs_ros.core.networks.masknet import widen_first_conv
 from maskmvs_ros.errors import ConfigError, WeightsError
 
 __all__ = [
     "MaskMVSModel",
     "neighbour_averaged_masks",
+    "with_masknet_cost",
     "save_weights",
     "load_weights",
     "read_weights_metadata",
@@ -51,7 +53,7 @@ class MaskMVSModel(nn.Module):
         super().__init__()
         self.config = config.validate()
         D = config.num_planes
-        self.masknet = MaskNet(D, config.masknet_width, config.masknet_pad_multiple)
+        self.masknet = MaskNet(D, config.masknet_width, config.masknet_pad_multiple, config.masknet_cost)
         self.dispnet = DispNet(D, config.dispnet_width)
 
     def masks(self, ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor) -> torch.Tensor | list[torch.Tensor]:
@@ -82,6 +84,26 @@ def neighbour_averaged_masks(
     if isinstance(out, torch.Tensor):
         return out.reshape(B, N, D, H, W).mean(dim=1)
     return [m.reshape(B, N, D, *m.shape[-2:]).mean(dim=1) for m in out]
+
+
+def with_masknet_cost(model: MaskMVSModel, cost: str) -> MaskMVSModel:
+    """``model`` widened to MaskNet cost channels ``cost`` (a new model; its cost weights start at zero).
+
+    The result gives the same masks and depth as ``model``. Only a model
+    without cost channels (``masknet_cost: none``) can be widened.
+
+    Raises:
+        WeightsError: ``model`` already has cost channels of another kind.
+    """
+    have = model.config.masknet_cost
+    if have == cost:
+        return model
+    if have != "none":
+        raise WeightsError(f"masknet_cost: weights with {have!r} cost channels cannot become {cost!r}")
+    wide = MaskMVSModel(dataclasses.replace(model.config, masknet_cost=cost))
+    wide.masknet.load_state_dict(widen_first_conv(model.masknet.state_dict(), wide.masknet.in_channels))
+    wide.dispnet.load_state_dict(model.dispnet.state_dict())
+    return wide
 
 
 def default_weights_path() -> Path:

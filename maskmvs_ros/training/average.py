@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from maskmvs_ros.core.model import MaskMVSModel, load_weights, read_weights_metadata, save_weights
+from maskmvs_ros.core.model import MaskMVSModel, load_weights, read_weights_metadata, save_weights, with_masknet_cost
 from maskmvs_ros.errors import WeightsError
 
 __all__ = ["average_weights"]
@@ -25,8 +25,11 @@ def average_weights(
     statistics included; integer tensors (BatchNorm's batch counters) are
     taken from the first file. The inputs must have identical model configs
     (planes, widths, resolution, ...): averaging makes sense only for
-    fine-tunes of one initialisation. The output's provenance lists each input
-    (its path as given) with its SHA-256 and its own provenance.
+    fine-tunes of one initialisation. The one exception: a file without
+    MaskNet cost channels (``masknet_cost: none``) joins files with them
+    widened, its cost weights zero (:func:`~maskmvs_ros.core.model.with_masknet_cost`).
+    The output's provenance lists each input (its path as given) with its
+    SHA-256 and its own provenance.
 
     Raises:
         WeightsError: fewer than two inputs, an unreadable input, configs that
@@ -36,10 +39,14 @@ def average_weights(
     paths = [Path(p) for p in inputs]
     if len(paths) < 2:
         raise WeightsError(f"weights to average: need at least 2 files, got {len(paths)}")
-    first_cfg, _ = read_weights_metadata(paths[0])
+    configs = [read_weights_metadata(p)[0] for p in paths]
+    # Files without MaskNet cost channels join one with them widened (zero cost weights, the same masks).
+    first_cfg = next((c for c in configs if c.masknet_cost != "none"), configs[0])
     states, parts = [], []
-    for p in paths:
-        states.append(load_weights(p, first_cfg).state_dict())  # refuses a file of another config
+    for p, cfg in zip(paths, configs):
+        own = dataclasses.replace(first_cfg, masknet_cost=cfg.masknet_cost) if cfg.masknet_cost == "none" else first_cfg
+        model = load_weights(p, own)  # refuses a file of another config
+        states.append(with_masknet_cost(model, first_cfg.masknet_cost).state_dict())
         _, prov = read_weights_metadata(p)
         parts.append({"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "provenance": prov})
     mean = {

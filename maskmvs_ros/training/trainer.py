@@ -41,7 +41,13 @@ from tqdm import tqdm
 from maskmvs_ros.core.estimator_config import ModelConfig, resolve_planes
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.metrics import average_metrics, compute_metrics
-from maskmvs_ros.core.model import MaskMVSModel, load_weights, neighbour_averaged_masks, save_weights
+from maskmvs_ros.core.model import (
+    MaskMVSModel,
+    load_weights,
+    neighbour_averaged_masks,
+    save_weights,
+    with_masknet_cost,
+)
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
 from maskmvs_ros.core.precision import cpu_bf16_units
@@ -197,6 +203,13 @@ class Trainer:
             if self.model.config.masknet_pad_multiple != m.masknet_pad_multiple:
                 # The same networks on less (or more) padding: the config's model says which it trains.
                 self.model = self._with_config(masknet_pad_multiple=m.masknet_pad_multiple)
+            if self.model.config.masknet_cost != m.masknet_cost:
+                if self.model.config.masknet_cost != "none":
+                    raise ConfigError(
+                        f"model.masknet_cost: the weights {init_weights} use {self.model.config.masknet_cost!r}; "
+                        f"only weights without cost channels ('none') can be widened to {m.masknet_cost!r}"
+                    )
+                self.model = with_masknet_cost(self.model, m.masknet_cost)
         else:
             planes_m = self._planes(stores)
             mc = ModelConfig(**{**asdict(m), "planes_m": [float(x) for x in planes_m], "plane_set": config.planes})

@@ -18,6 +18,7 @@ from maskmvs_ros.core.model import (
     load_weights,
     read_weights_metadata,
     save_weights,
+    with_masknet_cost,
 )
 from maskmvs_ros.errors import WeightsError
 
@@ -72,6 +73,38 @@ class TestModel:
     def test_invalid_config_is_refused(self) -> None:
         with pytest.raises(Exception, match="masknet_width"):
             MaskMVSModel(dataclasses.replace(CFG, masknet_width=-1.0))
+
+
+class TestCostChannels:
+    def test_widening_keeps_masks_and_depth(self, model: MaskMVSModel) -> None:
+        wide = with_masknet_cost(model, "absdiff").eval()
+        assert wide.config.masknet_cost == "absdiff" and model.config.masknet_cost == "none"
+        assert wide.masknet.in_channels == model.masknet.in_channels + CFG.num_planes
+        ref, warped = _inputs()
+        with torch.inference_mode():
+            for a, b in zip(wide(ref, warped), model(ref, warped)):
+                torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-6)
+        assert with_masknet_cost(wide, "absdiff") is wide
+
+    def test_cost_config_is_checked_and_kept_in_the_file(self, model: MaskMVSModel, tmp_path: Path) -> None:
+        with pytest.raises(Exception, match="model.masknet_cost: expected one of none, absdiff, got 'ncc'"):
+            dataclasses.replace(CFG, masknet_cost="ncc").validate()
+        wide = with_masknet_cost(model, "absdiff")
+        path = save_weights(tmp_path / "wide.safetensors", wide, half=False)
+        assert read_weights_metadata(path)[0].masknet_cost == "absdiff"
+        back = load_weights(path).eval()
+        ref, warped = _inputs(3)
+        with torch.inference_mode():
+            torch.testing.assert_close(back(ref, warped)[1], wide.eval()(ref, warped)[1])
+
+    def test_weights_with_cost_channels_do_not_change_kind(self, model: MaskMVSModel) -> None:
+        wide = with_masknet_cost(model, "absdiff")
+        wide.config.masknet_cost = "other"  # as a future kind would read
+        try:
+            with pytest.raises(WeightsError, match="'other' cost channels cannot become 'absdiff'"):
+                with_masknet_cost(wide, "absdiff")
+        finally:
+            wide.config.masknet_cost = "absdiff"
 
 
 class TestWeightsFiles:

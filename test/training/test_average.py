@@ -70,3 +70,18 @@ def test_average_refuses_what_it_cannot_average(tmp_path: Path, capsys: pytest.C
     assert main(["train", "average", str(a), str(a), "--out", str(out), "--overwrite"]) == 0
     same, soup = load_weights(a).state_dict(), load_weights(out).state_dict()
     assert all(torch.equal(soup[k], t) for k, t in same.items())  # the mean of one file twice is that file
+
+
+def test_a_file_without_cost_channels_joins_one_with_them_widened(tmp_path: Path) -> None:
+    """The mean of weights without and with MaskNet cost channels: the first's cost weights count as zero."""
+    plain = _weights(tmp_path / "plain.safetensors", 1)
+    cost = _weights(tmp_path / "cost.safetensors", 2, dataclasses.replace(SMALL, masknet_cost="absdiff"))
+    out = tmp_path / "soup.safetensors"
+    assert main(["train", "average", str(plain), str(cost), "--out", str(out)]) == 0
+    assert read_weights_metadata(out)[0].masknet_cost == "absdiff"
+    key, c = "masknet.encoder.0.0.0.weight", 3 * (1 + SMALL.num_planes)
+    a, b, soup = (load_weights(p).state_dict()[key].double() for p in (plain, cost, out))
+    torch.testing.assert_close(soup[:, :c], (a + b[:, :c]) / 2, rtol=1e-3, atol=1e-3)
+    torch.testing.assert_close(soup[:, c:], b[:, c:] / 2, rtol=1e-3, atol=1e-3)
+    other = _weights(tmp_path / "other.safetensors", 3, dataclasses.replace(SMALL, masknet_cost="absdiff", height=64))
+    assert main(["train", "average", str(plain), str(other), "--out", str(out), "--overwrite"]) == 2

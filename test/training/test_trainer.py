@@ -19,6 +19,7 @@ from maskmvs_ros.core.estimator import DepthEstimator
 from maskmvs_ros.core.estimator_config import EstimatorConfig, resolve_planes
 from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.model import load_weights, read_weights_metadata
+from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training import trainer as trainer_module
 from maskmvs_ros.training.train_config import DataSource, TrainPrecision, load_train_config
 from maskmvs_ros.training.trainer import Trainer, _uses_bf16, build_stores
@@ -219,6 +220,33 @@ def test_init_from_weights_takes_the_configs_masknet_padding(tmp_path: Path) -> 
     assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
     assert read_weights_metadata(out)[0].masknet_pad_multiple == 32
     assert load_weights(out).masknet.pad_multiple == 32
+
+
+def test_init_from_weights_widens_masknet_to_the_configs_cost_channels(tmp_path: Path) -> None:
+    """Weights without cost channels fine-tuned with ``masknet_cost: absdiff``: the same masks at the start, then
+    cost weights that have moved off zero; weights with cost channels are not narrowed back.
+    """
+    w = _one_step_weights(tmp_path)
+    source = load_weights(w).eval()
+    cost = {**TINY["model"], "masknet_cost": "absdiff"}  # type: ignore[dict-item]
+    cfg = load_train_config(_config(tmp_path, model=cost, masknet_steps=2, dispnet_steps=0, joint_steps=0))
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True)
+    assert t.model.config.masknet_cost == "absdiff"
+    D = source.config.num_planes
+    g = torch.Generator().manual_seed(0)
+    ref, warped = torch.randn(1, 3, 32, 48, generator=g), torch.randn(1, 2, D, 3, 32, 48, generator=g)
+    with torch.inference_mode():
+        torch.testing.assert_close(t.model.eval()(ref, warped)[0], source(ref, warped)[0], atol=1e-6, rtol=0)
+    t.model.train()
+    t.run()
+    out = tmp_path / "wide.safetensors"
+    assert main(["train", "export", "--run-dir", str(tmp_path / "run2"), "--out", str(out)]) == 0
+    first = load_weights(out).masknet.encoder[0][0][0].weight
+    assert read_weights_metadata(out)[0].masknet_cost == "absdiff" and first.shape[1] == 3 * (1 + D) + D
+    assert first[:, -D:].abs().max() > 0, "the cost channels trained"
+    plain = load_train_config(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0))
+    with pytest.raises(ConfigError, match="only weights without cost channels"):
+        Trainer(plain, tmp_path / "run3", init_weights=out, quiet=True)
 
 
 def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_path: Path) -> None:

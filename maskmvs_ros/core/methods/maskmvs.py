@@ -181,7 +181,12 @@ class MaskMVSMethod:
         self.pad = self.model.masknet.pad_multiple
         # channels_last inference builds MaskNet's input in one pass (a compiled MaskNet keeps its own forward).
         D = model.config.num_planes
-        self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile and D >= 3
+        self._one_pass_input = (
+            self.model.masknet.memory_format is torch.channels_last
+            and not compile
+            and D >= 3
+            and model.config.masknet_cost == "none"
+        )
         if self._one_pass_input:
             interleave_first_conv(self.model.masknet, D)
         if compile:

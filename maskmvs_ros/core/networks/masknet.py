@@ -5,6 +5,12 @@ i.e. ``depth <= d_i``. The encoder has five blocks with 7x7, 5x5, 3x3, 3x3 and
 3x3 kernels, each a stride-1 then a stride-2 convolution (BN + ReLU), as in
 MVDepthNet. Four skip connections feed a decoder that predicts sigmoid masks
 at four scales (1/8, 1/4, 1/2, 1), each coarser mask feeding the next stage.
+
+With ``cost="absdiff"`` the input also carries, per plane, the mean over RGB
+of ``|reference - warp|``: a matching cost the first convolution cannot form
+from the images themselves (it is linear in them), as in MVDepthNet's cost
+volume. Its weights start at zero when older weights are widened to it
+(:func:`widen_first_conv`), so the network starts as the one it came from.
 """
 
 from __future__ import annotations
@@ -14,11 +20,31 @@ import torch.nn as nn
 
 from maskmvs_ros.core.networks.blocks import conv_bn, crop_to, pad_to_multiple, scaled, upsample_to
 
-__all__ = ["MaskNet"]
+__all__ = ["MaskNet", "absdiff_cost", "widen_first_conv"]
 
 _ENC = (128, 256, 512, 512, 512)
 _DEC = (512, 512, 256, 128, 64)
 _KERNELS = (7, 5, 3, 3, 3)
+
+
+def absdiff_cost(ref_b3hw: torch.Tensor, warped_bd3hw: torch.Tensor) -> torch.Tensor:
+    """(B, D, H, W): per plane the mean over RGB of ``|reference - warp|``, in normalised image units."""
+    return (warped_bd3hw - ref_b3hw.unsqueeze(1)).abs().mean(dim=2)
+
+
+def widen_first_conv(state: dict[str, torch.Tensor], c_in: int) -> dict[str, torch.Tensor]:
+    """A MaskNet state dict whose first convolution takes ``c_in`` channels: the added ones with zero weights.
+
+    For weights trained without the cost channels; the widened network gives
+    the same masks as the one it came from.
+    """
+    key = "encoder.0.0.0.weight"  # block 0, its stride-1 conv_bn, the convolution
+    w = state[key]
+    if w.shape[1] > c_in:
+        raise ValueError(f"{key}: has {w.shape[1]} input channels, cannot narrow it to {c_in}")
+    out = dict(state)
+    out[key] = torch.cat([w, w.new_zeros(w.shape[0], c_in - w.shape[1], *w.shape[2:])], dim=1)
+    return out
 
 
 class MaskNet(nn.Module):
@@ -27,6 +53,7 @@ class MaskNet(nn.Module):
     Args:
         num_planes: D, the number of depth planes.
         width: channel multiplier; 1.0 is the paper's 128-256-512-512-512.
+        cost: ``none`` or ``absdiff`` (D more input channels, :func:`absdiff_cost`).
 
     ``forward(ref_b3hw, warped_bd3hw)`` takes the normalised reference image
     and the neighbour warped through all D planes. Any H, W works: inputs are
@@ -41,15 +68,20 @@ class MaskNet(nn.Module):
     MIN_PAD_MULTIPLE = 2 ** len(_ENC)
     memory_format = torch.contiguous_format
 
-    def __init__(self, num_planes: int = 16, width: float = 1.0, pad_multiple: int = MIN_PAD_MULTIPLE) -> None:
+    def __init__(
+        self, num_planes: int = 16, width: float = 1.0, pad_multiple: int = MIN_PAD_MULTIPLE, cost: str = "none"
+    ) -> None:
         super().__init__()
         if pad_multiple % self.MIN_PAD_MULTIPLE:
             raise ValueError(f"pad_multiple: must be a multiple of {self.MIN_PAD_MULTIPLE} px, got {pad_multiple}")
+        if cost not in ("none", "absdiff"):
+            raise ValueError(f"cost: expected 'none' or 'absdiff', got {cost!r}")
         self.num_planes = num_planes
         self.pad_multiple = pad_multiple
+        self.cost = cost
         enc = [scaled(c, width) for c in _ENC]
         dec = [scaled(c, width) for c in _DEC]
-        c_in = 3 * (1 + num_planes)
+        c_in = self.in_channels = 3 * (1 + num_planes) + (num_planes if cost == "absdiff" else 0)
         blocks = []
         for c_out, k in zip(enc, _KERNELS):
             blocks.append(nn.Sequential(conv_bn(c_in, c_out, k, 1), conv_bn(c_out, c_out, k, 2)))
@@ -78,14 +110,17 @@ class MaskNet(nn.Module):
             raise ValueError(
                 f"warped_bd3hw: expected ({B}, {self.num_planes}, 3, {H}, {W}), got {tuple(warped_bd3hw.shape)}"
             )
-        x = torch.cat([ref_b3hw, warped_bd3hw.reshape(B, -1, H, W)], dim=1)
+        parts = [ref_b3hw, warped_bd3hw.reshape(B, -1, H, W)]
+        if self.cost == "absdiff":
+            parts.append(absdiff_cost(ref_b3hw, warped_bd3hw).to(ref_b3hw.dtype))
+        x = torch.cat(parts, dim=1)
         x = pad_to_multiple(x, self.pad_multiple).contiguous(memory_format=self.memory_format)
         return self.forward_padded(x, H, W)
 
     def forward_padded(self, x_bchw: torch.Tensor, H: int, W: int) -> torch.Tensor | list[torch.Tensor]:
-        """:meth:`forward` from its padded input: reference then warped channels, replicate-padded, any layout.
+        """:meth:`forward` from its padded input: reference, warped (then cost) channels, replicate-padded, any layout.
 
-        ``x_bchw`` is (B, 3 (1 + D), Hp, Wp) with Hp, Wp the multiples of
+        ``x_bchw`` is (B, :attr:`in_channels`, Hp, Wp) with Hp, Wp the multiples of
         ``pad_multiple`` at or above the image size H x W (px).
         """
         x = x_bchw

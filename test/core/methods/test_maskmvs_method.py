@@ -90,6 +90,27 @@ def test_bf16_method_outputs_float32_close_to_fp32(model: MaskMVSModel) -> None:
     assert ((b.inv_depth_b1hw - a.inv_depth_b1hw).abs() / a.inv_depth_b1hw.clamp_min(1e-3)).mean() < 0.02
 
 
+@pytest.mark.parametrize("precision", [Precision.FP32, Precision.BF16])
+def test_cost_channel_weights_run_through_masknets_own_input(model: MaskMVSModel, precision: Precision) -> None:
+    """A model with cost channels skips the one-pass input (its layout has no room for them) and keeps its masks."""
+    from maskmvs_ros.core.model import with_masknet_cost
+
+    wide = with_masknet_cost(model, "absdiff").eval()
+    with torch.no_grad():
+        wide.masknet.encoder[0][0][0].weight[:, -6:] = 0.3  # the cost channels count
+    ref, warped = _inputs(64, 80)
+    valid = torch.ones(1, 2, 6, 64, 80, dtype=torch.bool)
+    planes = torch.tensor(model.config.planes_m)
+    method = MaskMVSMethod(wide, precision, CPU)
+    assert not method._one_pass_input and method.warp_dtype == torch.float32
+    with torch.inference_mode():
+        out = method.infer(ref, warped, valid, planes)
+        masks, _ = wide(ref, warped)
+        plain = MaskMVSMethod(model, Precision.FP32, CPU).infer(ref, warped, valid, planes)
+    assert (out.masks_bdhw - masks).abs().mean() < (2e-5 if precision is Precision.FP32 else 0.01)
+    assert (out.masks_bdhw - plain.masks_bdhw).abs().mean() > 0.05, "the cost channels change the masks"
+
+
 def test_auto_must_be_resolved_first(model: MaskMVSModel) -> None:
     with pytest.raises(ValueError, match="resolve Precision.AUTO"):
         MaskMVSMethod(model, Precision.AUTO, CPU)

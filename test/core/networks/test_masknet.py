@@ -7,6 +7,7 @@ import torch
 import torch.nn as nn
 
 from maskmvs_ros.core.networks import MaskNet
+from maskmvs_ros.core.networks.masknet import absdiff_cost, widen_first_conv
 
 D = 16
 SIZES = [(240, 320), (480, 640), (97, 131)]  # (H, W) px; the last one is odd and not a multiple of 64
@@ -101,3 +102,36 @@ class TestDeterminism:
             both = net(ref, warped)
             second = net(ref[1:], warped[1:])
         torch.testing.assert_close(both[1:], second, atol=1e-5, rtol=1e-4)
+
+
+class TestCostChannels:
+    def test_absdiff_is_the_rgb_mean_of_each_planes_difference(self) -> None:
+        ref, warped = _inputs(5, 7, batch=2)
+        cost = absdiff_cost(ref, warped)
+        assert cost.shape == (2, D, 5, 7)
+        b, d, y, x = 1, 11, 3, 4
+        expected = sum(abs(float(ref[b, c, y, x] - warped[b, d, c, y, x])) for c in range(3)) / 3
+        assert float(cost[b, d, y, x]) == pytest.approx(expected, rel=1e-6)
+        assert torch.all(absdiff_cost(ref, ref.unsqueeze(1).expand(2, D, 3, 5, 7)) == 0)
+
+    def test_absdiff_adds_one_input_channel_per_plane(self) -> None:
+        assert MaskNet(8, 0.25, cost="absdiff").in_channels == 3 * 9 + 8
+        assert _encoder_convs(MaskNet(D, 0.25, cost="absdiff"))[0].in_channels == 3 * (1 + D) + D
+        with pytest.raises(ValueError, match="cost: expected 'none' or 'absdiff', got 'ncc'"):
+            MaskNet(D, 0.25, cost="ncc")
+
+    def test_widened_weights_give_the_same_masks_and_then_see_the_cost(self, nets) -> None:
+        plain = nets[0.25].eval()
+        wide = MaskNet(D, 0.25, cost="absdiff").eval()
+        wide.load_state_dict(widen_first_conv(plain.state_dict(), wide.in_channels))
+        ref, warped = _inputs(64, 96)
+        with torch.inference_mode():
+            torch.testing.assert_close(wide(ref, warped), plain(ref, warped), atol=1e-6, rtol=0)
+            first = wide.encoder[0][0][0]
+            first.weight[:, -D:] = 0.05  # the cost channels now count
+            assert not torch.allclose(wide(ref, warped), plain(ref, warped), atol=1e-3)
+
+    def test_widening_never_narrows(self, nets) -> None:
+        wide = MaskNet(D, 0.25, cost="absdiff")
+        with pytest.raises(ValueError, match="has 67 input channels, cannot narrow it to 51"):
+            widen_first_conv(wide.state_dict(), nets[0.25].in_channels)
