@@ -231,8 +231,14 @@ class DepthEstimator:
         _check_view(view, "view")
         return resize_view(view, self.height, self.width)
 
-    def estimate(self, ref: PosedImage, neighbours: Sequence[PosedImage]) -> DepthResult:
-        """Depth of ``ref`` from ``neighbours`` (at least one); see the module docstring."""
+    def estimate(
+        self, ref: PosedImage, neighbours: Sequence[PosedImage], advance_planes: bool = True
+    ) -> DepthResult:
+        """Depth of ``ref`` from ``neighbours`` (at least one); see the module docstring.
+
+        Adaptive planes then follow its depth, unless ``advance_planes`` is
+        false (a frame from before a keyframe reset must not seed the new chain).
+        """
         if len(neighbours) == 0:
             raise EstimatorError("neighbours: need at least 1 neighbour view, got 0")
         _check_view(ref, "ref")
@@ -254,7 +260,8 @@ class DepthEstimator:
             # One device-to-host copy: depth, inverse depth, confidence, masks.
             host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()
         planes_used = self.planes_m.copy()
-        self._advance_planes(host_chw[0])
+        if advance_planes:
+            self._advance_planes(host_chw[0])
         return DepthResult(
             depth_hw=host_chw[0],
             inv_depth_hw=host_chw[1],
@@ -297,8 +304,10 @@ class DepthEstimator:
         inside_bhw = parts[0][1] if N == 1 else torch.stack([c for _, c in parts]).sum(dim=0)
         return masks_bdhw, view_coverage(inside_bhw, N * self._planes_t.numel())
 
-    def restore(self, result: DepthResult) -> None:
+    def restore(self, result: DepthResult, advance_planes: bool = True) -> None:
         """Make the state change :meth:`estimate` made when it returned ``result`` (a resumed replay).
+
+        ``advance_planes`` as :meth:`estimate` had it.
 
         Raises:
             EstimatorError: ``result`` was estimated on other planes than the current ones.
@@ -308,7 +317,8 @@ class DepthEstimator:
                 f"restore: the result's planes {result.planes_m.tolist()} m differ from the "
                 f"current planes {self.planes_m.tolist()} m"
             )
-        self._advance_planes(result.depth_hw)
+        if advance_planes:
+            self._advance_planes(result.depth_hw)
 
     def _advance_planes(self, depth_hw: np.ndarray) -> None:
         """Adaptive planes follow each estimate's depth (m)."""

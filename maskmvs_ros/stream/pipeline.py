@@ -62,7 +62,8 @@ class Job:
         camera_hw: input image size (H, W), px.
         token: opaque caller data (the node keeps the image header here).
         resets: the keyframe buffer's reset count when the job was prepared: a job
-            prepared before a reset (tracking loss, jump) is not fused into the new chain.
+            prepared before a reset (tracking loss, jump) is not fused into the new chain
+            and does not seed its adaptive planes.
     """
 
     ref: PosedImage
@@ -176,29 +177,36 @@ class DepthPipeline:
 
     def run(self, job: Job) -> DepthOutput:
         """Estimate depth for a prepared job and shape it for publishing."""
-        self._sync_resets()
-        return self._publishable(job, self.estimator.estimate(job.ref, job.neighbours))
+        fresh = self._sync_resets(job)
+        return self._publishable(job, self.estimator.estimate(job.ref, job.neighbours, advance_planes=fresh), fresh)
 
     def restore(self, job: Job, result: DepthResult) -> DepthOutput:
         """What :meth:`run` returned for ``job`` when its estimate was ``result``, without the inference.
 
         The state changes are the same (planes, fusion, median depth): a resumed replay's journaled frames.
         """
-        self._sync_resets()
-        self.estimator.restore(result)
-        return self._publishable(job, result)
+        fresh = self._sync_resets(job)
+        self.estimator.restore(result, advance_planes=fresh)
+        return self._publishable(job, result, fresh)
 
-    def _sync_resets(self) -> None:
-        if self.keyframes.resets != self._resets_seen:
-            self._resets_seen = self.keyframes.resets
+    def _sync_resets(self, job: Job) -> bool:
+        """Restart adaptive planes and fusion after a keyframe reset; whether ``job`` is of the current chain.
+
+        A job prepared before the reset (its estimate is of the old chain) neither seeds the new chain's
+        planes nor joins its fusion.
+        """
+        resets = self.keyframes.resets
+        if resets != self._resets_seen:
+            self._resets_seen = resets
             self.estimator.reset_planes()
             if self.fusion is not None:
                 self.fusion.reset()
+        return job.resets == resets
 
-    def _publishable(self, job: Job, result: DepthResult) -> DepthOutput:
+    def _publishable(self, job: Job, result: DepthResult, fresh: bool) -> DepthOutput:
         p = self.params
         dense = result.depth_hw
-        if self.fusion is not None and job.resets == self.keyframes.resets:
+        if self.fusion is not None and fresh:
             dense = self.fusion.fuse(dense, result.K_33, job.ref.world_T_cam)
         conf = result.confidence_hw
         finite = dense[np.isfinite(dense)]

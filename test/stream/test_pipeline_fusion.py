@@ -1,5 +1,7 @@
 """The pipeline's temporal fusion: on by default, off with ``fusion_frames: 0``, emptied by keyframe resets.
 
+A job prepared before a reset joins neither the new chain's fusion nor its adaptive planes.
+
 Real frames (a rendered synthetic scan) through the real pipeline with the classical plane sweep.
 """
 
@@ -66,3 +68,23 @@ def test_a_keyframe_reset_empties_the_fusion_and_a_job_from_before_it_is_not_fus
     out = pipeline.run(stale)
     assert len(pipeline.fusion) == 0  # emptied, and the stale job's estimate not kept
     np.testing.assert_array_equal(out.dense_depth_hw, out.result.depth_hw)
+
+
+def test_a_job_from_before_a_reset_does_not_seed_the_new_chains_adaptive_planes(frames) -> None:
+    pipeline = DepthPipeline(validate_params({**FAST, "planes": "adaptive", "min_baseline_m": 0.02}))  # the scan slows
+    initial = pipeline.estimator.planes_m.copy()
+    for job in _jobs(pipeline, frames[:5]):
+        pipeline.run(job)
+    assert not np.array_equal(pipeline.estimator.planes_m, initial)  # they followed the estimates
+    f = frames[5]
+    pipeline.add_pose(f.stamp_ns, f.world_T_cam)
+    stale = pipeline.prepare(f.stamp_ns, f.image_hw3, f.K_33)
+    assert isinstance(stale, Job)
+    pipeline.add_pose(f.stamp_ns + 1, np.full((4, 4), np.nan))  # tracking lost before the job runs
+    out = pipeline.run(stale)
+    np.testing.assert_array_equal(out.result.planes_m, initial)  # estimated on the restarted planes
+    np.testing.assert_array_equal(pipeline.estimator.planes_m, initial)  # and it did not move them
+    fresh = list(_jobs(pipeline, frames[6:]))
+    assert fresh and all(job.resets == stale.resets + 1 for job in fresh)
+    pipeline.run(fresh[0])
+    assert not np.array_equal(pipeline.estimator.planes_m, initial)  # the new chain's own estimates do
