@@ -231,9 +231,7 @@ class DepthEstimator:
         _check_view(view, "view")
         return resize_view(view, self.height, self.width)
 
-    def estimate(
-        self, ref: PosedImage, neighbours: Sequence[PosedImage], advance_planes: bool = True
-    ) -> DepthResult:
+    def estimate(self, ref: PosedImage, neighbours: Sequence[PosedImage], advance_planes: bool = True) -> DepthResult:
         """Depth of ``ref`` from ``neighbours`` (at least one); see the module docstring.
 
         Adaptive planes then follow its depth, unless ``advance_planes`` is
