@@ -70,6 +70,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _peak_share(achieved: float, kind: str, peak: float) -> str:
+    """``0.69 of the fp32 peak (75)``; above 1 it says why (no bf16 units: the networks ran in fp32)."""
+    share = achieved / peak
+    why = " (above it: the networks did not run in this precision)" if share > 1 else ""
+    return f"{share:.2f} of the {kind} peak ({_gflops(peak)}){why}"
+
+
 def _gflops(v: float) -> str:
     """A GFLOP/s figure: whole numbers, two digits below 10 (an emulated bf16 peak is a fraction of one)."""
     return f"{v:.0f}" if v >= 10 else f"{v:.2g}"
@@ -104,7 +111,7 @@ def _print_profile(r) -> None:
     )
     if r.speedup is not None:
         print(f"speedup over the baseline (end to end, same run): {r.speedup:.2f}x")
-    peaks = "  ".join(f"{r.achieved_gflops / v:.2f} of the {k} peak ({_gflops(v)})" for k, v in r.peaks_gflops.items())
+    peaks = "  ".join(_peak_share(r.achieved_gflops, k, v) for k, v in r.peaks_gflops.items())
     print(
         f"roofline: {r.gflop_per_frame:.1f} GFLOP per frame, "
         f"MaskNet + DispNet at {r.achieved_gflops:.0f} GFLOP/s = {peaks}"

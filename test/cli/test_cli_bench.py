@@ -107,3 +107,12 @@ def test_bench_node_overhead_from_the_nodes_diagnostics(
     assert node["overhead_ms"] == pytest.approx(node["output_latency_ms"] - node["inference_ms"])
     assert node["overhead_share"] == pytest.approx(node["overhead_ms"] / node["inference_ms"])
     assert "% of inference" in capsys.readouterr().out
+
+
+def test_a_share_above_a_peak_says_it_is_no_ceiling() -> None:
+    from maskmvs_ros.cli.bench import _peak_share
+
+    assert _peak_share(51.0, "fp32", 75.0) == "0.68 of the fp32 peak (75)"
+    assert _peak_share(51.0, "bf16", 0.27) == (
+        "188.89 of the bf16 peak (0.27) (above it: the networks did not run in this precision)"
+    )
