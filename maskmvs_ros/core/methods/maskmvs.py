@@ -98,54 +98,72 @@ def dispnet_input(ref_b3hw: torch.Tensor, masks_bdhw: torch.Tensor, multiple: in
 
 
 def masknet_input(
-    ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor, multiple: int, dtype: torch.dtype
+    ref_b3hw: torch.Tensor, warped_bnd3hw: torch.Tensor, multiple: int, dtype: torch.dtype, cost: str = "none"
 ) -> torch.Tensor:
-    """MaskNet's padded input (B*N, 4 D, Hp, Wp), channels_last, in ``dtype``, plane-interleaved, in one pass.
+    """MaskNet's padded input (B*N, 4 D (+ 4), Hp, Wp), channels_last, in ``dtype``, plane-interleaved, in one pass.
 
     Every plane takes four channels: its warp's RGB, then one more. The
     fourth channels of planes 0, 1 and 2 carry the reference's RGB; the rest
     hold values the first convolution multiplies by zero
-    (:func:`interleave_first_conv`). Padding replicates the edges to
-    ``multiple`` px, as MaskNet's own concatenation does. For a 16-bit
-    ``dtype`` and a warp from OpenCV (:func:`rgbw_buffer`), a plane's four
-    channels are one 64-bit word, so the layout change is a plain transpose
-    (and a warp made in ``dtype``, :attr:`MaskMVSMethod.warp_dtype`, is not
-    cast again).
+    (:func:`interleave_first_conv`). With ``cost="absdiff"`` the fourth
+    channels of planes 3 and up carry those planes' costs
+    (:func:`~maskmvs_ros.core.networks.masknet.absdiff_cost`), and four more
+    channels at the end those of planes 0, 1 and 2, then a zero. Padding
+    replicates the edges to ``multiple`` px, as MaskNet's own concatenation
+    does. For a 16-bit ``dtype`` and a warp from OpenCV (:func:`rgbw_buffer`),
+    a plane's four channels are one 64-bit word, so the layout change is a
+    plain transpose (and a warp made in ``dtype``,
+    :attr:`MaskMVSMethod.warp_dtype`, is not cast again).
     """
     B, N, D, C, H, W = warped_bnd3hw.shape
-    flat = _padded_nhwc(B * N, H, W, 4 * D, multiple, dtype, ref_b3hw.device)
+    groups = D + (1 if cost == "absdiff" else 0)
+    flat = _padded_nhwc(B * N, H, W, 4 * groups, multiple, dtype, ref_b3hw.device)
     Hp, Wp = flat.shape[1:3]
-    x = flat.view(B, N, Hp, Wp, D, 4)
+    x = flat.view(B, N, Hp, Wp, groups, 4)
     rgbw = rgbw_buffer(warped_bnd3hw)
     if rgbw is not None and dtype.itemsize == 2:
         words_bndhw = rgbw.to(dtype).view(torch.int64).view(B, N, D, H, W)  # no copy for a warp in ``dtype``
-        flat.view(torch.int64).view(B, N, Hp, Wp, D)[:, :, :H, :W] = words_bndhw.permute(0, 1, 3, 4, 2)
+        flat.view(torch.int64).view(B, N, Hp, Wp, groups)[:, :, :H, :W, :D] = words_bndhw.permute(0, 1, 3, 4, 2)
     else:
-        x[:, :, :H, :W, :, :3] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
-        x[:, :, :H, :W, 3:, 3] = 0.0
-    x[:, :, :H, :W, :3, 3] = ref_b3hw.permute(0, 2, 3, 1).unsqueeze(1)
+        x[:, :, :H, :W, :D, :3] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
+        x[:, :, :H, :W, 3:D, 3] = 0.0
+    ref_bhw3 = ref_b3hw.permute(0, 2, 3, 1)
+    x[:, :, :H, :W, :3, 3] = ref_bhw3.unsqueeze(1)
+    if cost == "absdiff":
+        # From the values the network sees (``dtype``), as MaskNet's own forward computes it in its dtype.
+        rgb = x[:, :, :H, :W, :D, :3].float()
+        cost_bnhwd = (rgb - ref_bhw3.to(dtype).float()[:, None, :, :, None, :]).abs().mean(dim=-1)
+        x[:, :, :H, :W, 3:D, 3] = cost_bnhwd[..., 3:]
+        x[:, :, :H, :W, D, :3] = cost_bnhwd[..., :3]
+        x[:, :, :H, :W, D, 3] = 0.0
     _replicate_edges(flat, H, W)
     return flat.permute(0, 3, 1, 2)
 
 
-def interleave_first_conv(masknet: nn.Module, num_planes: int) -> None:
+def interleave_first_conv(masknet: nn.Module, num_planes: int, cost: str = "none") -> None:
     """Reorder MaskNet's first convolution, in place, for :func:`masknet_input`'s plane-interleaved channels.
 
-    Its input channels go from (reference RGB, plane 0 RGB, plane 1 RGB, ...)
-    to four per plane (plane d RGB at 4 d .. 4 d + 2, reference channel c at
-    4 c + 3, zero weights on the other fourth channels): the same sums of
-    products. Needs at least 3 planes.
+    Its input channels go from (reference RGB, plane 0 RGB, plane 1 RGB, ...
+    [, the planes' costs]) to four per plane (plane d RGB at 4 d .. 4 d + 2,
+    reference channel c at 4 c + 3; with ``cost="absdiff"`` plane d's cost at
+    4 d + 3 for d >= 3 and at 4 D + d for d < 3; zero weights on the other
+    channels): the same sums of products. Needs at least 3 planes.
     """
     conv = next(m for m in masknet.modules() if isinstance(m, nn.Conv2d))
     w = conv.weight.detach()
     D, (c_out, _, kh, kw) = num_planes, w.shape
-    inter = w.new_zeros(c_out, D, 4, kh, kw)
-    inter[:, :, :3] = w[:, 3:].reshape(c_out, D, 3, kh, kw)
+    groups = D + (1 if cost == "absdiff" else 0)
+    inter = w.new_zeros(c_out, groups, 4, kh, kw)
+    inter[:, :D, :3] = w[:, 3 : 3 + 3 * D].reshape(c_out, D, 3, kh, kw)
     inter[:, :3, 3] = w[:, :3]
+    if cost == "absdiff":
+        cost_w = w[:, 3 + 3 * D :]
+        inter[:, 3:D, 3] = cost_w[:, 3:]
+        inter[:, D, :3] = cost_w[:, :3]
     conv.weight = nn.Parameter(
-        inter.reshape(c_out, 4 * D, kh, kw).contiguous(memory_format=torch.channels_last), requires_grad=False
+        inter.reshape(c_out, 4 * groups, kh, kw).contiguous(memory_format=torch.channels_last), requires_grad=False
     )
-    conv.in_channels = 4 * D
+    conv.in_channels = 4 * groups
 
 
 class MaskMVSMethod:
@@ -181,14 +199,10 @@ class MaskMVSMethod:
         self.pad = self.model.masknet.pad_multiple
         # channels_last inference builds MaskNet's input in one pass (a compiled MaskNet keeps its own forward).
         D = model.config.num_planes
-        self._one_pass_input = (
-            self.model.masknet.memory_format is torch.channels_last
-            and not compile
-            and D >= 3
-            and model.config.masknet_cost == "none"
-        )
+        self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile and D >= 3
+        self._cost = model.config.masknet_cost
         if self._one_pass_input:
-            interleave_first_conv(self.model.masknet, D)
+            interleave_first_conv(self.model.masknet, D, self._cost)
         if compile:
             mode = "reduce-overhead" if self.device.type == "cuda" else None
             self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)  # type: ignore[assignment]
@@ -210,7 +224,8 @@ class MaskMVSMethod:
         with self._autocast():
             if self._one_pass_input:
                 B, N, D, _, H, W = warped_bnd3hw.shape
-                out = self.model.masknet.forward_padded(masknet_input(ref_b3hw, warped_bnd3hw, self.pad, dtype), H, W)
+                x = masknet_input(ref_b3hw, warped_bnd3hw, self.pad, dtype, self._cost)
+                out = self.model.masknet.forward_padded(x, H, W)
                 out_bndhw = cast(torch.Tensor, out).reshape(B, N, D, H, W)
                 return out_bndhw[:, 0] if N == 1 else out_bndhw.mean(dim=1)
             return cast(torch.Tensor, self.model.masks(ref_b3hw.to(dtype), warped_bnd3hw.to(dtype)))  # eval: one scale

@@ -13,6 +13,7 @@ from maskmvs_ros.core.methods.maskmvs import dispnet_input, inference_model, int
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks import DispNet, MaskNet
 from maskmvs_ros.core.networks.blocks import pad_to_multiple
+from maskmvs_ros.core.networks.masknet import absdiff_cost
 from maskmvs_ros.core.precision import Precision, cpu_bf16_convolutions, cpu_bf16_units
 from maskmvs_ros.errors import ConfigError
 
@@ -92,7 +93,7 @@ def test_bf16_method_outputs_float32_close_to_fp32(model: MaskMVSModel) -> None:
 
 @pytest.mark.parametrize("precision", [Precision.FP32, Precision.BF16])
 def test_cost_channel_weights_run_through_masknets_own_input(model: MaskMVSModel, precision: Precision) -> None:
-    """A model with cost channels skips the one-pass input (its layout has no room for them) and keeps its masks."""
+    """A model with cost channels keeps its masks through the method (bf16: the one-pass input with the costs)."""
     from maskmvs_ros.core.model import with_masknet_cost
 
     wide = with_masknet_cost(model, "absdiff").eval()
@@ -102,7 +103,7 @@ def test_cost_channel_weights_run_through_masknets_own_input(model: MaskMVSModel
     valid = torch.ones(1, 2, 6, 64, 80, dtype=torch.bool)
     planes = torch.tensor(model.config.planes_m)
     method = MaskMVSMethod(wide, precision, CPU)
-    assert not method._one_pass_input and method.warp_dtype == torch.float32
+    assert method._one_pass_input == (precision is Precision.BF16)
     with torch.inference_mode():
         out = method.infer(ref, warped, valid, planes)
         masks, _ = wide(ref, warped)
@@ -116,56 +117,72 @@ def test_auto_must_be_resolved_first(model: MaskMVSModel) -> None:
         MaskMVSMethod(model, Precision.AUTO, CPU)
 
 
-def _interleaved(ref: torch.Tensor, warped: torch.Tensor, multiple: int) -> torch.Tensor:
-    """MaskNet's own cat + replicate pad, reordered to four channels per plane (reference in planes 0-2's fourth)."""
+def _interleaved(ref: torch.Tensor, warped: torch.Tensor, multiple: int, cost: str = "none") -> torch.Tensor:
+    """MaskNet's own cat + replicate pad, reordered to four channels per plane (reference in planes 0-2's fourth;
+    with ``cost`` the costs of planes 3 and up in their fourth, those of planes 0-2 in a last group of four).
+    """
     B, N, D, C, h, w = warped.shape
-    own = pad_to_multiple(
-        torch.cat([ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)], 2).flatten(0, 1),
-        multiple,
-    )
-    out = torch.zeros(B * N, D, 4, *own.shape[-2:])
-    out[:, :, :3] = own[:, 3:].unflatten(1, (D, 3))
+    parts = [ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)]
+    if cost == "absdiff":
+        parts.append(absdiff_cost(parts[0].flatten(0, 1), warped.flatten(0, 1)).unflatten(0, (B, N)))
+    own = pad_to_multiple(torch.cat(parts, 2).flatten(0, 1), multiple)
+    groups = D + (cost == "absdiff")
+    out = torch.zeros(B * N, groups, 4, *own.shape[-2:])
+    out[:, :D, :3] = own[:, 3 : 3 + 3 * D].unflatten(1, (D, 3))
     out[:, :3, 3] = own[:, :3]
+    if cost == "absdiff":
+        out[:, 3:D, 3] = own[:, 3 + 3 * D + 3 :]
+        out[:, D, :3] = own[:, 3 + 3 * D : 3 + 3 * D + 3]
     return out.flatten(1, 2)
 
 
 @pytest.mark.parametrize(("h", "w"), [(64, 96), (37, 53)])
 @pytest.mark.parametrize("opencv", [False, True], ids=["any-warp", "opencv-warp"])
-def test_one_pass_masknet_input_interleaves_masknets_own_concatenation(h: int, w: int, opencv: bool) -> None:
+@pytest.mark.parametrize("cost", ["none", "absdiff"])
+def test_one_pass_masknet_input_interleaves_masknets_own_concatenation(h: int, w: int, opencv: bool, cost: str) -> None:
     """Four channels per plane, replicate-padded to 64, channels_last: the same values as MaskNet's cat + pad.
 
-    ``opencv``: the warp's own RGBW buffer (the 64-bit transpose); its fourth channels are never read as
-    values (planes 3 and up: zero weights), so only the rest is compared there.
+    ``opencv``: the warp's own RGBW buffer (the 64-bit transpose); without cost channels its fourth channels
+    are never read as values (planes 3 and up: zero weights), so only the rest is compared there.
     """
     ref, warped = _inputs(h, w)
     if opencv:
         rgbw = torch.rand(*warped.shape[:3], h, w, 4, generator=torch.Generator().manual_seed(3))
         warped = rgbw[..., :3].permute(0, 1, 2, 5, 3, 4)
         assert rgbw_buffer(warped) is not None
-    x = masknet_input(ref, warped, 64, torch.bfloat16)
-    expected = _interleaved(ref, warped, 64).to(torch.bfloat16)
+    # bf16 values in, so the costs of both paths come from the same numbers
+    ref, warped = ref.to(torch.bfloat16).float(), warped.to(torch.bfloat16).float()
+    if opencv:
+        warped = rgbw.to(torch.bfloat16).float()[..., :3].permute(0, 1, 2, 5, 3, 4)
+    x = masknet_input(ref, warped, 64, torch.bfloat16, cost)
+    expected = _interleaved(ref, warped, 64, cost).to(torch.bfloat16)
     assert x.shape == expected.shape and x.is_contiguous(memory_format=torch.channels_last)
     D = warped.shape[2]
-    used = torch.ones(4 * D, dtype=torch.bool)
-    used[4 * 3 + 3 :: 4] = False
+    used = torch.ones(x.shape[1], dtype=torch.bool)
+    if cost == "none":
+        used[4 * 3 + 3 :: 4] = False
     assert torch.equal(x[:, used], expected[:, used])
     if not opencv:
         assert torch.equal(x, expected)
+    assert x.shape[1] == 4 * D + (4 if cost == "absdiff" else 0)
 
 
-def test_interleaved_first_conv_is_masknets_convolution() -> None:
+@pytest.mark.parametrize("cost", ["none", "absdiff"])
+def test_interleaved_first_conv_is_masknets_convolution(cost: str) -> None:
     """The reordered first convolution on the interleaved input = the original on MaskNet's concatenation."""
     torch.manual_seed(4)
-    net = MaskNet(6, 0.25).eval()
+    net = MaskNet(6, 0.25, cost=cost).eval()
     ref, warped = _inputs(32, 64)
     block = net.encoder[0][0]  # convolution, BatchNorm, ReLU
     B, N, D, C, h, w = warped.shape
-    cat = torch.cat([ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)], 2).flatten(0, 1)
-    expected = block(cat)
-    interleave_first_conv(net, D)
-    got = block(_interleaved(ref, warped, 1))
+    parts = [ref.unsqueeze(1).expand(B, N, C, h, w), warped.reshape(B, N, D * C, h, w)]
+    if cost == "absdiff":
+        parts.append(absdiff_cost(parts[0].flatten(0, 1), warped.flatten(0, 1)).unflatten(0, (B, N)))
+    expected = block(torch.cat(parts, 2).flatten(0, 1))
+    interleave_first_conv(net, D, cost)
+    got = block(_interleaved(ref, warped, 1, cost))
     torch.testing.assert_close(got, expected, atol=1e-4, rtol=1e-4)
-    assert block[0].in_channels == 4 * D
+    assert block[0].in_channels == 4 * D + (4 if cost == "absdiff" else 0)
 
 
 @pytest.mark.skipif(not cpu_bf16_convolutions(), reason="oneDNN runs no bf16 convolutions on this CPU")
