@@ -71,9 +71,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _peak_share(achieved: float, kind: str, peak: float) -> str:
-    """``0.69 of the fp32 peak (75)``; above 1 it says why (no bf16 units: the networks ran in fp32)."""
+    """``0.69 of the fp32 peak (75)``; well above 1 it says that this peak is no ceiling for the run.
+
+    That is a precision the networks did not run in (an emulated bf16 peak on a CPU without bf16 units,
+    fp32 beside a bf16 or TF32 run); the 5% margin keeps timing noise at the peak from saying so.
+    """
     share = achieved / peak
-    why = " (above it: the networks did not run in this precision)" if share > 1 else ""
+    why = " (above it: the networks did not run in this precision)" if share > 1.05 else ""
     return f"{share:.2f} of the {kind} peak ({_gflops(peak)}){why}"
 
 

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from maskmvs_ros.core.networks.masknet import MASKNET_COSTS
 from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
 from maskmvs_ros.core.precision import Precision
 from maskmvs_ros.errors import ConfigError
@@ -26,7 +27,6 @@ __all__ = [
     "PhotoCost",
     "ThreadMode",
     "ModelConfig",
-    "MASKNET_COSTS",
     "EstimatorConfig",
     "from_dict",
     "parse_enum",
@@ -65,10 +65,6 @@ class ThreadMode(str, enum.Enum):
     AUTO = "auto"
     NEIGHBOURS = "neighbours"
     OPS = "ops"
-
-
-MASKNET_COSTS = ("none", "absdiff")
-"""Values of :attr:`ModelConfig.masknet_cost`."""
 
 
 @dataclass

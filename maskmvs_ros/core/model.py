@@ -87,10 +87,13 @@ def neighbour_averaged_masks(
 
 
 def with_masknet_cost(model: MaskMVSModel, cost: str) -> MaskMVSModel:
-    """``model`` widened to MaskNet cost channels ``cost`` (a new model; its cost weights start at zero).
+    """``model`` widened to MaskNet cost channels ``cost``: a new model whose cost weights start at zero.
 
-    The result gives the same masks and depth as ``model``. Only a model
-    without cost channels (``masknet_cost: none``) can be widened.
+    ``model`` itself where it has them already. The new model is on
+    ``model``'s device and in its mode, and gives the same masks and depth
+    (in eval mode; in training mode BatchNorm's batch statistics follow the
+    same inputs too). Only a model without cost channels (``masknet_cost: none``)
+    can be widened.
 
     Raises:
         WeightsError: ``model`` already has cost channels of another kind.
@@ -103,7 +106,7 @@ def with_masknet_cost(model: MaskMVSModel, cost: str) -> MaskMVSModel:
     wide = MaskMVSModel(dataclasses.replace(model.config, masknet_cost=cost))
     wide.masknet.load_state_dict(widen_first_conv(model.masknet.state_dict(), wide.masknet.in_channels))
     wide.dispnet.load_state_dict(model.dispnet.state_dict())
-    return wide
+    return wide.to(next(model.parameters()).device).train(model.training)
 
 
 def default_weights_path() -> Path:

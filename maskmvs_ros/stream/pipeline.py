@@ -193,7 +193,9 @@ class DepthPipeline:
         """Restart adaptive planes and fusion after a keyframe reset; whether ``job`` is of the current chain.
 
         A job prepared before the reset (its estimate is of the old chain) neither seeds the new chain's
-        planes nor joins its fusion.
+        planes nor joins its fusion (it still sets the median depth, as every estimate does). This is read
+        once, before the estimate: a reset that lands during it (poses arrive on other threads) leaves the
+        job in the old chain, whose planes and fusion the next job's call restarts.
         """
         resets = self.keyframes.resets
         if resets != self._resets_seen:

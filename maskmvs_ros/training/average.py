@@ -33,7 +33,8 @@ def average_weights(
 
     Raises:
         WeightsError: fewer than two inputs, an unreadable input, configs that
-            differ from the first file's (the message names the file and the field), ``out`` is a
+            differ from the first file's (the first with cost channels, if any; the message names the
+            file and the field), ``out`` is a
             directory, or ``out`` exists without ``overwrite``.
     """
     paths = [Path(p) for p in inputs]

@@ -205,9 +205,11 @@ class Trainer:
                 self.model = self._with_config(masknet_pad_multiple=m.masknet_pad_multiple)
             if self.model.config.masknet_cost != m.masknet_cost:
                 if self.model.config.masknet_cost != "none":
+                    have = self.model.config.masknet_cost
                     raise ConfigError(
-                        f"model.masknet_cost: the weights {init_weights} use {self.model.config.masknet_cost!r}; "
-                        f"only weights without cost channels ('none') can be widened to {m.masknet_cost!r}"
+                        f"model.masknet_cost: the weights {init_weights} have {have!r} cost channels and the config "
+                        f"asks for {m.masknet_cost!r}; set model.masknet_cost: {have} (weights cannot be narrowed; "
+                        "only weights without cost channels, 'none', are widened)"
                     )
                 self.model = with_masknet_cost(self.model, m.masknet_cost)
         else:

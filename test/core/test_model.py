@@ -20,7 +20,7 @@ from maskmvs_ros.core.model import (
     save_weights,
     with_masknet_cost,
 )
-from maskmvs_ros.errors import WeightsError
+from maskmvs_ros.errors import ConfigError, WeightsError
 
 CFG = ModelConfig(planes_m=[0.8, 1.5, 3.0, 6.0], masknet_width=0.125, dispnet_width=0.125, height=32, width=48)
 H, W, N = 32, 48, 2
@@ -87,7 +87,7 @@ class TestCostChannels:
         assert with_masknet_cost(wide, "absdiff") is wide
 
     def test_cost_config_is_checked_and_kept_in_the_file(self, model: MaskMVSModel, tmp_path: Path) -> None:
-        with pytest.raises(Exception, match="model.masknet_cost: expected one of none, absdiff, got 'ncc'"):
+        with pytest.raises(ConfigError, match="model.masknet_cost: expected one of none, absdiff, got 'ncc'"):
             dataclasses.replace(CFG, masknet_cost="ncc").validate()
         wide = with_masknet_cost(model, "absdiff")
         path = save_weights(tmp_path / "wide.safetensors", wide, half=False)

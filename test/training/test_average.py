@@ -83,5 +83,7 @@ def test_a_file_without_cost_channels_joins_one_with_them_widened(tmp_path: Path
     a, b, soup = (load_weights(p).state_dict()[key].double() for p in (plain, cost, out))
     torch.testing.assert_close(soup[:, :c], (a + b[:, :c]) / 2, rtol=1e-3, atol=1e-3)
     torch.testing.assert_close(soup[:, c:], b[:, c:] / 2, rtol=1e-3, atol=1e-3)
+    assert main(["train", "average", str(cost), str(plain), "--out", str(out), "--overwrite"]) == 0  # either order
+    torch.testing.assert_close(load_weights(out).state_dict()[key].double(), soup, rtol=1e-3, atol=1e-3)
     other = _weights(tmp_path / "other.safetensors", 3, dataclasses.replace(SMALL, masknet_cost="absdiff", height=64))
     assert main(["train", "average", str(plain), str(other), "--out", str(out), "--overwrite"]) == 2

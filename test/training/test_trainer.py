@@ -245,7 +245,7 @@ def test_init_from_weights_widens_masknet_to_the_configs_cost_channels(tmp_path:
     assert read_weights_metadata(out)[0].masknet_cost == "absdiff" and first.shape[1] == 3 * (1 + D) + D
     assert first[:, -D:].abs().max() > 0, "the cost channels trained"
     plain = load_train_config(_config(tmp_path, masknet_steps=1, dispnet_steps=0, joint_steps=0))
-    with pytest.raises(ConfigError, match="only weights without cost channels"):
+    with pytest.raises(ConfigError, match="have 'absdiff' cost channels .* set model.masknet_cost: absdiff"):
         Trainer(plain, tmp_path / "run3", init_weights=out, quiet=True)
 
 

@@ -12,6 +12,7 @@ from maskmvs_ros.core.geometry.warp import rgbw_buffer
 from maskmvs_ros.core.methods.base import MethodOutput
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks.blocks import fold_batchnorm, fuse_activations
+from maskmvs_ros.core.networks.masknet import MASKNET_COSTS, MaskNet
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.precision import Precision, cpu_bf16_convolutions
 
@@ -116,6 +117,8 @@ def masknet_input(
     :attr:`MaskMVSMethod.warp_dtype`, is not cast again).
     """
     B, N, D, C, H, W = warped_bnd3hw.shape
+    if cost not in MASKNET_COSTS:
+        raise ValueError(f"cost: expected one of {', '.join(MASKNET_COSTS)}, got {cost!r}")
     groups = D + (1 if cost == "absdiff" else 0)
     flat = _padded_nhwc(B * N, H, W, 4 * groups, multiple, dtype, ref_b3hw.device)
     Hp, Wp = flat.shape[1:3]
@@ -126,11 +129,13 @@ def masknet_input(
         flat.view(torch.int64).view(B, N, Hp, Wp, groups)[:, :, :H, :W, :D] = words_bndhw.permute(0, 1, 3, 4, 2)
     else:
         x[:, :, :H, :W, :D, :3] = warped_bnd3hw.to(dtype).permute(0, 1, 4, 5, 2, 3)
-        x[:, :, :H, :W, 3:D, 3] = 0.0
+        if cost == "none":
+            x[:, :, :H, :W, 3:D, 3] = 0.0
     ref_bhw3 = ref_b3hw.permute(0, 2, 3, 1)
     x[:, :, :H, :W, :3, 3] = ref_bhw3.unsqueeze(1)
     if cost == "absdiff":
-        # From the values the network sees (``dtype``), as MaskNet's own forward computes it in its dtype.
+        # From the values the network sees (``dtype``), in float32, rounded once (MaskNet's own forward on
+        # 16-bit inputs rounds the difference too: the two can differ in the last bit).
         rgb = x[:, :, :H, :W, :D, :3].float()
         cost_bnhwd = (rgb - ref_bhw3.to(dtype).float()[:, None, :, :, None, :]).abs().mean(dim=-1)
         x[:, :, :H, :W, 3:D, 3] = cost_bnhwd[..., 3:]
@@ -140,18 +145,20 @@ def masknet_input(
     return flat.permute(0, 3, 1, 2)
 
 
-def interleave_first_conv(masknet: nn.Module, num_planes: int, cost: str = "none") -> None:
+def interleave_first_conv(masknet: MaskNet, num_planes: int) -> None:
     """Reorder MaskNet's first convolution, in place, for :func:`masknet_input`'s plane-interleaved channels.
 
     Its input channels go from (reference RGB, plane 0 RGB, plane 1 RGB, ...
     [, the planes' costs]) to four per plane (plane d RGB at 4 d .. 4 d + 2,
     reference channel c at 4 c + 3; with ``cost="absdiff"`` plane d's cost at
     4 d + 3 for d >= 3 and at 4 D + d for d < 3; zero weights on the other
-    channels): the same sums of products. Needs at least 3 planes.
+    channels): the same sums of products, for ``masknet.cost``. Needs at least 3 planes.
     """
     conv = next(m for m in masknet.modules() if isinstance(m, nn.Conv2d))
     w = conv.weight.detach()
-    D, (c_out, _, kh, kw) = num_planes, w.shape
+    D, cost, (c_out, c_in, kh, kw) = num_planes, masknet.cost, w.shape
+    if c_in != masknet.in_channels or c_in != 3 + 3 * D + (D if cost == "absdiff" else 0):
+        raise ValueError(f"interleave_first_conv: {c_in} input channels do not fit D={D} planes with cost {cost!r}")
     groups = D + (1 if cost == "absdiff" else 0)
     inter = w.new_zeros(c_out, groups, 4, kh, kw)
     inter[:, :D, :3] = w[:, 3 : 3 + 3 * D].reshape(c_out, D, 3, kh, kw)
@@ -163,7 +170,7 @@ def interleave_first_conv(masknet: nn.Module, num_planes: int, cost: str = "none
     conv.weight = nn.Parameter(
         inter.reshape(c_out, 4 * groups, kh, kw).contiguous(memory_format=torch.channels_last), requires_grad=False
     )
-    conv.in_channels = 4 * groups
+    conv.in_channels = masknet.in_channels = 4 * groups
 
 
 class MaskMVSMethod:
@@ -202,7 +209,7 @@ class MaskMVSMethod:
         self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile and D >= 3
         self._cost = model.config.masknet_cost
         if self._one_pass_input:
-            interleave_first_conv(self.model.masknet, D, self._cost)
+            interleave_first_conv(self.model.masknet, D)
         if compile:
             mode = "reduce-overhead" if self.device.type == "cuda" else None
             self.model.masknet = torch.compile(self.model.masknet, mode=mode, dynamic=False)  # type: ignore[assignment]

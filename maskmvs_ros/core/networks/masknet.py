@@ -20,11 +20,13 @@ import torch.nn as nn
 
 from maskmvs_ros.core.networks.blocks import conv_bn, crop_to, pad_to_multiple, scaled, upsample_to
 
-__all__ = ["MaskNet", "absdiff_cost", "widen_first_conv"]
+__all__ = ["MaskNet", "MASKNET_COSTS", "absdiff_cost", "widen_first_conv"]
 
 _ENC = (128, 256, 512, 512, 512)
 _DEC = (512, 512, 256, 128, 64)
 _KERNELS = (7, 5, 3, 3, 3)
+MASKNET_COSTS = ("none", "absdiff")
+"""MaskNet's extra input per plane: none, or :func:`absdiff_cost`."""
 
 
 def absdiff_cost(ref_b3hw: torch.Tensor, warped_bd3hw: torch.Tensor) -> torch.Tensor:
@@ -48,7 +50,7 @@ def widen_first_conv(state: dict[str, torch.Tensor], c_in: int) -> dict[str, tor
 
 
 class MaskNet(nn.Module):
-    """MaskNet with input ``3 (1 + D)`` channels and ``D`` output masks.
+    """MaskNet with input ``3 (1 + D)`` channels (``4 D + 3`` with ``cost="absdiff"``) and ``D`` output masks.
 
     Args:
         num_planes: D, the number of depth planes.
@@ -74,7 +76,7 @@ class MaskNet(nn.Module):
         super().__init__()
         if pad_multiple % self.MIN_PAD_MULTIPLE:
             raise ValueError(f"pad_multiple: must be a multiple of {self.MIN_PAD_MULTIPLE} px, got {pad_multiple}")
-        if cost not in ("none", "absdiff"):
+        if cost not in MASKNET_COSTS:
             raise ValueError(f"cost: expected 'none' or 'absdiff', got {cost!r}")
         self.num_planes = num_planes
         self.pad_multiple = pad_multiple
@@ -120,7 +122,8 @@ class MaskNet(nn.Module):
     def forward_padded(self, x_bchw: torch.Tensor, H: int, W: int) -> torch.Tensor | list[torch.Tensor]:
         """:meth:`forward` from its padded input: reference, warped (then cost) channels, replicate-padded, any layout.
 
-        ``x_bchw`` is (B, :attr:`in_channels`, Hp, Wp) with Hp, Wp the multiples of
+        ``x_bchw`` is (B, :attr:`in_channels`, Hp, Wp) (or the layout its first convolution was reordered for,
+        :func:`~maskmvs_ros.core.methods.maskmvs.interleave_first_conv`) with Hp, Wp the multiples of
         ``pad_multiple`` at or above the image size H x W (px).
         """
         x = x_bchw

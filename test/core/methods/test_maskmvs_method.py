@@ -98,17 +98,22 @@ def test_cost_channel_weights_run_through_masknets_own_input(model: MaskMVSModel
 
     wide = with_masknet_cost(model, "absdiff").eval()
     with torch.no_grad():
-        wide.masknet.encoder[0][0][0].weight[:, -6:] = 0.3  # the cost channels count
+        w = wide.masknet.encoder[0][0][0].weight
+        # the cost channels count, each plane's its own (a swap of two planes' costs would change the masks)
+        w[:, -6:] = 0.3 + torch.randn(w[:, -6:].shape, generator=torch.Generator().manual_seed(7))
     ref, warped = _inputs(64, 80)
     valid = torch.ones(1, 2, 6, 64, 80, dtype=torch.bool)
     planes = torch.tensor(model.config.planes_m)
     method = MaskMVSMethod(wide, precision, CPU)
     assert method._one_pass_input == (precision is Precision.BF16)
+    own = MaskMVSMethod(wide, precision, CPU)
+    own.model = inference_model(wide, precision, CPU)  # MaskNet's own concatenation, in the same precision
+    own._one_pass_input = False
     with torch.inference_mode():
         out = method.infer(ref, warped, valid, planes)
-        masks, _ = wide(ref, warped)
+        masks = own.infer(ref, warped, valid, planes).masks_bdhw
         plain = MaskMVSMethod(model, Precision.FP32, CPU).infer(ref, warped, valid, planes)
-    assert (out.masks_bdhw - masks).abs().mean() < (2e-5 if precision is Precision.FP32 else 0.01)
+    assert (out.masks_bdhw - masks).abs().mean() < (2e-6 if precision is Precision.FP32 else 1e-3)  # a swap: 3e-3
     assert (out.masks_bdhw - plain.masks_bdhw).abs().mean() > 0.05, "the cost channels change the masks"
 
 
@@ -154,6 +159,7 @@ def test_one_pass_masknet_input_interleaves_masknets_own_concatenation(h: int, w
     ref, warped = ref.to(torch.bfloat16).float(), warped.to(torch.bfloat16).float()
     if opencv:
         warped = rgbw.to(torch.bfloat16).float()[..., :3].permute(0, 1, 2, 5, 3, 4)
+        assert rgbw_buffer(warped) is not None
     x = masknet_input(ref, warped, 64, torch.bfloat16, cost)
     expected = _interleaved(ref, warped, 64, cost).to(torch.bfloat16)
     assert x.shape == expected.shape and x.is_contiguous(memory_format=torch.channels_last)
@@ -179,10 +185,18 @@ def test_interleaved_first_conv_is_masknets_convolution(cost: str) -> None:
     if cost == "absdiff":
         parts.append(absdiff_cost(parts[0].flatten(0, 1), warped.flatten(0, 1)).unflatten(0, (B, N)))
     expected = block(torch.cat(parts, 2).flatten(0, 1))
-    interleave_first_conv(net, D, cost)
+    interleave_first_conv(net, D)
     got = block(_interleaved(ref, warped, 1, cost))
     torch.testing.assert_close(got, expected, atol=1e-4, rtol=1e-4)
-    assert block[0].in_channels == 4 * D + (4 if cost == "absdiff" else 0)
+    assert block[0].in_channels == net.in_channels == 4 * D + (4 if cost == "absdiff" else 0)
+    with pytest.raises(ValueError, match="do not fit D=6 planes"):
+        interleave_first_conv(net, D)  # twice: already reordered
+
+
+def test_one_pass_input_refuses_an_unknown_cost() -> None:
+    ref, warped = _inputs(8, 8)
+    with pytest.raises(ValueError, match="cost: expected one of none, absdiff, got 'ncc'"):
+        masknet_input(ref, warped, 32, torch.bfloat16, "ncc")
 
 
 @pytest.mark.skipif(not cpu_bf16_convolutions(), reason="oneDNN runs no bf16 convolutions on this CPU")
