@@ -36,6 +36,9 @@
     precision: "auto"
     # torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile
     compile: false
+    # per-frame photometric scale fit: each depth map is multiplied by the factor, searched within
+    # 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off
+    scale_fit: 1.6
     # neighbour keyframes per reference frame
     num_neighbours: 2
     # temporal fusion: each estimate is averaged (inverse depth) with those of the last N frames that agree

@@ -93,24 +93,26 @@ def _print_profile(r) -> None:
     )
     print(
         f"{'run':<10} {'precision':>9} {'threads':>15} {'e2e ms':>7} {'Hz':>6} {'decode':>7} {'estimate':>8} "
-        f"{'output':>7} | " + " ".join(f"{s:>8}" for s in _STAGES) + f" {'sweep':>8} {'fusion':>8} {'warp %':>6}"
+        f"{'output':>7} | "
+        + " ".join(f"{s:>8}" for s in _STAGES)
+        + f" {'sweep':>8} {'fusion':>8} {'scale':>8} {'warp %':>6}"
     )
     for label, t in (("this", r.run), ("baseline", r.baseline)):
         if t is None:
             continue
         st = t.stages_ms
         work = sum(st[k] for k in _STAGES)
-        sweep, fusion = (f"{st[k]:>8.1f}" if k in st else f"{'-':>8}" for k in ("sweep", "fusion"))
+        sweep, fusion, scale = (f"{st[k]:>8.1f}" if k in st else f"{'-':>8}" for k in ("sweep", "fusion", "scale"))
         print(
             f"{label:<10} {t.precision:>9} {t.threads:>15} {t.end_to_end_ms:>7.1f} {t.hz:>6.2f} {t.decode_ms:>7.1f} "
             f"{t.estimate_ms:>8.1f} {t.output_ms:>7.2f} | "
             + " ".join(f"{st[s]:>8.1f}" for s in _STAGES)
-            + f" {sweep} {fusion} {100 * st['warp'] / work:>6.1f}"
+            + f" {sweep} {fusion} {scale} {100 * st['warp'] / work:>6.1f}"
         )
     print(
         "stages: ms on the last frame's inputs; with 'neighbours' threads, warp and masknet are every "
         "neighbour's single-threaded passes in a row and sweep is their concurrent wall time; fusion is the "
-        "pipeline's temporal fusion (fusion_frames kept estimates); "
+        "pipeline's temporal fusion (fusion_frames kept estimates); scale is the per-frame scale fit (scale_fit); "
         "warp % = warp / (upload + warp + masknet + dispnet)"
     )
     if r.speedup is not None:

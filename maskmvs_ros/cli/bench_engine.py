@@ -36,6 +36,7 @@ from maskmvs_ros.core.images import SourceImages
 from maskmvs_ros.core.methods import MaskMVSMethod
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.precision import Precision
+from maskmvs_ros.core.scale_fit import photometric_scale
 from maskmvs_ros.data.synthetic.render import render_views
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, sequence_setup
 from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
@@ -381,7 +382,7 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
                 "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
                 "sweep": 1e3
                 * time_call(lambda: est._sweep_per_neighbour(ref_b3hw, src, K_b33, K_src, T), dev, repeats),
-            }
+            } | _scale_fit_ms(est, ref_b3hw, src, K_b33, K_src, T, method.inverse_depth(ref_b3hw, masks), repeats)
         warped, valid = est.sweep_warp(src, K_b33, T, K_src)
         masks = method.masks(ref_b3hw, warped)
         return {
@@ -389,7 +390,29 @@ def _stage_times(est: DepthEstimator, job, repeats: int) -> dict[str, float]:
             "warp": 1e3 * time_call(lambda: est.sweep_warp(_uncached(src), K_b33, T, K_src), dev, repeats),
             "masknet": 1e3 * time_call(lambda: method.masks(ref_b3hw, warped), dev, repeats),
             "dispnet": 1e3 * time_call(lambda: method.inverse_depth(ref_b3hw, masks), dev, repeats),
-        }
+        } | _scale_fit_ms(est, ref_b3hw, src, K_b33, K_src, T, method.inverse_depth(ref_b3hw, masks), repeats)
+
+
+def _scale_fit_ms(
+    est: DepthEstimator,
+    ref_b3hw: torch.Tensor,
+    src: SourceImages,
+    K_b33: torch.Tensor,
+    K_src: torch.Tensor,
+    T: torch.Tensor,
+    inv_b1hw: torch.Tensor,
+    repeats: int,
+) -> dict[str, float]:
+    """``scale``: ms of the per-frame photometric scale fit on the frame's DispNet output (none when it is off)."""
+    fit = est.scale_fit
+    if fit is None:
+        return {}
+    inv = inv_b1hw.float()
+
+    def call() -> object:
+        return photometric_scale(ref_b3hw, src.normalised_bn3hw, K_b33, K_src, T, inv, fit)
+
+    return {"scale": 1e3 * time_call(call, est.device, repeats)}
 
 
 def _gflop(est: DepthEstimator, job) -> float:

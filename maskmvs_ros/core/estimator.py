@@ -36,6 +36,7 @@ from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
 from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
 from maskmvs_ros.core.precision import Precision, resolve_precision
+from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.types import PosedImage
 
@@ -126,6 +127,7 @@ class DepthEstimator:
         adaptive: bool = False,
         workers: int = 0,
         intra_op_threads: int = 0,
+        scale_fit: ScaleFit | None = None,
     ) -> None:
         self.method = method
         self.precision = precision
@@ -143,6 +145,7 @@ class DepthEstimator:
         self.workers = int(workers) if isinstance(method, MaskMVSMethod) else 0
         self.intra_op_threads = 1 if self.workers else int(intra_op_threads)
         self._pool = ThreadPoolExecutor(self.workers, "maskmvs-neighbour") if self.workers > 1 else None
+        self.scale_fit = scale_fit
 
     @classmethod
     def from_config(cls, config: EstimatorConfig) -> DepthEstimator:
@@ -155,6 +158,7 @@ class DepthEstimator:
             mode = ThreadMode.NEIGHBOURS if device.type == "cpu" and config.method is Method.MASKMVS else ThreadMode.OPS
         workers = threads if mode is ThreadMode.NEIGHBOURS else 0
         adaptive = config.planes == "adaptive"
+        fit = ScaleFit(config.scale_fit) if config.scale_fit else None
         # OpenCV (resizing, undistortion) runs in the calling thread, so that it
         # never competes with torch's threads for the cores.
         cv2.setNumThreads(1)
@@ -162,7 +166,7 @@ class DepthEstimator:
             planes = _planes(config, config.num_planes)
             h, w = config.height or 240, config.width or 320
             sweep = PlaneSweepMethod(config.cost, config.window)
-            return cls(sweep, planes, h, w, device, adaptive=adaptive, intra_op_threads=threads)
+            return cls(sweep, planes, h, w, device, adaptive=adaptive, intra_op_threads=threads, scale_fit=fit)
         precision = resolve_precision(config.precision, device)
         path = Path(config.weights) if config.weights else default_weights_path()
         if not path.is_file():
@@ -180,7 +184,7 @@ class DepthEstimator:
                 f"were trained with {mc.num_planes}"
             )
         method = MaskMVSMethod(model, precision, device, compile=config.compile)
-        return cls(method, planes, h, w, device, mc, path, precision, adaptive, workers, threads)
+        return cls(method, planes, h, w, device, mc, path, precision, adaptive, workers, threads, fit)
 
     @property
     def name(self) -> str:
@@ -212,7 +216,8 @@ class DepthEstimator:
         return (
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
             f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value} "
-            f"threads={self.threads_description()}"
+            f"threads={self.threads_description()} "
+            f"scale_fit={self.scale_fit.scale_range if self.scale_fit else 'off'}"
         )
 
     def use_threads(self) -> None:
@@ -254,6 +259,11 @@ class DepthEstimator:
                 warped, valid = self.sweep_warp(src, K_b33, src_T_ref_bn44, K_src_bn33)
                 out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
             inv = out.inv_depth_b1hw[0].float()
+            if self.scale_fit is not None:
+                scale_b, _ = photometric_scale(
+                    ref_b3hw, src.normalised_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44, inv[None], self.scale_fit
+                )
+                inv = inv / scale_b[0]
             depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
             # One device-to-host copy: depth, inverse depth, confidence, masks.
             host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()

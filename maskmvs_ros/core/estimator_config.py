@@ -163,6 +163,9 @@ class EstimatorConfig:
             matrix units, fp16 on CUDA, fp32 otherwise).
         compile: ``torch.compile`` the networks for the fixed network size
             (on CUDA with CUDA graphs); the first frames pay the compilation.
+        scale_fit: the per-frame photometric scale fit
+            (:mod:`maskmvs_ros.core.scale_fit`): the largest factor on depth
+            searched either way (default 1.6: 0.625-1.6); 0 = off.
     """
 
     method: Method = Method.MASKMVS
@@ -180,6 +183,7 @@ class EstimatorConfig:
     thread_mode: ThreadMode = ThreadMode.AUTO
     precision: Precision = Precision.AUTO
     compile: bool = False
+    scale_fit: float = 1.6
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
@@ -194,8 +198,10 @@ class EstimatorConfig:
             raise ConfigError(
                 f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, got {self.planes!r}"
             )
-        for name in ("plane_min_depth_m", "plane_max_depth_m"):
+        for name in ("plane_min_depth_m", "plane_max_depth_m", "scale_fit"):
             _check_real(self, name)
+        if self.scale_fit != 0 and not 1.05 <= self.scale_fit <= 4.0:
+            raise ConfigError(f"scale_fit: must be 0 (off) or a factor in [1.05, 4], got {self.scale_fit!r}")
         for name in ("height", "width"):
             v = getattr(self, name)
             if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):

@@ -88,6 +88,14 @@ PARAMS: tuple[ParamSpec, ...] = (
         False,
         "torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile",
     ),
+    ParamSpec(
+        "scale_fit",
+        1.6,
+        "per-frame photometric scale fit: each depth map is multiplied by the factor, searched within "
+        "1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off",
+        0.0,
+        4.0,
+    ),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
     ParamSpec(
         "fusion_frames",
@@ -303,6 +311,7 @@ class NodeParams:
             thread_mode=v["thread_mode"],
             precision=v["precision"],
             compile=v["compile"],
+            scale_fit=v["scale_fit"],
         ).validate()
 
     def keyframe_config(self) -> KeyframeConfig:

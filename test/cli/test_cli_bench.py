@@ -46,8 +46,9 @@ def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pyt
     assert run["precision"] == "fp32" and base["precision"] == "fp32"
     # thread mode auto on a CPU: neighbour tasks (with the concurrent sweep timed); the baseline: torch's ops
     assert run["threads"].endswith("x neighbours") and base["threads"].endswith("x ops")
-    assert set(run["stages_ms"]) == {"upload", "warp", "masknet", "dispnet", "sweep", "fusion"}
-    assert set(base["stages_ms"]) == {"upload", "warp", "masknet", "dispnet", "fusion"}  # the default fusion_frames
+    assert set(run["stages_ms"]) == {"upload", "warp", "masknet", "dispnet", "sweep", "fusion", "scale"}
+    # the default fusion_frames and scale_fit
+    assert set(base["stages_ms"]) == {"upload", "warp", "masknet", "dispnet", "fusion", "scale"}
     for t in (run, base):
         assert all(v > 0 for v in t["stages_ms"].values())
         assert t["end_to_end_ms"] >= t["estimate_ms"] > 0 and t["decode_ms"] > 0 and t["output_ms"] > 0

@@ -1,0 +1,91 @@
+"""The per-frame photometric scale fit on exact two-view scenes: a textured plane seen by two posed cameras."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from maskmvs_ros.core.estimator_config import EstimatorConfig
+from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale
+from maskmvs_ros.errors import ConfigError
+
+H, W = 128, 160
+K = np.array([[140.0, 0.5, 79.0], [0.0, 135.0, 62.0], [0.0, 0.0, 1.0]])
+
+
+def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
+    return cv2.Rodrigues(np.array([rx, ry, rz]))[0]
+
+
+def _texture(seed: int, sigma: float = 1.2) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur(rng.standard_normal((H, W)).astype(np.float32), (0, 0), sigma)
+    return (t - t.mean()) / t.std()
+
+
+def _scene(seed: int = 0, K_src: np.ndarray = K, textured: bool = True):
+    """Reference image, one neighbour rendered through the plane ``n . X = d`` (ref frame), its depth map."""
+    n, d = np.array([0.15, -0.1, 1.0]), 2.0
+    n = n / np.linalg.norm(n)
+    R, t = _rot(0.02, -0.04, 0.01), np.array([0.16, 0.03, 0.02])  # src_T_ref
+    ref = _texture(seed) if textured else np.zeros((H, W), np.float32)
+    Hmat = K_src @ (R + np.outer(t, n) / d) @ np.linalg.inv(K)  # ref pixels -> src pixels
+    src = cv2.warpPerspective(ref, Hmat, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    ys, xs = np.mgrid[0:H, 0:W]
+    rays = np.linalg.inv(K) @ np.stack([xs.ravel(), ys.ravel(), np.ones(H * W)])
+    depth = (d / (n @ rays)).reshape(H, W)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    as_t = torch.from_numpy
+    return (
+        as_t(np.repeat(ref[None], 3, 0))[None],
+        as_t(np.repeat(src[None], 3, 0))[None, None],
+        as_t(K)[None],
+        as_t(K_src)[None, None],
+        as_t(T)[None, None],
+        as_t(1.0 / depth).float()[None, None],
+    )
+
+
+@pytest.mark.parametrize("wrong", [1.0, 1.25, 0.8, 1.45])
+def test_the_fit_undoes_a_wrong_scale(wrong: float) -> None:
+    ref, src, K_b, K_src, T, inv = _scene()
+    scale, curve = photometric_scale(ref, src, K_b, K_src, T, inv / wrong, ScaleFit(1.6))
+    assert curve.shape == (1, ScaleFit(1.6).steps)
+    if wrong == 1.0:
+        assert float(scale) == 1.0  # the minimum is at 1: nothing to fit
+    else:
+        assert float(scale) * wrong == pytest.approx(1.0, abs=0.015)
+
+
+def test_the_neighbours_own_intrinsics_are_used() -> None:
+    K_src = np.array([[120.0, 0.0, 84.0], [0.0, 125.0, 60.0], [0.0, 0.0, 1.0]])
+    ref, src, K_b, K_src_t, T, inv = _scene(seed=1, K_src=K_src)
+    scale, _ = photometric_scale(ref, src, K_b, K_src_t, T, inv / 1.2, ScaleFit(1.6))
+    assert float(scale) * 1.2 == pytest.approx(1.0, abs=0.015)
+    wrong_k, _ = photometric_scale(ref, src, K_b, K_b[:, None], T, inv / 1.2, ScaleFit(1.6))
+    assert abs(float(wrong_k) * 1.2 - 1.0) > 0.015  # the reference's K in its place misplaces every pixel
+
+
+def test_no_texture_or_a_scale_beyond_the_range_keeps_1() -> None:
+    ref, src, K_b, K_src, T, inv = _scene(textured=False)
+    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 1.3, ScaleFit(1.6))[0]) == 1.0
+    ref, src, K_b, K_src, T, inv = _scene()
+    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6))[0]) == 1.0
+    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(3.0))[0]) * 2.5 == pytest.approx(
+        1.0, abs=0.02
+    )
+
+
+def test_grid_and_config_checks() -> None:
+    fit = ScaleFit(1.6)
+    assert fit.steps % 2 == 1 and float(fit.log_scales_s[fit.steps // 2]) == 0.0
+    assert float(fit.log_scales_s[-1]) == pytest.approx(np.log(1.6))
+    with pytest.raises(ValueError, match="scale_range: must be a finite factor above 1, got 0.9"):
+        ScaleFit(0.9)
+    assert EstimatorConfig().scale_fit == 1.6  # the default, as the node's parameter
+    assert EstimatorConfig(scale_fit=0).validate().scale_fit == 0  # off
+    with pytest.raises(ConfigError, match=r"scale_fit: must be 0 \(off\) or a factor in \[1.05, 4\], got 1.01"):
+        EstimatorConfig(scale_fit=1.01).validate()
