@@ -20,7 +20,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from maskmvs_ros.core.geometry.warp import plane_sweep_affine
+from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
 __all__ = ["ScaleFit", "photometric_scale"]
 
@@ -115,9 +115,7 @@ def photometric_scale(
     S = fit.steps
     dev = ref_b3hw.device
     A, b = plane_sweep_affine(K_b33.double(), src_T_ref_bn44.double(), K_src_bn33.double())  # (B, N, 3, 3), (B, N, 3)
-    to_grid = torch.tensor(
-        [[2.0 / W, 0.0, 1.0 / W - 1.0], [0.0, 2.0 / H, 1.0 / H - 1.0], [0.0, 0.0, 1.0]], dtype=torch.float64, device=dev
-    )
+    pix_2p, to_grid, _ = _grid_constants(H, W, dev)  # the warp's pixel centres and pixel -> grid_sample map
     A = (to_grid @ A).float()
     b = (to_grid @ b.unsqueeze(-1)).squeeze(-1).float()
     inv_s = torch.exp(-fit.log_scales_s).float().to(dev)  # 1 / s
@@ -127,7 +125,7 @@ def photometric_scale(
     curves = torch.zeros(B, S, dtype=torch.float32, device=dev)
     for i in range(B):
         idx = _textured_pixels(ref_gray[i], fit.max_pixels)
-        pix_3p = torch.stack([(idx % W).float(), (idx // W).float(), torch.ones(idx.numel(), device=dev)])
+        pix_3p = torch.cat([pix_2p[:, idx], torch.ones(1, idx.numel(), device=dev)])
         rho_sp = inv_depth_b1hw[i].reshape(-1)[idx].float().unsqueeze(0) * inv_s.unsqueeze(1)  # (S, P)
         err, use = _errors(A[i] @ pix_3p, b[i], rho_sp, src_gray[i], ref_gray[i].reshape(-1)[idx], fit.truncate)
         counts = use.sum(dim=2).clamp_min(1)  # (N, 1)

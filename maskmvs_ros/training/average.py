@@ -40,15 +40,15 @@ def average_weights(
     paths = [Path(p) for p in inputs]
     if len(paths) < 2:
         raise WeightsError(f"weights to average: need at least 2 files, got {len(paths)}")
-    configs = [read_weights_metadata(p)[0] for p in paths]
+    metadata = [read_weights_metadata(p) for p in paths]
+    configs = [cfg for cfg, _ in metadata]
     # Files without MaskNet cost channels join one with them widened (zero cost weights, the same masks).
     first_cfg = next((c for c in configs if c.masknet_cost != "none"), configs[0])
     states, parts = [], []
-    for p, cfg in zip(paths, configs):
+    for p, (cfg, prov) in zip(paths, metadata):
         own = dataclasses.replace(first_cfg, masknet_cost=cfg.masknet_cost) if cfg.masknet_cost == "none" else first_cfg
         model = load_weights(p, own)  # refuses a file of another config
         states.append(with_masknet_cost(model, first_cfg.masknet_cost).state_dict())
-        _, prov = read_weights_metadata(p)
         parts.append({"path": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest(), "provenance": prov})
     mean = {
         key: torch.stack([s[key].double() for s in states]).mean(dim=0).to(tensor.dtype)

@@ -41,6 +41,15 @@ def _jobs(pipeline: DepthPipeline, frames: list[SequenceFrame]):
             yield job
 
 
+def _stale_job(pipeline: DepthPipeline, f: SequenceFrame) -> Job:
+    """``f``'s job, prepared before tracking is lost (a keyframe reset) and not yet run."""
+    pipeline.add_pose(f.stamp_ns, f.world_T_cam)
+    stale = pipeline.prepare(f.stamp_ns, f.image_hw3, f.K_33)
+    assert isinstance(stale, Job)
+    pipeline.add_pose(f.stamp_ns + 1, np.full((4, 4), np.nan))  # tracking lost before the job runs
+    return stale
+
+
 def test_fusion_is_on_by_default_and_averages_the_published_depth(frames) -> None:
     fused = DepthPipeline(validate_params(FAST))
     raw = DepthPipeline(validate_params({**FAST, "fusion_frames": 0}))
@@ -60,12 +69,7 @@ def test_a_keyframe_reset_empties_the_fusion_and_a_job_from_before_it_is_not_fus
     for job in jobs:
         pipeline.run(job)
     assert pipeline.fusion is not None and len(pipeline.fusion) >= 3
-    f = frames[8]
-    pipeline.add_pose(f.stamp_ns, f.world_T_cam)
-    stale = pipeline.prepare(f.stamp_ns, f.image_hw3, f.K_33)
-    assert isinstance(stale, Job)
-    pipeline.add_pose(f.stamp_ns + 1, np.full((4, 4), np.nan))  # tracking lost before the job runs
-    out = pipeline.run(stale)
+    out = pipeline.run(_stale_job(pipeline, frames[8]))
     assert len(pipeline.fusion) == 0  # emptied, and the stale job's estimate not kept
     np.testing.assert_array_equal(out.dense_depth_hw, out.result.depth_hw)
 
@@ -76,11 +80,7 @@ def test_a_job_from_before_a_reset_does_not_seed_the_new_chains_adaptive_planes(
     for job in _jobs(pipeline, frames[:5]):
         pipeline.run(job)
     assert not np.array_equal(pipeline.estimator.planes_m, initial)  # they followed the estimates
-    f = frames[5]
-    pipeline.add_pose(f.stamp_ns, f.world_T_cam)
-    stale = pipeline.prepare(f.stamp_ns, f.image_hw3, f.K_33)
-    assert isinstance(stale, Job)
-    pipeline.add_pose(f.stamp_ns + 1, np.full((4, 4), np.nan))  # tracking lost before the job runs
+    stale = _stale_job(pipeline, frames[5])
     out = pipeline.run(stale)
     np.testing.assert_array_equal(out.result.planes_m, initial)  # estimated on the restarted planes
     np.testing.assert_array_equal(pipeline.estimator.planes_m, initial)  # and it did not move them

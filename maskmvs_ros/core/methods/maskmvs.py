@@ -207,7 +207,6 @@ class MaskMVSMethod:
         # channels_last inference builds MaskNet's input in one pass (a compiled MaskNet keeps its own forward).
         D = model.config.num_planes
         self._one_pass_input = self.model.masknet.memory_format is torch.channels_last and not compile and D >= 3
-        self._cost = model.config.masknet_cost
         if self._one_pass_input:
             interleave_first_conv(self.model.masknet, D)
         if compile:
@@ -231,7 +230,7 @@ class MaskMVSMethod:
         with self._autocast():
             if self._one_pass_input:
                 B, N, D, _, H, W = warped_bnd3hw.shape
-                x = masknet_input(ref_b3hw, warped_bnd3hw, self.pad, dtype, self._cost)
+                x = masknet_input(ref_b3hw, warped_bnd3hw, self.pad, dtype, self.model.masknet.cost)
                 out = self.model.masknet.forward_padded(x, H, W)
                 out_bndhw = cast(torch.Tensor, out).reshape(B, N, D, H, W)
                 return out_bndhw[:, 0] if N == 1 else out_bndhw.mean(dim=1)
