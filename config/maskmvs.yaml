@@ -39,6 +39,9 @@
     # per-frame photometric scale fit: each depth map is multiplied by the factor, searched within
     # 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off
     scale_fit: 1.6
+    # also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps:
+    # about twice the network time, a few percent lower error
+    test_time_flip: false
     # neighbour keyframes per reference frame
     num_neighbours: 2
     # temporal fusion: each estimate is averaged (inverse depth) with those of the last N frames that agree

@@ -58,6 +58,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-baseline", action="store_true", help="skip the pre-issue-13 baseline run")
     p.add_argument("--no-messages", action="store_true", help="skip the maskmvs_ros.msgs conversion timings")
     p.add_argument(
+        "--test-time-flip",
+        action="store_true",
+        help="also bench each size with test_time_flip on (the mirrored views' second pass), in the same run",
+    )
+    p.add_argument(
         "--node",
         action="store_true",
         help="also run maskmvs_node (a subprocess; localhost DDS in ROS_DOMAIN_ID, default 87) on the same frames "
@@ -180,6 +185,17 @@ def run(args: argparse.Namespace) -> int:
             r = bench_profile(f"{h}x{w}", p, messages, args.warmup, not args.no_baseline, args.repeats, peaks)
             results.append(r)
             _print_profile(r)
+            if args.test_time_flip:
+                flipped = validate_params({**p.values, "test_time_flip": True})
+                rf = bench_profile(
+                    f"{h}x{w} test_time_flip", flipped, messages, args.warmup, not args.no_baseline, args.repeats, peaks
+                )
+                results.append(rf)
+                _print_profile(rf)
+                print(
+                    f"test_time_flip at {h}x{w}: {rf.run.end_to_end_ms / r.run.end_to_end_ms:.2f}x the end-to-end "
+                    f"time without it ({rf.run.hz:.2f} against {r.run.hz:.2f} Hz, same run)"
+                )
         if args.node:
             from maskmvs_ros.cli.bench_node import node_overhead
 

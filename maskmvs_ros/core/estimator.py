@@ -28,10 +28,16 @@ import torch
 
 from maskmvs_ros.core.device import default_threads, resolve_device
 from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, ThreadMode, resolve_planes
-from maskmvs_ros.core.geometry.poses import check_intrinsics, check_pose, relative_pose, scale_intrinsics
+from maskmvs_ros.core.geometry.poses import (
+    MIRROR_X_44,
+    check_intrinsics,
+    check_pose,
+    relative_pose,
+    scale_intrinsics,
+)
 from maskmvs_ros.core.geometry.warp import warp_images_to_planes
 from maskmvs_ros.core.images import SourceImages, image_stats, normalise_images
-from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, PlaneSweepMethod
+from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, MethodOutput, PlaneSweepMethod
 from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
 from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
@@ -40,7 +46,7 @@ from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.types import PosedImage
 
-__all__ = ["DepthEstimator", "DepthResult", "resize_view"]
+__all__ = ["DepthEstimator", "DepthResult", "mirror_view", "resize_view"]
 
 
 @dataclass(frozen=True)
@@ -78,8 +84,33 @@ def resize_view(view: PosedImage, height: int, width: int) -> PosedImage:
     return PosedImage(out, K, view.world_T_cam, view.stamp_ns)
 
 
+def mirror_view(view: PosedImage) -> PosedImage:
+    """The view flipped left-right: column ``u`` becomes ``W - 1 - u`` (pixel centres).
+
+    K follows (``cx -> W - 1 - cx``, the skew changes sign) and the pose becomes
+    ``MIRROR_X_44 @ world_T_cam @ MIRROR_X_44``: the camera in the world mirrored
+    in its x axis, a proper rigid pose. Mirrored views see the mirrored scene, with
+    the same depth (m) at mirrored pixels and the same relative poses, mirrored.
+    """
+    img = np.asarray(view.image_hw3)
+    K = np.array(view.K_33, dtype=np.float64)
+    K[0, 2] = img.shape[1] - 1 - K[0, 2]
+    K[0, 1] = -K[0, 1]
+    world_T_cam = MIRROR_X_44 @ np.asarray(view.world_T_cam, dtype=np.float64) @ MIRROR_X_44
+    return PosedImage(np.ascontiguousarray(img[:, ::-1]), K, world_T_cam, view.stamp_ns)
+
+
 _MAX_PP_OFFSET = 0.2
 """Largest principal-point offset from the image centre, as a share of width / height."""
+
+
+def _mean_with_mirrored(out: MethodOutput, mirrored: MethodOutput) -> MethodOutput:
+    """The mean of an output and that of the mirrored views (flipped back): inverse depth, masks, confidence."""
+    return MethodOutput(
+        inv_depth_b1hw=0.5 * (out.inv_depth_b1hw.float() + mirrored.inv_depth_b1hw.float().flip(-1)),
+        masks_bdhw=0.5 * (out.masks_bdhw.float() + mirrored.masks_bdhw.float().flip(-1)),
+        confidence_b1hw=0.5 * (out.confidence_b1hw.float() + mirrored.confidence_b1hw.float().flip(-1)),
+    )
 
 
 def _check_view(view: PosedImage, name: str) -> None:
@@ -128,6 +159,7 @@ class DepthEstimator:
         workers: int = 0,
         intra_op_threads: int = 0,
         scale_fit: ScaleFit | None = None,
+        test_time_flip: bool = False,
     ) -> None:
         self.method = method
         self.precision = precision
@@ -146,6 +178,7 @@ class DepthEstimator:
         self.intra_op_threads = 1 if self.workers else int(intra_op_threads)
         self._pool = ThreadPoolExecutor(self.workers, "maskmvs-neighbour") if self.workers > 1 else None
         self.scale_fit = scale_fit
+        self.test_time_flip = bool(test_time_flip)
 
     @classmethod
     def from_config(cls, config: EstimatorConfig) -> DepthEstimator:
@@ -166,7 +199,17 @@ class DepthEstimator:
             planes = _planes(config, config.num_planes)
             h, w = config.height or 240, config.width or 320
             sweep = PlaneSweepMethod(config.cost, config.window)
-            return cls(sweep, planes, h, w, device, adaptive=adaptive, intra_op_threads=threads, scale_fit=fit)
+            return cls(
+                sweep,
+                planes,
+                h,
+                w,
+                device,
+                adaptive=adaptive,
+                intra_op_threads=threads,
+                scale_fit=fit,
+                test_time_flip=config.test_time_flip,
+            )
         precision = resolve_precision(config.precision, device)
         path = Path(config.weights) if config.weights else default_weights_path()
         if not path.is_file():
@@ -184,7 +227,9 @@ class DepthEstimator:
                 f"were trained with {mc.num_planes}"
             )
         method = MaskMVSMethod(model, precision, device, compile=config.compile)
-        return cls(method, planes, h, w, device, mc, path, precision, adaptive, workers, threads, fit)
+        return cls(
+            method, planes, h, w, device, mc, path, precision, adaptive, workers, threads, fit, config.test_time_flip
+        )
 
     @property
     def name(self) -> str:
@@ -217,7 +262,8 @@ class DepthEstimator:
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
             f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value} "
             f"threads={self.threads_description()} "
-            f"scale_fit={self.scale_fit.scale_range if self.scale_fit else 'off'}"
+            f"scale_fit={self.scale_fit.scale_range if self.scale_fit else 'off'} "
+            f"test_time_flip={'on' if self.test_time_flip else 'off'}"
         )
 
     def use_threads(self) -> None:
@@ -252,12 +298,9 @@ class DepthEstimator:
         self.use_threads()
         with torch.inference_mode():
             ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
-            if self.workers:
-                masks, coverage = self._sweep_per_neighbour(ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44)
-                out = cast(MaskMVSMethod, self.method).infer_from_masks(ref_b3hw, masks, coverage, self._planes_t)
-            else:
-                warped, valid = self.sweep_warp(src, K_b33, src_T_ref_bn44, K_src_bn33)
-                out = self.method.infer(ref_b3hw, warped, valid, self._planes_t)
+            out = self._infer(ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44)
+            if self.test_time_flip:
+                out = _mean_with_mirrored(out, self._infer(*self.inputs(mirror_view(r), [mirror_view(n) for n in ns])))
             inv = out.inv_depth_b1hw[0].float()
             if self.scale_fit is not None:
                 scale_b, _ = photometric_scale(
@@ -278,6 +321,21 @@ class DepthEstimator:
             K_33=r.K_33.copy(),
             planes_m=planes_used,
         )
+
+    def _infer(
+        self,
+        ref_b3hw: torch.Tensor,
+        src: SourceImages,
+        K_b33: torch.Tensor,
+        K_src_bn33: torch.Tensor,
+        src_T_ref_bn44: torch.Tensor,
+    ) -> MethodOutput:
+        """The method's output for the device inputs of :meth:`inputs` (warp and networks)."""
+        if self.workers:
+            masks, coverage = self._sweep_per_neighbour(ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44)
+            return cast(MaskMVSMethod, self.method).infer_from_masks(ref_b3hw, masks, coverage, self._planes_t)
+        warped, valid = self.sweep_warp(src, K_b33, src_T_ref_bn44, K_src_bn33)
+        return self.method.infer(ref_b3hw, warped, valid, self._planes_t)
 
     def _sweep_per_neighbour(
         self,

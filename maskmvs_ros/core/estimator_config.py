@@ -166,6 +166,10 @@ class EstimatorConfig:
         scale_fit: the per-frame photometric scale fit
             (:mod:`maskmvs_ros.core.scale_fit`): the largest factor on depth
             searched either way (default 1.6: 0.625-1.6); 0 = off.
+        test_time_flip: also run the method on the left-right mirrored views
+            (:func:`~maskmvs_ros.core.estimator.mirror_view`: K and poses mirrored) and
+            average inverse depth, masks and confidence with the mirror image of
+            that output; about twice the network time.
     """
 
     method: Method = Method.MASKMVS
@@ -184,6 +188,7 @@ class EstimatorConfig:
     precision: Precision = Precision.AUTO
     compile: bool = False
     scale_fit: float = 1.6
+    test_time_flip: bool = False
 
     def validate(self) -> EstimatorConfig:
         """Coerce enums, raise :class:`ConfigError` on a bad value; return self."""
@@ -208,8 +213,9 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be 0 (default) or an integer in [16, 4096] px, got {v!r}")
         if not isinstance(self.window, int) or self.window < 1 or self.window % 2 == 0 or self.window > 31:
             raise ConfigError(f"window: must be an odd integer in [1, 31] px, got {self.window!r}")
-        if not isinstance(self.compile, bool):
-            raise ConfigError(f"compile: expected true or false, got {self.compile!r}")
+        for name in ("compile", "test_time_flip"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if not isinstance(self.threads, int) or self.threads < 0:
             raise ConfigError(f"threads: must be an integer >= 0, got {self.threads!r}")
         if not isinstance(self.num_planes, int) or not 2 <= self.num_planes <= 256:

@@ -96,6 +96,12 @@ PARAMS: tuple[ParamSpec, ...] = (
         0.0,
         4.0,
     ),
+    ParamSpec(
+        "test_time_flip",
+        False,
+        "also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps: "
+        "about twice the network time, a few percent lower error",
+    ),
     ParamSpec("num_neighbours", 2, "neighbour keyframes per reference frame", 1, 8),
     ParamSpec(
         "fusion_frames",
@@ -312,6 +318,7 @@ class NodeParams:
             precision=v["precision"],
             compile=v["compile"],
             scale_fit=v["scale_fit"],
+            test_time_flip=v["test_time_flip"],
         ).validate()
 
     def keyframe_config(self) -> KeyframeConfig:

@@ -9,7 +9,15 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["BALANCE_MIN_SHARE", "gt_masks", "mask_bce", "inv_depth_l1", "downsample_nearest"]
+__all__ = [
+    "BALANCE_MIN_SHARE",
+    "GRAD_SCALES",
+    "gt_masks",
+    "mask_bce",
+    "inv_depth_l1",
+    "log_gradient_l1",
+    "downsample_nearest",
+]
 
 MASK_SCALE_WEIGHTS = (1.0, 0.5, 0.25, 0.125)
 DISP_SCALE_WEIGHTS = (0.5, 0.1, 0.1, 0.1, 0.1, 0.1)
@@ -97,3 +105,39 @@ def inv_depth_l1(
             err = err / torch.where(v > 0, g, torch.ones_like(g))
         total = total + w * (err * v).sum() / v.sum().clamp_min(1.0)
     return total
+
+
+GRAD_SCALES = 4
+""":func:`log_gradient_l1` compares gradients on this many pixel strides (1, 2, 4, 8)."""
+
+
+def log_gradient_l1(
+    inv_pred_b1hw: torch.Tensor, depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, scales: int = GRAD_SCALES
+) -> torch.Tensor:
+    """Scale-invariant gradient matching of log depth (MegaDepth / MiDaS), averaged over pixel strides.
+
+    ``R = log(inv_pred) - log(inv_gt)`` (the log of the depth ratio, unitless);
+    the loss is the mean ``|dR/dx| + |dR/dy|`` over pairs of neighbouring valid
+    pixels at strides 1, 2, 4 and 8. A depth map off by one factor everywhere
+    scores 0: only the shape counts, so edges and slopes that the L1 blurs into
+    the right mean are penalised. ``inv_pred`` is inverse depth (1/m) at
+    any resolution; ``depth`` (m) and ``valid`` are resized to it (nearest).
+    """
+    size = (int(inv_pred_b1hw.shape[-2]), int(inv_pred_b1hw.shape[-1]))
+    depth_b1hw = downsample_nearest(depth_b1hw, size)
+    valid_b1hw = downsample_nearest(valid_b1hw.float(), size) > 0.5
+    valid = valid_b1hw & torch.isfinite(depth_b1hw) & (depth_b1hw > 0)
+    log_gt = torch.log(torch.where(valid, depth_b1hw, torch.ones_like(depth_b1hw)))
+    r = torch.log(inv_pred_b1hw.float().clamp_min(1e-6)) + log_gt
+    total = r.new_zeros(())
+    for k in range(scales):
+        s = 2**k
+        rr, vv = r[..., ::s, ::s], valid[..., ::s, ::s].to(r.dtype)
+        for dim in (-1, -2):
+            n = rr.shape[dim]
+            if n < 2:
+                continue
+            pair = vv.narrow(dim, 1, n - 1) * vv.narrow(dim, 0, n - 1)
+            diff = (rr.narrow(dim, 1, n - 1) - rr.narrow(dim, 0, n - 1)).abs()
+            total = total + (diff * pair).sum() / pair.sum().clamp_min(1.0)
+    return total / scales

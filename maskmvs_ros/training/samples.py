@@ -16,17 +16,13 @@ import cv2
 import numpy as np
 import torch
 
-from maskmvs_ros.core.geometry.poses import relative_pose
+from maskmvs_ros.core.geometry.poses import MIRROR_X_44, relative_pose
 from maskmvs_ros.core.images import normalise_image
 from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
 __all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter", "MIRROR_X_44"]
-
-# Mirrors camera x (optical frame). A left-right image flip of every view of a
-# tuple is the same scene seen through cameras posed at world_T_cam @ MIRROR_X_44.
-MIRROR_X_44 = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 
 @dataclass
@@ -215,13 +211,14 @@ class TupleSampler:
 def _flip_tuple(images: list[np.ndarray], depth_hw: np.ndarray, K_33: np.ndarray, poses: list[np.ndarray]):
     """Left-right flip of a whole tuple with K and camera-to-world poses kept consistent.
 
-    Column u becomes ``W - 1 - u``, so ``cx`` becomes ``W - 1 - cx``; every pose
+    Column u becomes ``W - 1 - u``, so ``cx`` becomes ``W - 1 - cx`` (and the skew changes sign); every pose
     gains a mirrored camera x axis (the relative poses stay proper rotations).
     All views share the training resolution, so one K serves the flip.
     """
     W = depth_hw.shape[1]
     K = np.array(K_33, dtype=np.float64)
     K[0, 2] = W - 1 - K[0, 2]
+    K[0, 1] = -K[0, 1]
     return (
         [np.ascontiguousarray(im[:, ::-1]) for im in images],
         np.ascontiguousarray(depth_hw[:, ::-1]),

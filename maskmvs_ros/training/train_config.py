@@ -207,6 +207,9 @@ class TrainConfig:
         threads: torch CPU threads.
         precision: :class:`TrainPrecision` of the forward passes.
         dispnet_loss: :class:`DispNetLoss`.
+        dispnet_grad_weight: weight of the scale-invariant log-depth gradient term
+            (:func:`maskmvs_ros.training.losses.log_gradient_l1`) added to DispNet's loss on its
+            finest output; 0 (the paper's loss) adds none.
         masknet_loss: :class:`MaskNetLoss`.
     """
 
@@ -243,6 +246,7 @@ class TrainConfig:
     threads: int = 2
     precision: TrainPrecision = TrainPrecision.FP32
     dispnet_loss: DispNetLoss = DispNetLoss.INVERSE_L1
+    dispnet_grad_weight: float = 0.0
     masknet_loss: MaskNetLoss = MaskNetLoss.BCE
 
     def __post_init__(self) -> None:
@@ -276,6 +280,8 @@ class TrainConfig:
         _check_scale_range(self.plane_centre_range, "plane_centre_range")
         if self.jitter < 0:
             raise ConfigError(f"jitter: must be >= 0, got {self.jitter}")
+        if not 0.0 <= self.dispnet_grad_weight <= 10.0:
+            raise ConfigError(f"dispnet_grad_weight: expected 0-10, got {self.dispnet_grad_weight}")
         if not self.data:
             raise ConfigError("data: the training mix is empty")
         self.data = [src.validate(f"data[{i}]") for i, src in enumerate(self.data)]

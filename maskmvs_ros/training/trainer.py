@@ -53,7 +53,7 @@ from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
 from maskmvs_ros.core.precision import cpu_bf16_units
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
-from maskmvs_ros.training.losses import inv_depth_l1, mask_bce
+from maskmvs_ros.training.losses import inv_depth_l1, log_gradient_l1, mask_bce
 from maskmvs_ros.training.samples import Batch, FrameStore, TupleSampler
 from maskmvs_ros.training.train_config import (
     DataSource,
@@ -456,8 +456,14 @@ class Trainer:
         return mask_bce(masks, depth, valid, planes_bd, balanced=self.cfg.masknet_loss is MaskNetLoss.BALANCED_BCE)
 
     def _disp_loss(self, preds: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """The configured DispNet loss (``dispnet_loss``) of multi-scale inverse-depth predictions (1/m)."""
-        return inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss is DispNetLoss.RELATIVE_L1)
+        """The configured DispNet loss of multi-scale inverse-depth predictions (1/m).
+
+        That is ``dispnet_loss``, plus ``dispnet_grad_weight`` times the log-depth gradient term on the finest output.
+        """
+        loss = inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss is DispNetLoss.RELATIVE_L1)
+        if self.cfg.dispnet_grad_weight > 0:
+            loss = loss + self.cfg.dispnet_grad_weight * log_gradient_l1(preds[0], depth, valid)
+        return loss
 
     def _disp_step(
         self, ref: torch.Tensor, masks: torch.Tensor, depth: torch.Tensor, valid: torch.Tensor, planes_bd: torch.Tensor

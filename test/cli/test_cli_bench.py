@@ -64,6 +64,21 @@ def test_bench_end_to_end_with_baseline_and_roofline(tmp_path: Path, capsys: pyt
     assert main(args) == 2  # an existing --json is not clobbered
 
 
+def test_bench_test_time_flip_runs_each_size_with_and_without_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--test-time-flip``: a second profile per size with the mirrored pass, and their ratio from one run."""
+    out = tmp_path / "bench.json"
+    args = ["bench", "--width", "0.1", "--size", "48x64", "--camera", "120x160", "--frames", "2", "--warmup", "3"]
+    args += ["--repeats", "1", "--peak-n", "128", "--device", "cpu", "--precision", "fp32", "--no-baseline"]
+    assert main([*args, "--no-messages", "--test-time-flip", "--json", str(out)]) == 0
+    plain, flipped = json.loads(out.read_text())["profiles"]
+    assert plain["name"] == "48x64" and flipped["name"] == "48x64 test_time_flip"
+    assert plain["baseline"] is None and flipped["frames"] == 2
+    ratio = flipped["run"]["end_to_end_ms"] / plain["run"]["end_to_end_ms"]
+    assert f"test_time_flip at 48x64: {ratio:.2f}x the end-to-end time without it" in capsys.readouterr().out
+
+
 def test_bench_user_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--device", "cuda", "--width", "0.1", "--size", "32x32"]) == 2
     assert "CUDA" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The one depth estimator: input checks, resizing, and depth of an analytic textured plane."""
+"""The one depth estimator: input checks, resizing, mirroring, and depth of an analytic textured plane."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import pytest
 import torch
 from geometry.test_warp import FINE_TEXTURE, pinhole, pose, render_plane
 
-from maskmvs_ros.core.estimator import DepthEstimator, resize_view
+from maskmvs_ros.core.estimator import DepthEstimator, mirror_view, resize_view
 from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConfig, PhotoCost
+from maskmvs_ros.core.geometry.poses import MIRROR_X_44
 from maskmvs_ros.core.images import image_stats, normalise_images
 from maskmvs_ros.core.model import MaskMVSModel, save_weights
 from maskmvs_ros.core.planes import inverse_depth_planes
@@ -152,17 +153,7 @@ class TestBadCalls:
 class TestMaskMVSMethod:
     def test_runs_from_a_weights_file(self, scene, tmp_path: Path) -> None:
         """Untrained weights: the call path, shapes and the depth clamp, not accuracy."""
-        torch.manual_seed(0)
-        cfg = ModelConfig(
-            planes_m=[0.8, 1.5, 3.0, 6.0],
-            masknet_width=0.125,
-            dispnet_width=0.125,
-            height=48,
-            width=64,
-            min_depth_m=0.2,
-            max_depth_m=20.0,
-        )
-        p = save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
+        p = _tiny_weights(tmp_path)
         est = DepthEstimator.from_config(EstimatorConfig(weights=str(p), device="cpu"))
         assert (est.height, est.width) == (48, 64) and est.name == "maskmvs"
         out = est.estimate(scene[0], scene[1])
@@ -171,6 +162,86 @@ class TestMaskMVSMethod:
         assert np.all((out.depth_hw >= 0.2) & (out.depth_hw <= 20.0))
         assert np.all((out.masks_dhw >= 0) & (out.masks_dhw <= 1))
         np.testing.assert_allclose(out.K_33, pinhole(50.0, 48, 64), atol=1e-9)
+
+
+def _tiny_weights(tmp_path: Path) -> Path:
+    """Untrained width-0.125 weights at 64x48 with four planes (seeded)."""
+    torch.manual_seed(0)
+    cfg = ModelConfig(
+        planes_m=[0.8, 1.5, 3.0, 6.0],
+        masknet_width=0.125,
+        dispnet_width=0.125,
+        height=48,
+        width=64,
+        min_depth_m=0.2,
+        max_depth_m=20.0,
+    )
+    return save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
+
+
+def _project(view: PosedImage, X_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (2, P) and depths (P,) in m of world points (3, P) in ``view``."""
+    cam_T_world = np.linalg.inv(view.world_T_cam)
+    X_c = cam_T_world[:3, :3] @ X_w + cam_T_world[:3, 3:]
+    uvw = view.K_33 @ X_c
+    return uvw[:2] / uvw[2], X_c[2]
+
+
+class TestMirror:
+    def test_a_mirrored_world_point_lands_on_the_mirrored_pixel_at_the_same_depth(self) -> None:
+        """A skewed K, an off-centre principal point and a turned, moved camera."""
+        K_33 = np.array([[210.0, 3.5, 70.0], [0.0, 205.0, 44.0], [0.0, 0.0, 1.0]])
+        view = PosedImage(np.zeros((96, 128, 3), np.uint8), K_33, pose((0.2, -0.3, 0.1), (0.4, -0.2, 1.1)))
+        rng = np.random.default_rng(0)
+        X_w = view.world_T_cam[:3, :3] @ (rng.uniform(-1, 1, (3, 50)) + [[0], [0], [3]]) + view.world_T_cam[:3, 3:]
+        uv, z = _project(view, X_w)
+        m = mirror_view(view)
+        uv_m, z_m = _project(m, MIRROR_X_44[:3, :3] @ X_w)  # the mirrored world
+        np.testing.assert_allclose(uv_m[0], 127 - uv[0], atol=1e-9)
+        np.testing.assert_allclose(uv_m[1], uv[1], atol=1e-9)
+        np.testing.assert_allclose(z_m, z, atol=1e-12)
+        assert np.array_equal(m.image_hw3, view.image_hw3[:, ::-1]) and m.image_hw3.flags.c_contiguous
+        assert np.linalg.det(m.world_T_cam[:3, :3]) > 0  # a proper pose
+        twice = mirror_view(m)
+        np.testing.assert_allclose(twice.K_33, K_33) and np.testing.assert_allclose(twice.world_T_cam, view.world_T_cam)
+
+    def test_mirrored_views_give_the_mirrored_depth_of_a_slanted_plane(self) -> None:
+        """The plane sweep on the mirrored views (a turned reference: a slanted plane) gives the original
+        depth map flipped; flipping the images alone (poses and K kept) does not.
+        """
+        ref = _view(pose((0.12, -0.15, 0.0)))
+        neighbours = [
+            _view(pose((0.13, -0.13, 0.0), (0.12, 0.0, 0.0))),
+            _view(pose((0.1, -0.16, 0.0), (-0.1, 0.05, 0.0))),
+        ]
+        est = _planesweep(scale_fit=0)
+        depth = est.estimate(ref, neighbours).depth_hw
+        mirrored = est.estimate(mirror_view(ref), [mirror_view(n) for n in neighbours]).depth_hw[:, ::-1]
+        inner = (slice(8, -8), slice(8, -8))
+        rel = np.abs(mirrored - depth)[inner] / depth[inner]
+        assert float(np.median(rel)) < 0.01, float(np.median(rel))
+
+        def flip_image(v: PosedImage) -> PosedImage:
+            return dataclasses.replace(v, image_hw3=np.ascontiguousarray(v.image_hw3[:, ::-1]))
+
+        wrong = est.estimate(flip_image(ref), [flip_image(n) for n in neighbours]).depth_hw[:, ::-1]
+        assert float(np.median(np.abs(wrong - depth)[inner] / depth[inner])) > 0.05
+
+    def test_test_time_flip_averages_with_the_mirrored_estimate(self, scene, tmp_path: Path) -> None:
+        """``test_time_flip``: inverse depth, masks and confidence are the means of the two passes."""
+        cfg = EstimatorConfig(weights=str(_tiny_weights(tmp_path)), device="cpu", scale_fit=0)
+        plain = DepthEstimator.from_config(cfg)
+        both = DepthEstimator.from_config(dataclasses.replace(cfg, test_time_flip=True))
+        assert "test_time_flip=on" in both.describe() and "test_time_flip=off" in plain.describe()
+        ref, neighbours = scene
+        a = plain.estimate(ref, neighbours)
+        b = plain.estimate(mirror_view(ref), [mirror_view(n) for n in neighbours])
+        out = both.estimate(ref, neighbours)
+        np.testing.assert_allclose(out.inv_depth_hw, 0.5 * (a.inv_depth_hw + b.inv_depth_hw[:, ::-1]), rtol=1e-5)
+        np.testing.assert_allclose(out.masks_dhw, 0.5 * (a.masks_dhw + b.masks_dhw[:, :, ::-1]), atol=1e-6)
+        np.testing.assert_allclose(out.confidence_hw, 0.5 * (a.confidence_hw + b.confidence_hw[:, ::-1]), atol=1e-6)
+        assert not np.allclose(out.inv_depth_hw, a.inv_depth_hw, rtol=1e-3)  # the mirrored pass differs
+        np.testing.assert_allclose(out.depth_hw, 1.0 / out.inv_depth_hw, rtol=1e-5)
 
 
 class TestHelpers:

@@ -50,6 +50,8 @@ class TestEstimatorConfig:
                 "planes: expected one of auto, inverse, adaptive, paper or a planes .yaml path, got 'uniform'",
             ),
             ("device", None, "device: expected a string, got None"),
+            ("test_time_flip", "yes", "test_time_flip: expected true or false, got 'yes'"),
+            ("compile", 1, "compile: expected true or false, got 1"),
         ],
     )
     def test_bad_value_names_key_and_value(self, key: str, value: object, expected: str) -> None:

@@ -14,6 +14,7 @@ from maskmvs_ros.training.losses import (
     downsample_nearest,
     gt_masks,
     inv_depth_l1,
+    log_gradient_l1,
     mask_bce,
 )
 
@@ -148,3 +149,36 @@ class TestInvDepthL1:
         pred = 1.0 / (depth * 1.01)
         loss = inv_depth_l1([pred], depth, valid, relative=True).item() / DISP_SCALE_WEIGHTS[0]
         assert loss == pytest.approx(0.01, rel=0.02)
+
+
+class TestLogGradientL1:
+    def test_a_depth_map_off_by_one_factor_scores_zero(self) -> None:
+        depth = torch.rand(2, 1, 24, 32) * 5 + 0.5
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        assert log_gradient_l1(1.0 / (1.7 * depth), depth, valid).item() == pytest.approx(0.0, abs=1e-6)
+        assert log_gradient_l1(1.0 / depth.flip(-1), depth, valid).item() > 0.1
+
+    def test_hand_value_of_a_ramp_against_a_flat_wall(self) -> None:
+        """GT a flat wall at 2 m, prediction a horizontal ramp of log step a: only x pairs cost, a * s at
+        stride s; strides 1, 2, 4, 8 over a 16-wide image, averaged over the four strides.
+        """
+        a = 0.01
+        depth = torch.full((1, 1, 4, 16), 2.0)
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        pred = 0.5 * torch.exp(-a * torch.arange(16.0)).view(1, 1, 1, 16).expand(1, 1, 4, 16)
+        # stride 8 leaves 2 columns and 1 row: one x pair, no y pair.
+        expected = sum(a * s for s in (1, 2, 4, 8)) / 4
+        assert log_gradient_l1(pred, depth, valid).item() == pytest.approx(expected, rel=1e-4)
+
+    def test_invalid_pixels_break_their_pairs(self) -> None:
+        depth = torch.full((1, 1, 1, 4), 2.0)
+        depth[..., 2] = NAN
+        valid = torch.isfinite(depth)
+        pred = torch.tensor([[[[0.5, 0.5, 99.0, 0.5]]]])  # only the invalid pixel is wrong
+        assert log_gradient_l1(pred, depth, valid, scales=1).item() == pytest.approx(0.0, abs=1e-7)
+
+    def test_a_coarse_prediction_is_scored_against_the_resized_gt(self) -> None:
+        depth = torch.rand(1, 1, 32, 48) * 3 + 1
+        valid = torch.ones_like(depth, dtype=torch.bool)
+        coarse = 1.0 / downsample_nearest(depth, (16, 24))
+        assert log_gradient_l1(coarse, depth, valid).item() == pytest.approx(0.0, abs=1e-6)

@@ -21,6 +21,7 @@ from maskmvs_ros.core.geometry.warp import warp_to_planes
 from maskmvs_ros.core.model import load_weights, read_weights_metadata
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.training import trainer as trainer_module
+from maskmvs_ros.training.losses import inv_depth_l1, log_gradient_l1
 from maskmvs_ros.training.train_config import DataSource, TrainPrecision, load_train_config
 from maskmvs_ros.training.trainer import Trainer, _uses_bf16, build_stores
 
@@ -82,6 +83,23 @@ def test_loss_options_train_and_the_relative_loss_has_its_own_name(tmp_path: Pat
     assert all(np.isfinite(r["bce"]) and r["bce"] > 0 for r in steps if r["stage"] != "dispnet")
     assert main(["train", "plot", "--run-dir", str(run), "--out", str(tmp_path / "c.png")]) == 0
     assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_dispnet_grad_weight_adds_the_log_gradient_term_and_trains(tmp_path: Path) -> None:
+    """``dispnet_grad_weight: w``: DispNet's loss is the L1 plus ``w`` times the gradient term of its finest
+    output; a run with it trains to finite losses.
+    """
+    cfg = load_train_config(_config(tmp_path, dispnet_grad_weight=0.5))
+    t = Trainer(cfg, tmp_path / "run", quiet=True)
+    depth = torch.rand(2, 1, 32, 48) * 3 + 0.5
+    valid = torch.ones_like(depth, dtype=torch.bool)
+    preds = [torch.rand(2, 1, 32, 48) + 0.2, torch.rand(2, 1, 16, 24) + 0.2]
+    expected = inv_depth_l1(preds, depth, valid) + 0.5 * log_gradient_l1(preds[0], depth, valid)
+    assert t._disp_loss(preds, depth, valid).item() == pytest.approx(expected.item(), rel=1e-6)
+    assert log_gradient_l1(preds[0], depth, valid).item() > 0.05  # the term is not negligible here
+    t.run()
+    rows = [json.loads(line) for line in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(r["l1_inv"]) for r in rows if "l1_inv" in r)
 
 
 def test_two_stages_checkpoint_resume_and_export(tmp_path: Path) -> None:
@@ -286,6 +304,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"lr_schedule": "step"}, "lr_schedule"),
         ({"precision": "fp8"}, "precision"),
         ({"dispnet_loss": "l2"}, "dispnet_loss"),
+        ({"dispnet_grad_weight": -0.5}, "dispnet_grad_weight"),
         ({"masknet_loss": "focal"}, "masknet_loss"),
         ({"plane_ratio_range": [0.5, 20.0]}, "plane_ratio_range"),
         ({"plane_ratio_range": [30.0, 20.0]}, "plane_ratio_range"),

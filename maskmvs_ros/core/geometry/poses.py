@@ -11,7 +11,12 @@ import numpy as np
 
 from maskmvs_ros.errors import GeometryError
 
-__all__ = ["check_pose", "check_intrinsics", "invert_pose", "relative_pose", "scale_intrinsics"]
+__all__ = ["MIRROR_X_44", "check_pose", "check_intrinsics", "invert_pose", "relative_pose", "scale_intrinsics"]
+
+MIRROR_X_44 = np.diag([-1.0, 1.0, 1.0, 1.0])
+"""Mirrors camera x (optical frame). A left-right image flip of every view of a set of views is the same
+scene seen through cameras posed at ``world_T_cam @ MIRROR_X_44`` (improper, but their relative poses are
+proper rotations)."""
 
 
 def check_pose(a_T_b: np.ndarray, name: str = "pose") -> np.ndarray:
