@@ -60,7 +60,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--test-time-flip",
         action="store_true",
-        help="also bench each size with test_time_flip on (the mirrored views' second pass), in the same run",
+        help="also bench each size with test_time_flip on (the mirrored views' second pass; no baseline, "
+        "stages of one pass), after it in the same run",
     )
     p.add_argument(
         "--node",
@@ -188,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
             if args.test_time_flip:
                 flipped = validate_params({**p.values, "test_time_flip": True})
                 rf = bench_profile(
-                    f"{h}x{w} test_time_flip", flipped, messages, args.warmup, not args.no_baseline, args.repeats, peaks
+                    f"{h}x{w} test_time_flip", flipped, messages, args.warmup, False, args.repeats, peaks
                 )
                 results.append(rf)
                 _print_profile(rf)

@@ -11,7 +11,9 @@ each image's channel statistics and normalises the reference on the device
 the CPU, one batched ``grid_sample`` elsewhere) and runs the selected method under
 ``torch.inference_mode`` at the configured precision. It returns metric depth
 at network resolution with the matching K, brought back in one
-device-to-host copy; the loop has no other host synchronisation.
+device-to-host copy; the loop has no other host synchronisation. With
+``test_time_flip`` the mirrored views (:func:`mirror_view`) take a second
+upload and pass.
 """
 
 from __future__ import annotations
@@ -300,7 +302,8 @@ class DepthEstimator:
             ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44 = self.inputs(r, ns)
             out = self._infer(ref_b3hw, src, K_b33, K_src_bn33, src_T_ref_bn44)
             if self.test_time_flip:
-                out = _mean_with_mirrored(out, self._infer(*self.inputs(mirror_view(r), [mirror_view(n) for n in ns])))
+                mirrored_inputs = self.inputs(mirror_view(r), [mirror_view(n) for n in ns])
+                out = _mean_with_mirrored(out, self._infer(*mirrored_inputs))
             inv = out.inv_depth_b1hw[0].float()
             if self.scale_fit is not None:
                 scale_b, _ = photometric_scale(

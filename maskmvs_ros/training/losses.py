@@ -122,22 +122,26 @@ def log_gradient_l1(
     scores 0: only the shape counts, so edges and slopes that the L1 blurs into
     the right mean are penalised. ``inv_pred`` is inverse depth (1/m) at
     any resolution; ``depth`` (m) and ``valid`` are resized to it (nearest).
+    Returns a scalar (0 without valid pairs).
     """
+    if scales < 1:
+        raise ValueError(f"scales: need >= 1, got {scales}")
     size = (int(inv_pred_b1hw.shape[-2]), int(inv_pred_b1hw.shape[-1]))
     depth_b1hw = downsample_nearest(depth_b1hw, size)
     valid_b1hw = downsample_nearest(valid_b1hw.float(), size) > 0.5
-    valid = valid_b1hw & torch.isfinite(depth_b1hw) & (depth_b1hw > 0)
-    log_gt = torch.log(torch.where(valid, depth_b1hw, torch.ones_like(depth_b1hw)))
-    r = torch.log(inv_pred_b1hw.float().clamp_min(1e-6)) + log_gt
-    total = r.new_zeros(())
+    valid_b1hw = valid_b1hw & torch.isfinite(depth_b1hw) & (depth_b1hw > 0)
+    log_gt_b1hw = torch.log(torch.where(valid_b1hw, depth_b1hw, torch.ones_like(depth_b1hw)))
+    log_ratio_b1hw = torch.log(inv_pred_b1hw.float().clamp_min(1e-6)) + log_gt_b1hw  # log(pred depth / GT depth)
+    total = log_ratio_b1hw.new_zeros(())
     for k in range(scales):
-        s = 2**k
-        rr, vv = r[..., ::s, ::s], valid[..., ::s, ::s].to(r.dtype)
+        stride = 2**k
+        ratio_b1hw = log_ratio_b1hw[..., ::stride, ::stride]
+        valid_f_b1hw = valid_b1hw[..., ::stride, ::stride].to(ratio_b1hw.dtype)
         for dim in (-1, -2):
-            n = rr.shape[dim]
+            n = ratio_b1hw.shape[dim]
             if n < 2:
                 continue
-            pair = vv.narrow(dim, 1, n - 1) * vv.narrow(dim, 0, n - 1)
-            diff = (rr.narrow(dim, 1, n - 1) - rr.narrow(dim, 0, n - 1)).abs()
-            total = total + (diff * pair).sum() / pair.sum().clamp_min(1.0)
+            both_valid = valid_f_b1hw.narrow(dim, 1, n - 1) * valid_f_b1hw.narrow(dim, 0, n - 1)
+            step = (ratio_b1hw.narrow(dim, 1, n - 1) - ratio_b1hw.narrow(dim, 0, n - 1)).abs()
+            total = total + (step * both_valid).sum() / both_valid.sum().clamp_min(1.0)
     return total / scales

@@ -22,7 +22,7 @@ from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
-__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter", "MIRROR_X_44"]
+__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter"]
 
 
 @dataclass

@@ -458,7 +458,8 @@ class Trainer:
     def _disp_loss(self, preds: list[torch.Tensor], depth: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """The configured DispNet loss of multi-scale inverse-depth predictions (1/m).
 
-        That is ``dispnet_loss``, plus ``dispnet_grad_weight`` times the log-depth gradient term on the finest output.
+        That is ``dispnet_loss``, plus ``dispnet_grad_weight`` times the log-depth gradient term on the finest output;
+        the log's DispNet value (``l1_inv`` / ``l1_rel_inv``) is this sum.
         """
         loss = inv_depth_l1(preds, depth, valid, relative=self.cfg.dispnet_loss is DispNetLoss.RELATIVE_L1)
         if self.cfg.dispnet_grad_weight > 0:

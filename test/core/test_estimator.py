@@ -203,7 +203,8 @@ class TestMirror:
         assert np.array_equal(m.image_hw3, view.image_hw3[:, ::-1]) and m.image_hw3.flags.c_contiguous
         assert np.linalg.det(m.world_T_cam[:3, :3]) > 0  # a proper pose
         twice = mirror_view(m)
-        np.testing.assert_allclose(twice.K_33, K_33) and np.testing.assert_allclose(twice.world_T_cam, view.world_T_cam)
+        np.testing.assert_allclose(twice.K_33, K_33)
+        np.testing.assert_allclose(twice.world_T_cam, view.world_T_cam, atol=1e-15)
 
     def test_mirrored_views_give_the_mirrored_depth_of_a_slanted_plane(self) -> None:
         """The plane sweep on the mirrored views (a turned reference: a slanted plane) gives the original
@@ -227,9 +228,12 @@ class TestMirror:
         wrong = est.estimate(flip_image(ref), [flip_image(n) for n in neighbours]).depth_hw[:, ::-1]
         assert float(np.median(np.abs(wrong - depth)[inner] / depth[inner])) > 0.05
 
-    def test_test_time_flip_averages_with_the_mirrored_estimate(self, scene, tmp_path: Path) -> None:
+    @pytest.mark.parametrize("thread_mode", ["neighbours", "ops"])
+    def test_test_time_flip_averages_with_the_mirrored_estimate(self, scene, tmp_path: Path, thread_mode: str) -> None:
         """``test_time_flip``: inverse depth, masks and confidence are the means of the two passes."""
-        cfg = EstimatorConfig(weights=str(_tiny_weights(tmp_path)), device="cpu", scale_fit=0)
+        cfg = EstimatorConfig(
+            weights=str(_tiny_weights(tmp_path)), device="cpu", scale_fit=0, thread_mode=thread_mode, threads=2
+        )
         plain = DepthEstimator.from_config(cfg)
         both = DepthEstimator.from_config(dataclasses.replace(cfg, test_time_flip=True))
         assert "test_time_flip=on" in both.describe() and "test_time_flip=off" in plain.describe()
@@ -242,6 +246,9 @@ class TestMirror:
         np.testing.assert_allclose(out.confidence_hw, 0.5 * (a.confidence_hw + b.confidence_hw[:, ::-1]), atol=1e-6)
         assert not np.allclose(out.inv_depth_hw, a.inv_depth_hw, rtol=1e-3)  # the mirrored pass differs
         np.testing.assert_allclose(out.depth_hw, 1.0 / out.inv_depth_hw, rtol=1e-5)
+
+    def test_the_plane_sweep_takes_the_option_too(self) -> None:
+        assert _planesweep(test_time_flip=True).test_time_flip and not _planesweep().test_time_flip
 
 
 class TestHelpers:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from maskmvs_ros.core.geometry.poses import relative_pose
+from maskmvs_ros.core.geometry.poses import MIRROR_X_44, relative_pose
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
-from maskmvs_ros.training.samples import MIRROR_X_44, FrameStore, TupleSampler, _flip_tuple, _scale_tuple
+from maskmvs_ros.training.samples import FrameStore, TupleSampler, _flip_tuple, _scale_tuple
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +53,17 @@ def test_flipped_tuple_reprojects_as_well_as_the_original(store: FrameStore) -> 
     assert f_K[0, 2] == pytest.approx(83 - K[0, 2]) and abs(f_K[0, 2] - K[0, 2]) > 10
     assert np.linalg.det(relative_pose(f_poses[0], f_poses[1])[:3, :3]) == pytest.approx(1.0)
     np.testing.assert_allclose(f_poses[0], poses[0] @ MIRROR_X_44)
+
+
+def test_flipped_tuple_negates_the_skew() -> None:
+    """A pixel ``u = fx x / z + s y / z + cx`` of the mirrored camera (x -> -x) is at ``W - 1 - u``."""
+    K = np.array([[100.0, 4.0, 30.0], [0.0, 90.0, 20.0], [0.0, 0.0, 1.0]])
+    image, depth = np.zeros((40, 64, 3), np.uint8), np.ones((40, 64), np.float32)
+    _, _, f_K, _ = _flip_tuple([image], depth, K, [np.eye(4)])
+    X = np.array([0.3, -0.2, 2.0])
+    u, v = (K @ X)[:2] / X[2]
+    fu, fv = (f_K @ (X * [-1.0, 1.0, 1.0]))[:2] / X[2]
+    assert fu == pytest.approx(63 - u) and fv == pytest.approx(v)
 
 
 def test_sampler_flip_probability(store: FrameStore) -> None:

@@ -177,6 +177,17 @@ class TestLogGradientL1:
         pred = torch.tensor([[[[0.5, 0.5, 99.0, 0.5]]]])  # only the invalid pixel is wrong
         assert log_gradient_l1(pred, depth, valid, scales=1).item() == pytest.approx(0.0, abs=1e-7)
 
+    def test_no_valid_pixel_gives_zero_and_nan_gt_keeps_the_gradient_finite(self) -> None:
+        depth = torch.full((1, 1, 8, 8), NAN)
+        pred = torch.rand(1, 1, 8, 8, requires_grad=True)
+        assert log_gradient_l1(pred, depth, torch.isfinite(depth)).item() == 0.0
+        depth[..., :4] = 2.0
+        loss = log_gradient_l1(pred.bfloat16(), depth, torch.isfinite(depth))
+        loss.backward()
+        assert loss.dtype == torch.float32 and torch.isfinite(pred.grad).all() and loss.item() > 0
+        with pytest.raises(ValueError, match="scales"):
+            log_gradient_l1(pred, depth, torch.isfinite(depth), scales=0)
+
     def test_a_coarse_prediction_is_scored_against_the_resized_gt(self) -> None:
         depth = torch.rand(1, 1, 32, 48) * 3 + 1
         valid = torch.ones_like(depth, dtype=torch.bool)

@@ -14,9 +14,10 @@ from maskmvs_ros.errors import GeometryError
 __all__ = ["MIRROR_X_44", "check_pose", "check_intrinsics", "invert_pose", "relative_pose", "scale_intrinsics"]
 
 MIRROR_X_44 = np.diag([-1.0, 1.0, 1.0, 1.0])
-"""Mirrors camera x (optical frame). A left-right image flip of every view of a set of views is the same
-scene seen through cameras posed at ``world_T_cam @ MIRROR_X_44`` (improper, but their relative poses are
-proper rotations)."""
+"""Mirrors x. A left-right image flip of every view of a set of views is the same scene seen through
+cameras posed at ``world_T_cam @ MIRROR_X_44`` (improper poses: training's ``_flip_tuple``) or, the same
+relative poses, at ``MIRROR_X_44 @ world_T_cam @ MIRROR_X_44`` (proper poses in the mirrored world:
+:func:`maskmvs_ros.core.estimator.mirror_view`)."""
 
 
 def check_pose(a_T_b: np.ndarray, name: str = "pose") -> np.ndarray:
