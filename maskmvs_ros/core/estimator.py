@@ -34,6 +34,7 @@ from maskmvs_ros.core.geometry.poses import (
     MIRROR_X_44,
     check_intrinsics,
     check_pose,
+    mirror_intrinsics,
     relative_pose,
     scale_intrinsics,
 )
@@ -95,9 +96,7 @@ def mirror_view(view: PosedImage) -> PosedImage:
     the same depth (m) at mirrored pixels and the same relative poses, mirrored.
     """
     img = np.asarray(view.image_hw3)
-    K = np.array(view.K_33, dtype=np.float64)
-    K[0, 2] = img.shape[1] - 1 - K[0, 2]
-    K[0, 1] = -K[0, 1]
+    K = mirror_intrinsics(view.K_33, img.shape[1])
     world_T_cam = MIRROR_X_44 @ np.asarray(view.world_T_cam, dtype=np.float64) @ MIRROR_X_44
     return PosedImage(np.ascontiguousarray(img[:, ::-1]), K, world_T_cam, view.stamp_ns)
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import torch
 
-from maskmvs_ros.core.geometry.poses import MIRROR_X_44, relative_pose
+from maskmvs_ros.core.geometry.poses import MIRROR_X_44, mirror_intrinsics, relative_pose
 from maskmvs_ros.core.images import normalise_image
 from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
@@ -215,14 +215,10 @@ def _flip_tuple(images: list[np.ndarray], depth_hw: np.ndarray, K_33: np.ndarray
     gains a mirrored camera x axis (the relative poses stay proper rotations).
     All views share the training resolution, so one K serves the flip.
     """
-    W = depth_hw.shape[1]
-    K = np.array(K_33, dtype=np.float64)
-    K[0, 2] = W - 1 - K[0, 2]
-    K[0, 1] = -K[0, 1]
     return (
         [np.ascontiguousarray(im[:, ::-1]) for im in images],
         np.ascontiguousarray(depth_hw[:, ::-1]),
-        K,
+        mirror_intrinsics(K_33, depth_hw.shape[1]),
         [p @ MIRROR_X_44 for p in poses],
     )
 

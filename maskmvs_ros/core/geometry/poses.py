@@ -11,7 +11,15 @@ import numpy as np
 
 from maskmvs_ros.errors import GeometryError
 
-__all__ = ["MIRROR_X_44", "check_pose", "check_intrinsics", "invert_pose", "relative_pose", "scale_intrinsics"]
+__all__ = [
+    "MIRROR_X_44",
+    "check_pose",
+    "check_intrinsics",
+    "invert_pose",
+    "mirror_intrinsics",
+    "relative_pose",
+    "scale_intrinsics",
+]
 
 MIRROR_X_44 = np.diag([-1.0, 1.0, 1.0, 1.0])
 """Mirrors x. A left-right image flip of every view of a set of views is the same scene seen through
@@ -68,6 +76,18 @@ def relative_pose(world_T_ref: np.ndarray, world_T_src: np.ndarray) -> np.ndarra
     the neighbour frame" of the paper's homography (Sec. 3.2).
     """
     return invert_pose(world_T_src) @ np.asarray(world_T_ref, dtype=np.float64)
+
+
+def mirror_intrinsics(K_33: np.ndarray, width: int) -> np.ndarray:
+    """Pixel intrinsics of a ``width``-px image flipped left-right (column ``u`` -> ``W - 1 - u``).
+
+    ``cx`` becomes ``W - 1 - cx`` and the skew changes sign, for the camera whose x axis is mirrored
+    (:data:`MIRROR_X_44`).
+    """
+    K = np.array(K_33, dtype=np.float64)
+    K[0, 2] = width - 1 - K[0, 2]
+    K[0, 1] = -K[0, 1]
+    return K
 
 
 def scale_intrinsics(K_33: np.ndarray, from_hw: tuple[int, int], to_hw: tuple[int, int]) -> np.ndarray:
