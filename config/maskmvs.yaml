@@ -39,6 +39,13 @@
     # per-frame photometric scale fit: each depth map is multiplied by the factor, searched within
     # 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off
     scale_fit: 1.6
+    # the scale fit's grid of cells (rows): each cell's own factor moves the frame's there by the cell's
+    # evidence, a smooth factor map; rows = cols = 1: one factor per frame
+    scale_fit_rows: 6
+    # the scale fit's grid of cells (columns); see scale_fit_rows
+    scale_fit_cols: 8
+    # the scored pixels at which a cell's own scale counts half against the frame's (more: smoother)
+    scale_fit_prior_px: 50.0
     # also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps:
     # about twice the network time, a few percent lower error
     test_time_flip: false

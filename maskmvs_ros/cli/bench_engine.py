@@ -36,7 +36,7 @@ from maskmvs_ros.core.images import SourceImages
 from maskmvs_ros.core.methods import MaskMVSMethod
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.precision import Precision
-from maskmvs_ros.core.scale_fit import photometric_scale
+from maskmvs_ros.core.scale_fit import photometric_scale_map
 from maskmvs_ros.data.synthetic.render import render_views
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, sequence_setup
 from maskmvs_ros.data.synthetic.trajectories import TrajectoryKind
@@ -403,14 +403,14 @@ def _scale_fit_ms(
     inv_b1hw: torch.Tensor,
     repeats: int,
 ) -> dict[str, float]:
-    """``scale``: ms of the per-frame photometric scale fit on the frame's DispNet output (none when it is off)."""
+    """``scale``: ms of the photometric scale fit (its factor map) on the frame's DispNet output (none when off)."""
     fit = est.scale_fit
     if fit is None:
         return {}
     inv = inv_b1hw.float()
 
     def call() -> object:
-        return photometric_scale(ref_b3hw, src.normalised_bn3hw, K_b33, K_src, T, inv, fit)
+        return photometric_scale_map(ref_b3hw, src.normalised_bn3hw, K_b33, K_src, T, inv, fit)
 
     return {"scale": 1e3 * time_call(call, est.device, repeats)}
 

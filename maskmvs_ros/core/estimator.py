@@ -45,7 +45,7 @@ from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
 from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes
 from maskmvs_ros.core.precision import Precision, resolve_precision
-from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale
+from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale_map
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
 from maskmvs_ros.types import PosedImage
 
@@ -192,7 +192,10 @@ class DepthEstimator:
             mode = ThreadMode.NEIGHBOURS if device.type == "cpu" and config.method is Method.MASKMVS else ThreadMode.OPS
         workers = threads if mode is ThreadMode.NEIGHBOURS else 0
         adaptive = config.planes == "adaptive"
-        fit = ScaleFit(config.scale_fit) if config.scale_fit else None
+        fit = None
+        if config.scale_fit:
+            grid_hw = (config.scale_fit_rows, config.scale_fit_cols)
+            fit = ScaleFit(config.scale_fit, grid_hw=grid_hw, prior_pixels=config.scale_fit_prior_px)
         # OpenCV (resizing, undistortion) runs in the calling thread, so that it
         # never competes with torch's threads for the cores.
         cv2.setNumThreads(1)
@@ -263,9 +266,17 @@ class DepthEstimator:
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
             f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value} "
             f"threads={self.threads_description()} "
-            f"scale_fit={self.scale_fit.scale_range if self.scale_fit else 'off'} "
+            f"scale_fit={self._scale_fit_description()} "
             f"test_time_flip={'on' if self.test_time_flip else 'off'}"
         )
+
+    def _scale_fit_description(self) -> str:
+        fit = self.scale_fit
+        if fit is None:
+            return "off"
+        if fit.per_frame:
+            return f"{fit.scale_range}"
+        return f"{fit.scale_range}({fit.grid_hw[0]}x{fit.grid_hw[1]} cells, prior {fit.prior_pixels:g} px)"
 
     def use_threads(self) -> None:
         """Set torch's thread count to this estimator's (another estimator in the process may have changed it)."""
@@ -305,10 +316,10 @@ class DepthEstimator:
                 out = _mean_with_mirrored(out, self._infer(*mirrored_inputs))
             inv = out.inv_depth_b1hw[0].float()
             if self.scale_fit is not None:
-                scale_b, _ = photometric_scale(
+                scale_b1hw = photometric_scale_map(
                     ref_b3hw, src.normalised_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44, inv[None], self.scale_fit
                 )
-                inv = inv / scale_b[0]
+                inv = inv / scale_b1hw[0]
             depth = (1.0 / inv.clamp_min(1.0 / self.max_depth_m)).clamp(self.min_depth_m, self.max_depth_m)
             # One device-to-host copy: depth, inverse depth, confidence, masks.
             host_chw = torch.cat([depth, inv, out.confidence_b1hw[0].float(), out.masks_bdhw[0].float()]).cpu().numpy()

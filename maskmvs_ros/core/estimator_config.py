@@ -166,6 +166,11 @@ class EstimatorConfig:
         scale_fit: the per-frame photometric scale fit
             (:mod:`maskmvs_ros.core.scale_fit`): the largest factor on depth
             searched either way (default 1.6: 0.625-1.6); 0 = off.
+        scale_fit_rows, scale_fit_cols: the scale fit's grid of cells, each
+            with its own factor, moved towards the frame's by its evidence
+            (default 6 x 8; 1 x 1: one factor per frame).
+        scale_fit_prior_px: a cell's scored pixels at which its own factor
+            counts half against the frame's (default 50).
         test_time_flip: also run the method on the left-right mirrored views
             (:func:`~maskmvs_ros.core.estimator.mirror_view`: K and poses mirrored) and
             average inverse depth, masks and confidence with the mirror image of
@@ -188,6 +193,9 @@ class EstimatorConfig:
     precision: Precision = Precision.AUTO
     compile: bool = False
     scale_fit: float = 1.6
+    scale_fit_rows: int = 6
+    scale_fit_cols: int = 8
+    scale_fit_prior_px: float = 50.0
     test_time_flip: bool = False
 
     def validate(self) -> EstimatorConfig:
@@ -203,10 +211,16 @@ class EstimatorConfig:
             raise ConfigError(
                 f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, got {self.planes!r}"
             )
-        for name in ("plane_min_depth_m", "plane_max_depth_m", "scale_fit"):
+        for name in ("plane_min_depth_m", "plane_max_depth_m", "scale_fit", "scale_fit_prior_px"):
             _check_real(self, name)
         if self.scale_fit != 0 and not 1.05 <= self.scale_fit <= 4.0:
             raise ConfigError(f"scale_fit: must be 0 (off) or a factor in [1.05, 4], got {self.scale_fit!r}")
+        for name in ("scale_fit_rows", "scale_fit_cols"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 64:
+                raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
+        if not 0 < self.scale_fit_prior_px <= 1e6:
+            raise ConfigError(f"scale_fit_prior_px: must be a pixel count in (0, 1e6], got {self.scale_fit_prior_px!r}")
         for name in ("height", "width"):
             v = getattr(self, name)
             if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):

@@ -1,4 +1,4 @@
-"""Per-frame scale from parallax: the one factor on a depth map that best explains the neighbours' pixels.
+"""Scale from parallax: the factor on a depth map that best explains the neighbours' pixels, per frame or per cell.
 
 A network that has learnt what rooms usually look like can read a scene's
 shape well and its scale wrongly (the demo's rooms: sc-inv 0.08 at a scale
@@ -8,9 +8,17 @@ sweep's map, :func:`~maskmvs_ros.core.geometry.warp.plane_sweep_affine`,
 with the pixel's own inverse depth ``rho`` in m^-1). For a grid of scales
 this samples the neighbours and scores the photometric error against the
 reference (normalised images, truncated L1, on the more textured half of the
-pixels that every scale sees inside every neighbour). The scale of the least
+pixels that every scale sees inside a neighbour). The scale of the least
 error, refined by a parabola in log scale, is the frame's; at the grid's
 ends, or where the error curve is flat, the frame keeps scale 1.
+
+With a grid of cells (:attr:`ScaleFit.grid_hw`, default 6 x 8) each cell's
+pixels also give the cell its own error curve and scale, which moves the
+frame's scale there in proportion to the cell's evidence: the weight
+``n / (n + prior_pixels)`` for ``n`` scored pixels. The cells' log factors,
+upsampled bilinearly, make a smooth factor map that fixes the low-frequency
+part of what the network got wrong (a far wall read too near, a floor's
+slope) from parallax.
 """
 
 from __future__ import annotations
@@ -22,18 +30,21 @@ import torch.nn.functional as F
 
 from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
-__all__ = ["ScaleFit", "photometric_scale"]
+__all__ = ["ScaleFit", "photometric_scale", "photometric_scale_map"]
 
 
 class ScaleFit:
-    """The search of :func:`photometric_scale`: log-uniform scales ``1 / range .. range``, steps of about 3.7%.
+    """The search of :func:`photometric_scale_map`: log-uniform scales ``1 / range .. range``, steps of about 3.7%.
 
     Args:
         scale_range: the largest factor searched either way (> 1), e.g. 1.6 for 0.625-1.6.
         log_step: the grid's step in log scale (0.036: 3.7%); the grid always holds 1.
         truncate: the photometric error's truncation, in normalised image units (std of the image).
         min_gain: the least relative drop of the error from scale 1 that counts as a fit.
-        max_pixels: the most pixels scored (evenly spread over the more textured half).
+        max_pixels: the most pixels scored with one factor per frame (evenly spread over the more textured half).
+        grid_hw: cells (rows, columns), each with its own factor; (1, 1) is one factor per frame.
+        prior_pixels: the scored pixels at which a cell's own scale counts half against the frame's.
+        grid_max_pixels: the most pixels scored with more than one cell (the frame's factor uses the same pixels).
     """
 
     def __init__(
@@ -43,13 +54,27 @@ class ScaleFit:
         truncate: float = 1.0,
         min_gain: float = 0.02,
         max_pixels: int = 2048,
+        grid_hw: tuple[int, int] = (6, 8),
+        prior_pixels: float = 50.0,
+        grid_max_pixels: int = 8192,
     ) -> None:
         if not (scale_range > 1.0 and math.isfinite(scale_range)):
             raise ValueError(f"scale_range: must be a finite factor above 1, got {scale_range}")
+        if len(grid_hw) != 2 or not all(isinstance(n, int) and 1 <= n <= 64 for n in grid_hw):
+            raise ValueError(f"grid_hw: must be two integers in [1, 64] (rows, columns), got {grid_hw}")
+        if not (prior_pixels > 0.0 and math.isfinite(prior_pixels)):
+            raise ValueError(f"prior_pixels: must be a finite count above 0, got {prior_pixels}")
         half = max(1, math.ceil(math.log(scale_range) / log_step))
         self.scale_range, self.steps, self.truncate, self.min_gain = scale_range, 2 * half + 1, truncate, min_gain
-        self.max_pixels = max_pixels
+        self.max_pixels, self.grid_max_pixels = max_pixels, grid_max_pixels
+        self.grid_hw = (grid_hw[0], grid_hw[1])
+        self.prior_pixels = float(prior_pixels)
         self.log_scales_s = torch.arange(-half, half + 1, dtype=torch.float64) * (math.log(scale_range) / half)
+
+    @property
+    def per_frame(self) -> bool:
+        """One factor per frame (a 1 x 1 grid)."""
+        return self.grid_hw == (1, 1)
 
 
 def _textured_pixels(gray_hw: torch.Tensor, max_pixels: int) -> torch.Tensor:
@@ -93,6 +118,24 @@ def _errors(
     return sampled[:, 0].sub_(ref_p).abs_().clamp_max_(truncate), inside
 
 
+def _curve_minima(c_gs: torch.Tensor, fit: ScaleFit) -> tuple[torch.Tensor, torch.Tensor]:
+    """Log scale (G,) at the minimum of each error curve (G, steps), refined by a parabola, and (G,): clear minimum.
+
+    A minimum is clear when it lies inside the grid and is at least
+    :attr:`ScaleFit.min_gain` (relative) below the error at scale 1.
+    """
+    S = c_gs.shape[1]
+    k = torch.argmin(c_gs, dim=1)
+    kc = k.clamp(1, S - 2)
+    lo, m0, hi = (c_gs.gather(1, (kc + d)[:, None])[:, 0] for d in (-1, 0, 1))
+    mid = c_gs[:, S // 2]
+    clear = (k > 0) & (k < S - 1) & (mid > 0) & (mid - m0 >= fit.min_gain * mid)
+    denom = lo - 2 * m0 + hi
+    offset = torch.where(denom > 0, 0.5 * (lo - hi) / denom.clamp_min(1e-12), torch.zeros_like(denom))
+    step = float(fit.log_scales_s[1] - fit.log_scales_s[0])
+    return fit.log_scales_s.to(c_gs)[kc] + offset.clamp(-0.5, 0.5) * step, clear
+
+
 def photometric_scale(
     ref_b3hw: torch.Tensor,
     src_bn3hw: torch.Tensor,
@@ -102,15 +145,58 @@ def photometric_scale(
     inv_depth_b1hw: torch.Tensor,
     fit: ScaleFit,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The factor (B,) on depth that best explains the neighbours, and the error curve (B, steps).
+    """The one factor (B,) on depth that best explains the neighbours, and the error curve (B, steps).
 
     ``ref_b3hw`` and ``src_bn3hw`` are normalised images at the depth map's
     size (H x W), ``K_*`` in px at that size, ``src_T_ref_bn44`` in m (the
     reference camera frame to each neighbour's), ``inv_depth_b1hw`` in m^-1.
     The error is that of the channel means (grey), on at most
-    :attr:`ScaleFit.max_pixels` of the more textured half of the pixels.
+    :attr:`ScaleFit.max_pixels` of the more textured half of the pixels
+    (:attr:`ScaleFit.grid_max_pixels` unless the grid is 1 x 1).
     A frame without a clear minimum inside the grid gets 1.
     """
+    scale_b, curves_bs, _ = _fit(ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44, inv_depth_b1hw, fit, False)
+    return scale_b, curves_bs
+
+
+def photometric_scale_map(
+    ref_b3hw: torch.Tensor,
+    src_bn3hw: torch.Tensor,
+    K_b33: torch.Tensor,
+    K_src_bn33: torch.Tensor,
+    src_T_ref_bn44: torch.Tensor,
+    inv_depth_b1hw: torch.Tensor,
+    fit: ScaleFit,
+) -> torch.Tensor:
+    """The factor map (B, 1, H, W) on depth: the frame's factor, moved in each cell towards the cell's own.
+
+    Inputs as :func:`photometric_scale`. A cell's own scale (from the error
+    curve of its scored pixels, each averaged over the neighbours that see
+    it) counts with the weight ``n / (n + prior_pixels)`` for its ``n``
+    pixels, and 0 without a clear minimum or with fewer than 16 pixels; the
+    cells' log factors are upsampled bilinearly to H x W. A 1 x 1 grid
+    gives the frame's factor of :func:`photometric_scale` everywhere.
+    """
+    H, W = inv_depth_b1hw.shape[-2:]
+    scale_b, _, cells_b1rc = _fit(
+        ref_b3hw, src_bn3hw, K_b33, K_src_bn33, src_T_ref_bn44, inv_depth_b1hw, fit, not fit.per_frame
+    )
+    if cells_b1rc is None:
+        return scale_b.view(-1, 1, 1, 1).expand(-1, 1, H, W)
+    return F.interpolate(cells_b1rc, size=(H, W), mode="bilinear", align_corners=False).exp_()
+
+
+def _fit(
+    ref_b3hw: torch.Tensor,
+    src_bn3hw: torch.Tensor,
+    K_b33: torch.Tensor,
+    K_src_bn33: torch.Tensor,
+    src_T_ref_bn44: torch.Tensor,
+    inv_depth_b1hw: torch.Tensor,
+    fit: ScaleFit,
+    cells: bool,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """The frame's factor (B,), its error curve (B, steps), with ``cells`` the cells' log factors (B, 1, rows, cols)."""
     B, N, C, H, W = src_bn3hw.shape
     S = fit.steps
     dev = ref_b3hw.device
@@ -121,23 +207,32 @@ def photometric_scale(
     inv_s = torch.exp(-fit.log_scales_s).float().to(dev)  # 1 / s
     ref_gray = ref_b3hw.float().mean(dim=1)  # (B, H, W)
     src_gray = src_bn3hw.float().mean(dim=2, keepdim=True)  # (B, N, 1, H, W)
-    scale = torch.ones(B, dtype=torch.float32, device=dev)
-    curves = torch.zeros(B, S, dtype=torch.float32, device=dev)
+    scale_b = torch.ones(B, dtype=torch.float32, device=dev)
+    curves_bs = torch.zeros(B, S, dtype=torch.float32, device=dev)
+    rows, cols = fit.grid_hw
+    cells_b1rc = torch.zeros(B, 1, rows, cols, dtype=torch.float32, device=dev) if cells else None
+    max_pixels = fit.max_pixels if fit.per_frame else fit.grid_max_pixels
     for i in range(B):
-        idx = _textured_pixels(ref_gray[i], fit.max_pixels)
+        idx = _textured_pixels(ref_gray[i], max_pixels)
         pix_3p = torch.cat([pix_2p[:, idx], torch.ones(1, idx.numel(), device=dev)])
         rho_sp = inv_depth_b1hw[i].reshape(-1)[idx].float().unsqueeze(0) * inv_s.unsqueeze(1)  # (S, P)
         err, use = _errors(A[i] @ pix_3p, b[i], rho_sp, src_gray[i], ref_gray[i].reshape(-1)[idx], fit.truncate)
-        counts = use.sum(dim=2).clamp_min(1)  # (N, 1)
-        c = (err.masked_fill_(~use, 0.0).sum(dim=2) / counts).mean(dim=0).double()  # (S,)
-        curves[i] = c.float()
-        k = int(torch.argmin(c))
-        mid = c[S // 2]
-        if not (0 < k < S - 1) or int(use.sum()) < 64 or not bool(mid > 0) or float((mid - c[k]) / mid) < fit.min_gain:
+        err.masked_fill_(~use, 0.0)
+        c = (err.sum(dim=2) / use.sum(dim=2).clamp_min(1)).mean(dim=0).double()  # (S,): the neighbours' mean
+        curves_bs[i] = c.float()
+        log_frame, clear = _curve_minima(c[None], fit)
+        log_s = float(log_frame[0]) if bool(clear[0]) and int(use.sum()) >= 64 else 0.0
+        scale_b[i] = math.exp(log_s)
+        if cells_b1rc is None:
             continue
-        lo, m0, hi = float(c[k - 1]), float(c[k]), float(c[k + 1])
-        denom = lo - 2 * m0 + hi
-        offset = 0.5 * (lo - hi) / denom if denom > 0 else 0.0
-        step = float(fit.log_scales_s[1] - fit.log_scales_s[0])
-        scale[i] = math.exp(float(fit.log_scales_s[k]) + max(-0.5, min(0.5, offset)) * step)
-    return scale, curves
+        seen_p = use.sum(dim=0)[0]  # (P,): the neighbours that see each pixel at every scale
+        keep = seen_p > 0
+        e_sp = (err.sum(dim=0) / seen_p.clamp_min(1))[:, keep]  # (S, P'): each pixel's mean over them
+        p = idx[keep]
+        cell_p = (p // W * rows // H) * cols + (p % W) * cols // W
+        n_g = torch.bincount(cell_p, minlength=rows * cols).double()
+        sum_gs = torch.zeros(S, rows * cols, dtype=torch.float64, device=dev).index_add_(1, cell_p, e_sp.double()).T
+        log_g, clear_g = _curve_minima(sum_gs / n_g.clamp_min(1)[:, None], fit)
+        w_g = torch.where(clear_g & (n_g >= 16), n_g / (n_g + fit.prior_pixels), torch.zeros_like(n_g))
+        cells_b1rc[i, 0] = (log_s + w_g * (log_g - log_s)).float().view(rows, cols)
+    return scale_b, curves_bs, cells_b1rc

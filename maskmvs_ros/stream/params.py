@@ -97,6 +97,22 @@ PARAMS: tuple[ParamSpec, ...] = (
         4.0,
     ),
     ParamSpec(
+        "scale_fit_rows",
+        6,
+        "the scale fit's grid of cells (rows): each cell's own factor moves the frame's there by the cell's "
+        "evidence, a smooth factor map; rows = cols = 1: one factor per frame",
+        1,
+        64,
+    ),
+    ParamSpec("scale_fit_cols", 8, "the scale fit's grid of cells (columns); see scale_fit_rows", 1, 64),
+    ParamSpec(
+        "scale_fit_prior_px",
+        50.0,
+        "the scored pixels at which a cell's own scale counts half against the frame's (more: smoother)",
+        1.0,
+        1e6,
+    ),
+    ParamSpec(
         "test_time_flip",
         False,
         "also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps: "
@@ -318,6 +334,9 @@ class NodeParams:
             precision=v["precision"],
             compile=v["compile"],
             scale_fit=v["scale_fit"],
+            scale_fit_rows=v["scale_fit_rows"],
+            scale_fit_cols=v["scale_fit_cols"],
+            scale_fit_prior_px=v["scale_fit_prior_px"],
             test_time_flip=v["test_time_flip"],
         ).validate()
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale
+from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale, photometric_scale_map
 from maskmvs_ros.errors import ConfigError
 
 H, W = 128, 160
@@ -79,6 +79,60 @@ def test_no_texture_or_a_scale_beyond_the_range_keeps_1() -> None:
     )
 
 
+def _halves(inv: torch.Tensor, left: float, right: float) -> torch.Tensor:
+    """Inverse depth whose depth is ``left`` times the truth on the left half and ``right`` times on the right."""
+    wrong = torch.full_like(inv, left)
+    wrong[..., W // 2 :] = right
+    return inv / wrong
+
+
+def test_the_cells_undo_a_scale_that_differs_across_the_image() -> None:
+    ref, src, K_b, K_src, T, inv = _scene()
+    fit = ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=5.0)  # about 300 pixels a cell: each its own scale
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, _halves(inv, 1.3, 0.8), fit)
+    assert factor.shape == (1, 1, H, W)
+    # the outer columns of cells (away from the step, where bilinear upsampling blends the two)
+    assert float(factor[..., : W // 8].median()) * 1.3 == pytest.approx(1.0, abs=0.05)
+    assert float(factor[..., -W // 8 :].median()) * 0.8 == pytest.approx(1.0, abs=0.05)
+    # one factor per frame cannot fix both halves: its depth stays far worse
+    frame = photometric_scale_map(ref, src, K_b, K_src, T, _halves(inv, 1.3, 0.8), ScaleFit(1.6, grid_hw=(1, 1)))
+    assert float(frame.min()) == float(frame.max())
+
+    def l1_rel(factor_b1hw: torch.Tensor) -> float:  # of the corrected depth against the truth
+        return float(((_halves(inv, 1.3, 0.8) / factor_b1hw) / inv).reciprocal().sub(1.0).abs().mean())
+
+    assert l1_rel(factor) < 0.5 * l1_rel(frame)
+
+
+def test_right_depth_gets_factor_1_and_1x1_is_the_frame_fit() -> None:
+    ref, src, K_b, K_src, T, inv = _scene(seed=2)
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, inv, ScaleFit(1.6, grid_hw=(6, 8)))
+    assert float((factor - 1.0).abs().max()) < 0.03
+    per_frame = ScaleFit(1.6, grid_hw=(1, 1))
+    frame = photometric_scale_map(ref, src, K_b, K_src, T, inv / 1.25, per_frame)
+    assert torch.equal(frame[0, 0], photometric_scale(ref, src, K_b, K_src, T, inv / 1.25, per_frame)[0].expand(H, W))
+
+
+def test_cells_without_evidence_keep_the_frames_factor() -> None:
+    ref, src, K_b, K_src, T, inv = _scene(seed=3)
+    ref[..., W // 2 :] = 0.0  # the right half has no texture: no pixel there is scored
+    src[..., W // 2 :] = 0.0
+    wrong = _halves(inv, 1.25, 1.25)
+    fit = ScaleFit(1.6, grid_hw=(4, 4))
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, fit)
+    frame = float(photometric_scale(ref, src, K_b, K_src, T, wrong, fit)[0])
+    assert frame * 1.25 == pytest.approx(1.0, abs=0.03)
+    assert torch.allclose(factor[..., -W // 8 :], torch.tensor(frame), rtol=1e-5)
+
+
+def test_a_large_prior_keeps_the_frames_factor_everywhere() -> None:
+    ref, src, K_b, K_src, T, inv = _scene(seed=4)
+    wrong = _halves(inv, 1.3, 0.8)
+    frame = photometric_scale(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4)))[0]
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=1e9))
+    assert torch.allclose(factor, frame.view(1, 1, 1, 1).expand(1, 1, H, W), rtol=1e-5)
+
+
 def test_grid_and_config_checks() -> None:
     fit = ScaleFit(1.6)
     assert fit.steps % 2 == 1 and float(fit.log_scales_s[fit.steps // 2]) == 0.0
@@ -89,3 +143,15 @@ def test_grid_and_config_checks() -> None:
     assert EstimatorConfig(scale_fit=0).validate().scale_fit == 0  # off
     with pytest.raises(ConfigError, match=r"scale_fit: must be 0 \(off\) or a factor in \[1.05, 4\], got 1.01"):
         EstimatorConfig(scale_fit=1.01).validate()
+    assert fit.grid_hw == (6, 8) and not fit.per_frame and ScaleFit(1.6, grid_hw=(1, 1)).per_frame
+    with pytest.raises(ValueError, match=r"grid_hw: must be two integers in \[1, 64\] \(rows, columns\), got \(0, 8\)"):
+        ScaleFit(1.6, grid_hw=(0, 8))
+    with pytest.raises(ValueError, match="prior_pixels: must be a finite count above 0, got 0.0"):
+        ScaleFit(1.6, prior_pixels=0.0)
+    assert (EstimatorConfig().scale_fit_rows, EstimatorConfig().scale_fit_cols) == (6, 8)
+    with pytest.raises(ConfigError, match=r"scale_fit_cols: must be an integer in \[1, 64\] cells, got 0"):
+        EstimatorConfig(scale_fit_cols=0).validate()
+    with pytest.raises(ConfigError, match=r"scale_fit_rows: must be an integer in \[1, 64\] cells, got True"):
+        EstimatorConfig(scale_fit_rows=True).validate()
+    with pytest.raises(ConfigError, match=r"scale_fit_prior_px: must be a pixel count in \(0, 1e6\], got -1.0"):
+        EstimatorConfig(scale_fit_prior_px=-1.0).validate()
