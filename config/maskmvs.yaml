@@ -36,8 +36,8 @@
     precision: "auto"
     # torch.compile the networks for the fixed network size (CUDA: with CUDA graphs); the first frames compile
     compile: false
-    # per-frame photometric scale fit: each depth map is multiplied by the factor, searched within
-    # 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off
+    # photometric scale fit: each depth map is multiplied by the factor (per frame, then per cell), searched
+    # within 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off
     scale_fit: 1.6
     # the scale fit's grid of cells (rows): each cell's own factor moves the frame's there by the cell's
     # evidence, a smooth factor map; rows = cols = 1: one factor per frame

@@ -266,17 +266,17 @@ class DepthEstimator:
             f"method={self.name} weights={weights} planes[{len(self.planes_m)}]=[{planes}] m "
             f"resolution={self.width}x{self.height} device={self.device} precision={self.precision.value} "
             f"threads={self.threads_description()} "
-            f"scale_fit={self._scale_fit_description()} "
+            f"{self._scale_fit_description()} "
             f"test_time_flip={'on' if self.test_time_flip else 'off'}"
         )
 
     def _scale_fit_description(self) -> str:
+        """``scale_fit=...`` tokens of :meth:`describe`."""
         fit = self.scale_fit
         if fit is None:
-            return "off"
-        if fit.per_frame:
-            return f"{fit.scale_range}"
-        return f"{fit.scale_range}({fit.grid_hw[0]}x{fit.grid_hw[1]} cells, prior {fit.prior_pixels:g} px)"
+            return "scale_fit=off"
+        rows, cols = fit.grid_hw
+        return f"scale_fit={fit.scale_range:g} scale_fit_cells={rows}x{cols} scale_fit_prior_px={fit.prior_pixels:g}"
 
     def use_threads(self) -> None:
         """Set torch's thread count to this estimator's (another estimator in the process may have changed it)."""

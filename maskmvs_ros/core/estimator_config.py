@@ -163,7 +163,7 @@ class EstimatorConfig:
             matrix units, fp16 on CUDA, fp32 otherwise).
         compile: ``torch.compile`` the networks for the fixed network size
             (on CUDA with CUDA graphs); the first frames pay the compilation.
-        scale_fit: the per-frame photometric scale fit
+        scale_fit: the photometric scale fit
             (:mod:`maskmvs_ros.core.scale_fit`): the largest factor on depth
             searched either way (default 1.6: 0.625-1.6); 0 = off.
         scale_fit_rows, scale_fit_cols: the scale fit's grid of cells, each
@@ -219,8 +219,8 @@ class EstimatorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 64:
                 raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
-        if not 0 < self.scale_fit_prior_px <= 1e6:
-            raise ConfigError(f"scale_fit_prior_px: must be a pixel count in (0, 1e6], got {self.scale_fit_prior_px!r}")
+        if not 1.0 <= self.scale_fit_prior_px <= 1e6:
+            raise ConfigError(f"scale_fit_prior_px: must be a pixel count in [1, 1e6], got {self.scale_fit_prior_px!r}")
         for name in ("height", "width"):
             v = getattr(self, name)
             if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):

@@ -60,16 +60,23 @@ class ScaleFit:
     ) -> None:
         if not (scale_range > 1.0 and math.isfinite(scale_range)):
             raise ValueError(f"scale_range: must be a finite factor above 1, got {scale_range}")
-        if len(grid_hw) != 2 or not all(isinstance(n, int) and 1 <= n <= 64 for n in grid_hw):
+        if len(grid_hw) != 2 or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 64 for n in grid_hw):
             raise ValueError(f"grid_hw: must be two integers in [1, 64] (rows, columns), got {grid_hw}")
-        if not (prior_pixels > 0.0 and math.isfinite(prior_pixels)):
-            raise ValueError(f"prior_pixels: must be a finite count above 0, got {prior_pixels}")
+        if not 1.0 <= prior_pixels <= 1e6:
+            raise ValueError(f"prior_pixels: must be a pixel count in [1, 1e6], got {prior_pixels}")
         half = max(1, math.ceil(math.log(scale_range) / log_step))
         self.scale_range, self.steps, self.truncate, self.min_gain = scale_range, 2 * half + 1, truncate, min_gain
         self.max_pixels, self.grid_max_pixels = max_pixels, grid_max_pixels
         self.grid_hw = (grid_hw[0], grid_hw[1])
         self.prior_pixels = float(prior_pixels)
         self.log_scales_s = torch.arange(-half, half + 1, dtype=torch.float64) * (math.log(scale_range) / half)
+        self._log_scales_by_device: dict[torch.device, torch.Tensor] = {}
+
+    def log_scales_on(self, device: torch.device) -> torch.Tensor:
+        """:attr:`log_scales_s` (float64) on ``device``, copied once per device."""
+        if device not in self._log_scales_by_device:
+            self._log_scales_by_device[device] = self.log_scales_s.to(device)
+        return self._log_scales_by_device[device]
 
     @property
     def per_frame(self) -> bool:
@@ -133,7 +140,7 @@ def _curve_minima(c_gs: torch.Tensor, fit: ScaleFit) -> tuple[torch.Tensor, torc
     denom = lo - 2 * m0 + hi
     offset = torch.where(denom > 0, 0.5 * (lo - hi) / denom.clamp_min(1e-12), torch.zeros_like(denom))
     step = float(fit.log_scales_s[1] - fit.log_scales_s[0])
-    return fit.log_scales_s.to(c_gs)[kc] + offset.clamp(-0.5, 0.5) * step, clear
+    return fit.log_scales_on(c_gs.device)[kc] + offset.clamp(-0.5, 0.5) * step, clear
 
 
 def photometric_scale(
@@ -221,17 +228,16 @@ def _fit(
         c = (err.sum(dim=2) / use.sum(dim=2).clamp_min(1)).mean(dim=0).double()  # (S,): the neighbours' mean
         curves_bs[i] = c.float()
         log_frame, clear = _curve_minima(c[None], fit)
-        log_s = float(log_frame[0]) if bool(clear[0]) and int(use.sum()) >= 64 else 0.0
-        scale_b[i] = math.exp(log_s)
+        fitted = clear[0] & (use.sum() >= 64)
+        log_s = torch.where(fitted, log_frame[0], torch.zeros_like(log_frame[0]))  # no host sync (CUDA)
+        scale_b[i] = log_s.exp()
         if cells_b1rc is None:
             continue
-        seen_p = use.sum(dim=0)[0]  # (P,): the neighbours that see each pixel at every scale
-        keep = seen_p > 0
-        e_sp = (err.sum(dim=0) / seen_p.clamp_min(1))[:, keep]  # (S, P'): each pixel's mean over them
-        p = idx[keep]
-        cell_p = (p // W * rows // H) * cols + (p % W) * cols // W
-        n_g = torch.bincount(cell_p, minlength=rows * cols).double()
-        sum_gs = torch.zeros(S, rows * cols, dtype=torch.float64, device=dev).index_add_(1, cell_p, e_sp.double()).T
+        seen_p = use.sum(dim=0)[0].double()  # (P,): the neighbours that see each pixel at every scale
+        e_sp = err.sum(dim=0).double() / seen_p.clamp_min(1)  # (S, P): each pixel's mean over them (unseen: 0)
+        cell_p = (idx // W * rows // H) * cols + (idx % W) * cols // W
+        n_g = torch.zeros(rows * cols, dtype=torch.float64, device=dev).index_add_(0, cell_p, (seen_p > 0).double())
+        sum_gs = torch.zeros(S, rows * cols, dtype=torch.float64, device=dev).index_add_(1, cell_p, e_sp).T
         log_g, clear_g = _curve_minima(sum_gs / n_g.clamp_min(1)[:, None], fit)
         w_g = torch.where(clear_g & (n_g >= 16), n_g / (n_g + fit.prior_pixels), torch.zeros_like(n_g))
         cells_b1rc[i, 0] = (log_s + w_g * (log_g - log_s)).float().view(rows, cols)

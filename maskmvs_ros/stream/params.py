@@ -91,8 +91,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "scale_fit",
         1.6,
-        "per-frame photometric scale fit: each depth map is multiplied by the factor, searched within "
-        "1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off",
+        "photometric scale fit: each depth map is multiplied by the factor (per frame, then per cell), searched "
+        "within 1/scale_fit..scale_fit, that best explains the neighbours' pixels; 0 = off",
         0.0,
         4.0,
     ),

@@ -87,6 +87,11 @@ class TestPlaneSweepOnAnalyticPlane:
     def test_describe(self) -> None:
         text = _planesweep().describe()
         assert "method=planesweep" in text and "resolution=128x96" in text and "planes[16]" in text
+        assert " scale_fit=1.6 scale_fit_cells=6x8 scale_fit_prior_px=50 " in text  # the defaults
+        per_frame = _planesweep(scale_fit=2.0, scale_fit_rows=1, scale_fit_cols=1, scale_fit_prior_px=20.0)
+        assert per_frame.scale_fit is not None and per_frame.scale_fit.per_frame
+        assert " scale_fit=2 scale_fit_cells=1x1 scale_fit_prior_px=20 " in per_frame.describe()
+        assert " scale_fit=off " in _planesweep(scale_fit=0).describe()
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,8 @@
-"""The per-frame photometric scale fit on exact two-view scenes: a textured plane seen by two posed cameras."""
+"""The photometric scale fit, per frame and per cell, on exact two-view scenes: a textured plane seen by two cameras."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -8,8 +10,9 @@ import pytest
 import torch
 
 from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale, photometric_scale_map
+from maskmvs_ros.core.scale_fit import ScaleFit, _curve_minima, photometric_scale, photometric_scale_map
 from maskmvs_ros.errors import ConfigError
+from maskmvs_ros.stream.params import load_params_file, validate_params
 
 H, W = 128, 160
 K = np.array([[140.0, 0.5, 79.0], [0.0, 135.0, 62.0], [0.0, 0.0, 1.0]])
@@ -113,6 +116,60 @@ def test_right_depth_gets_factor_1_and_1x1_is_the_frame_fit() -> None:
     assert torch.equal(frame[0, 0], photometric_scale(ref, src, K_b, K_src, T, inv / 1.25, per_frame)[0].expand(H, W))
 
 
+def _rows(inv: torch.Tensor, top: float, bottom: float) -> torch.Tensor:
+    """Inverse depth whose depth is ``top`` times the truth in the top half and ``bottom`` times below."""
+    wrong = torch.full_like(inv, top)
+    wrong[..., H // 2 :, :] = bottom
+    return inv / wrong
+
+
+def test_the_cells_follow_rows_and_each_frame_of_a_batch() -> None:
+    fit = ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=5.0)
+    scenes = [_scene(seed=5), _scene(seed=6)]
+    ref, src, K_b, K_src, T, inv = (torch.cat(parts) for parts in zip(*scenes, strict=True))
+    wrong = torch.cat([_rows(inv[:1], 1.3, 0.8), _rows(inv[1:], 0.8, 1.3)])
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, fit)
+    assert factor.shape == (2, 1, H, W)
+    for b, (top, bottom) in enumerate([(1.3, 0.8), (0.8, 1.3)]):
+        assert float(factor[b, :, : H // 8].median()) * top == pytest.approx(1.0, abs=0.05)
+        assert float(factor[b, :, -H // 8 :].median()) * bottom == pytest.approx(1.0, abs=0.05)
+
+
+def test_the_old_scalar_minimum_on_random_curves() -> None:
+    """``_curve_minima`` gives the per-frame fit of session 14 (a scalar loop, copied here) on any curve."""
+    fit = ScaleFit(1.6)
+    S, step = fit.steps, float(fit.log_scales_s[1] - fit.log_scales_s[0])
+    rng = np.random.default_rng(0)
+    x = np.arange(S)
+    curves = np.concatenate(
+        [
+            rng.uniform(0.5, 1.0, (200, S)),  # noise
+            0.6 + 0.01 * (x[None] - rng.uniform(-2, S + 2, (200, 1))) ** 2,  # parabolas, minima in and out of range
+            np.full((5, S), 0.7),  # flat
+        ]
+    )
+    log_t, clear_t = _curve_minima(torch.from_numpy(curves), fit)
+    for c, log_s, clear in zip(curves, log_t.tolist(), clear_t.tolist(), strict=True):
+        k, mid = int(np.argmin(c)), c[S // 2]
+        old_fits = 0 < k < S - 1 and mid > 0 and (mid - c[k]) / mid >= fit.min_gain
+        assert clear == old_fits
+        if old_fits:
+            lo, m0, hi = c[k - 1], c[k], c[k + 1]
+            denom = lo - 2 * m0 + hi
+            offset = 0.5 * (lo - hi) / denom if denom > 0 else 0.0
+            assert log_s == pytest.approx(float(fit.log_scales_s[k]) + max(-0.5, min(0.5, offset)) * step, abs=1e-12)
+
+
+def test_a_cell_with_under_16_pixels_keeps_the_frames_factor() -> None:
+    ref, src, K_b, K_src, T, inv = _scene(seed=7)
+    # a 64 x 64 grid on 128 x 160 px: 2 x 2.5 px cells, each with at most 5 pixels and about 2 scored
+    fit = ScaleFit(1.6, grid_hw=(64, 64), prior_pixels=1.0)
+    wrong = _halves(inv, 1.25, 1.25)
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, fit)
+    frame = float(photometric_scale(ref, src, K_b, K_src, T, wrong, fit)[0])
+    assert torch.allclose(factor, torch.tensor(frame), rtol=1e-5)
+
+
 def test_cells_without_evidence_keep_the_frames_factor() -> None:
     ref, src, K_b, K_src, T, inv = _scene(seed=3)
     ref[..., W // 2 :] = 0.0  # the right half has no texture: no pixel there is scored
@@ -129,8 +186,11 @@ def test_a_large_prior_keeps_the_frames_factor_everywhere() -> None:
     ref, src, K_b, K_src, T, inv = _scene(seed=4)
     wrong = _halves(inv, 1.3, 0.8)
     frame = photometric_scale(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4)))[0]
-    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=1e9))
-    assert torch.allclose(factor, frame.view(1, 1, 1, 1).expand(1, 1, H, W), rtol=1e-5)
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=1e6))
+    # about 300 pixels a cell: weight 3e-4 on log factors 0.5 apart
+    assert torch.allclose(factor, frame.view(1, 1, 1, 1).expand(1, 1, H, W), rtol=3e-4)
+    small = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=5.0))
+    assert float((small - frame).abs().max()) > 0.1  # and a small prior does move the cells
 
 
 def test_grid_and_config_checks() -> None:
@@ -146,12 +206,23 @@ def test_grid_and_config_checks() -> None:
     assert fit.grid_hw == (6, 8) and not fit.per_frame and ScaleFit(1.6, grid_hw=(1, 1)).per_frame
     with pytest.raises(ValueError, match=r"grid_hw: must be two integers in \[1, 64\] \(rows, columns\), got \(0, 8\)"):
         ScaleFit(1.6, grid_hw=(0, 8))
-    with pytest.raises(ValueError, match="prior_pixels: must be a finite count above 0, got 0.0"):
-        ScaleFit(1.6, prior_pixels=0.0)
+    with pytest.raises(ValueError, match=r"prior_pixels: must be a pixel count in \[1, 1e6\], got 0.5"):
+        ScaleFit(1.6, prior_pixels=0.5)
+    with pytest.raises(ValueError, match="grid_hw: must be two integers"):
+        ScaleFit(1.6, grid_hw=(True, 8))
     assert (EstimatorConfig().scale_fit_rows, EstimatorConfig().scale_fit_cols) == (6, 8)
     with pytest.raises(ConfigError, match=r"scale_fit_cols: must be an integer in \[1, 64\] cells, got 0"):
         EstimatorConfig(scale_fit_cols=0).validate()
     with pytest.raises(ConfigError, match=r"scale_fit_rows: must be an integer in \[1, 64\] cells, got True"):
         EstimatorConfig(scale_fit_rows=True).validate()
-    with pytest.raises(ConfigError, match=r"scale_fit_prior_px: must be a pixel count in \(0, 1e6\], got -1.0"):
+    with pytest.raises(ConfigError, match=r"scale_fit_prior_px: must be a pixel count in \[1, 1e6\], got -1.0"):
         EstimatorConfig(scale_fit_prior_px=-1.0).validate()
+
+
+def test_the_node_parameters_reach_the_estimator_config() -> None:
+    cfg = validate_params({"scale_fit_rows": 3, "scale_fit_cols": 4, "scale_fit_prior_px": 80}).estimator_config()
+    assert (cfg.scale_fit_rows, cfg.scale_fit_cols, cfg.scale_fit_prior_px) == (3, 4, 80.0)
+    shipped = load_params_file(Path(__file__).parents[2] / "config" / "maskmvs.yaml").estimator_config()
+    assert (shipped.scale_fit_rows, shipped.scale_fit_cols, shipped.scale_fit_prior_px) == (6, 8, 50.0)
+    with pytest.raises(ConfigError, match="scale_fit_rows"):
+        validate_params({"scale_fit_rows": 0})
