@@ -118,7 +118,7 @@ def _print_profile(r) -> None:
     print(
         "stages: ms on the last frame's inputs; with 'neighbours' threads, warp and masknet are every "
         "neighbour's single-threaded passes in a row and sweep is their concurrent wall time; fusion is the "
-        "pipeline's temporal fusion (fusion_frames kept estimates); scale is the scale fit (scale_fit, its factor map); "
+        "pipeline's temporal fusion (fusion_frames kept estimates); scale is the scale fit's factor map (scale_fit); "
         "warp % = warp / (upload + warp + masknet + dispnet)"
     )
     if r.speedup is not None:

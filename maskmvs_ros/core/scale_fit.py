@@ -60,7 +60,7 @@ class ScaleFit:
     ) -> None:
         if not (scale_range > 1.0 and math.isfinite(scale_range)):
             raise ValueError(f"scale_range: must be a finite factor above 1, got {scale_range}")
-        if len(grid_hw) != 2 or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 64 for n in grid_hw):
+        if len(grid_hw) != 2 or not all(type(n) is int and 1 <= n <= 64 for n in grid_hw):
             raise ValueError(f"grid_hw: must be two integers in [1, 64] (rows, columns), got {grid_hw}")
         if not 1.0 <= prior_pixels <= 1e6:
             raise ValueError(f"prior_pixels: must be a pixel count in [1, 1e6], got {prior_pixels}")
