@@ -211,7 +211,7 @@ def _fit(
     pix_2p, to_grid, _ = _grid_constants(H, W, dev)  # the warp's pixel centres and pixel -> grid_sample map
     A = (to_grid @ A).float()
     b = (to_grid @ b.unsqueeze(-1)).squeeze(-1).float()
-    inv_s = torch.exp(-fit.log_scales_s).float().to(dev)  # 1 / s
+    inv_s = torch.exp(-fit.log_scales_on(dev)).float()  # 1 / s
     ref_gray = ref_b3hw.float().mean(dim=1)  # (B, H, W)
     src_gray = src_bn3hw.float().mean(dim=2, keepdim=True)  # (B, N, 1, H, W)
     scale_b = torch.ones(B, dtype=torch.float32, device=dev)
