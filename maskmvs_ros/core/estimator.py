@@ -195,7 +195,13 @@ class DepthEstimator:
         fit = None
         if config.scale_fit:
             grid_hw = (config.scale_fit_rows, config.scale_fit_cols)
-            fit = ScaleFit(config.scale_fit, grid_hw=grid_hw, prior_pixels=config.scale_fit_prior_px)
+            fit = ScaleFit(
+                config.scale_fit,
+                grid_hw=grid_hw,
+                prior_pixels=config.scale_fit_prior_px,
+                window=config.scale_fit_window,
+                contrast_floor=config.scale_fit_contrast_floor,
+            )
         # OpenCV (resizing, undistortion) runs in the calling thread, so that it
         # never competes with torch's threads for the cores.
         cv2.setNumThreads(1)
@@ -276,7 +282,11 @@ class DepthEstimator:
         if fit is None:
             return "scale_fit=off"
         rows, cols = fit.grid_hw
-        return f"scale_fit={fit.scale_range:g} scale_fit_cells={rows}x{cols} scale_fit_prior_px={fit.prior_pixels:g}"
+        local = f"{fit.window}px/{fit.contrast_floor:g}" if fit.window else "off"
+        return (
+            f"scale_fit={fit.scale_range:g} scale_fit_cells={rows}x{cols} scale_fit_prior_px={fit.prior_pixels:g} "
+            f"scale_fit_local={local}"
+        )
 
     def use_threads(self) -> None:
         """Set torch's thread count to this estimator's (another estimator in the process may have changed it)."""

@@ -171,6 +171,12 @@ class EstimatorConfig:
             (default 6 x 8; 1 x 1: one factor per frame).
         scale_fit_prior_px: a cell's scored pixels at which its own factor
             counts half against the frame's (default 50).
+        scale_fit_window: the scale fit's local normalisation window (px at
+            network size, odd; default 9; 0 = off: the per-image normalised
+            images as they are), which makes its photometric error blind to
+            exposure, gain and vignetting changes between the views.
+        scale_fit_contrast_floor: the least local contrast of that
+            normalisation, in per-image standard deviations (default 0.03).
         test_time_flip: also run the method on the left-right mirrored views
             (:func:`~maskmvs_ros.core.estimator.mirror_view`: K and poses mirrored) and
             average inverse depth, masks and confidence with the mirror image of
@@ -196,6 +202,8 @@ class EstimatorConfig:
     scale_fit_rows: int = 6
     scale_fit_cols: int = 8
     scale_fit_prior_px: float = 50.0
+    scale_fit_window: int = 9
+    scale_fit_contrast_floor: float = 0.03
     test_time_flip: bool = False
 
     def validate(self) -> EstimatorConfig:
@@ -211,7 +219,13 @@ class EstimatorConfig:
             raise ConfigError(
                 f"planes: expected one of {', '.join(PLANE_SPECS)} or a planes .yaml path, got {self.planes!r}"
             )
-        for name in ("plane_min_depth_m", "plane_max_depth_m", "scale_fit", "scale_fit_prior_px"):
+        for name in (
+            "plane_min_depth_m",
+            "plane_max_depth_m",
+            "scale_fit",
+            "scale_fit_prior_px",
+            "scale_fit_contrast_floor",
+        ):
             _check_real(self, name)
         if self.scale_fit != 0 and not 1.05 <= self.scale_fit <= 4.0:
             raise ConfigError(f"scale_fit: must be 0 (off) or a factor in [1.05, 4], got {self.scale_fit!r}")
@@ -221,6 +235,14 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
         if not 1.0 <= self.scale_fit_prior_px <= 1e6:
             raise ConfigError(f"scale_fit_prior_px: must be a pixel count in [1, 1e6], got {self.scale_fit_prior_px!r}")
+        w = self.scale_fit_window
+        if isinstance(w, bool) or not isinstance(w, int) or not (w == 0 or (3 <= w <= 63 and w % 2 == 1)):
+            raise ConfigError(f"scale_fit_window: must be 0 (off) or an odd integer in [3, 63] px, got {w!r}")
+        if not 1e-4 <= self.scale_fit_contrast_floor <= 10.0:
+            raise ConfigError(
+                f"scale_fit_contrast_floor: must be in [1e-4, 10] (image standard deviations), "
+                f"got {self.scale_fit_contrast_floor!r}"
+            )
         for name in ("height", "width"):
             v = getattr(self, name)
             if not isinstance(v, int) or (v != 0 and not 16 <= v <= 4096):

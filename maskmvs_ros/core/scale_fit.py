@@ -7,8 +7,12 @@ by ``s``, each neighbour's pixel lands at ``A p + b rho(p) / s`` (the plane
 sweep's map, :func:`~maskmvs_ros.core.geometry.warp.plane_sweep_affine`,
 with the pixel's own inverse depth ``rho`` in m^-1). For a grid of scales
 this samples the neighbours and scores the photometric error against the
-reference (normalised images, truncated L1, on the more textured half of the
-pixels that every scale sees inside a neighbour). The scale of the least
+reference (truncated L1 on the more textured half of the pixels that every
+scale sees inside a neighbour). The error is that of locally normalised grey
+images (:func:`local_normalise`: each pixel minus its window's mean, over
+the window's contrast), a ZNCC-like cost that a change of exposure, gain or
+vignetting between the views does not move, and that a bare floor's faint
+texture can still score. The scale of the least
 error, refined by a parabola in log scale, is the frame's; at the grid's
 ends, or where the error curve is flat, the frame keeps scale 1.
 
@@ -30,7 +34,7 @@ import torch.nn.functional as F
 
 from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
-__all__ = ["ScaleFit", "photometric_scale", "photometric_scale_map"]
+__all__ = ["ScaleFit", "local_normalise", "photometric_scale", "photometric_scale_map"]
 
 
 class ScaleFit:
@@ -45,6 +49,8 @@ class ScaleFit:
         grid_hw: cells (rows, columns), each with its own factor; (1, 1) is one factor per frame.
         prior_pixels: the scored pixels at which a cell's own scale counts half against the frame's.
         grid_max_pixels: the most pixels scored with more than one cell (the frame's factor uses the same pixels).
+        window: the local normalisation's window (px at the depth map's size, odd; 0: the images as given).
+        contrast_floor: the local normalisation's least contrast, in the images' normalised units.
     """
 
     def __init__(
@@ -57,6 +63,8 @@ class ScaleFit:
         grid_hw: tuple[int, int] = (6, 8),
         prior_pixels: float = 50.0,
         grid_max_pixels: int = 8192,
+        window: int = 9,
+        contrast_floor: float = 0.03,
     ) -> None:
         if not (scale_range > 1.0 and math.isfinite(scale_range)):
             raise ValueError(f"scale_range: must be a finite factor above 1, got {scale_range}")
@@ -64,6 +72,11 @@ class ScaleFit:
             raise ValueError(f"grid_hw: must be two integers in [1, 64] (rows, columns), got {grid_hw}")
         if not 1.0 <= prior_pixels <= 1e6:
             raise ValueError(f"prior_pixels: must be a pixel count in [1, 1e6], got {prior_pixels}")
+        if type(window) is not int or not (window == 0 or (3 <= window <= 63 and window % 2 == 1)):
+            raise ValueError(f"window: must be 0 (off) or an odd integer in [3, 63] px, got {window!r}")
+        if not 1e-4 <= contrast_floor <= 10.0:
+            raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor}")
+        self.window, self.contrast_floor = window, float(contrast_floor)
         half = max(1, math.ceil(math.log(scale_range) / log_step))
         self.scale_range, self.steps, self.truncate, self.min_gain = scale_range, 2 * half + 1, truncate, min_gain
         self.max_pixels, self.grid_max_pixels = max_pixels, grid_max_pixels
@@ -82,6 +95,22 @@ class ScaleFit:
     def per_frame(self) -> bool:
         """One factor per frame (a 1 x 1 grid)."""
         return self.grid_hw == (1, 1)
+
+
+def local_normalise(gray_hw: torch.Tensor, window: int, floor: float) -> torch.Tensor:
+    """Grey images (..., H, W) locally normalised: each pixel minus its window's mean, over the window's contrast.
+
+    The contrast is the root mean square of that difference over the window,
+    plus ``floor`` (in the images' units), so that a flat region stays near 0
+    instead of amplifying its noise without bound. The windows are
+    ``window`` x ``window`` px, cut at the image's edges.
+    """
+    shape = gray_hw.shape
+    x = gray_hw.reshape(-1, 1, *shape[-2:])
+    pad = window // 2
+    detail = x - F.avg_pool2d(x, window, 1, pad, count_include_pad=False)
+    contrast = F.avg_pool2d(detail * detail, window, 1, pad, count_include_pad=False).sqrt_()
+    return (detail / contrast.add_(floor)).reshape(shape)
 
 
 def _textured_pixels(gray_hw: torch.Tensor, max_pixels: int) -> torch.Tensor:
@@ -157,7 +186,8 @@ def photometric_scale(
     ``ref_b3hw`` and ``src_bn3hw`` are normalised images at the depth map's
     size (H x W), ``K_*`` in px at that size, ``src_T_ref_bn44`` in m (the
     reference camera frame to each neighbour's), ``inv_depth_b1hw`` in m^-1.
-    The error is that of the channel means (grey), on at most
+    The error is that of the channel means (grey), locally normalised
+    (:attr:`ScaleFit.window`, :func:`local_normalise`), on at most
     :attr:`ScaleFit.max_pixels` of the more textured half of the pixels
     (:attr:`ScaleFit.grid_max_pixels` unless the grid is 1 x 1).
     A frame without a clear minimum inside the grid gets 1.
@@ -214,6 +244,9 @@ def _fit(
     inv_s = torch.exp(-fit.log_scales_on(dev)).float()  # 1 / s
     ref_gray = ref_b3hw.float().mean(dim=1)  # (B, H, W)
     src_gray = src_bn3hw.float().mean(dim=2, keepdim=True)  # (B, N, 1, H, W)
+    if fit.window:  # the textured half is then that of the locally normalised reference
+        ref_gray = local_normalise(ref_gray, fit.window, fit.contrast_floor)
+        src_gray = local_normalise(src_gray, fit.window, fit.contrast_floor)
     scale_b = torch.ones(B, dtype=torch.float32, device=dev)
     curves_bs = torch.zeros(B, S, dtype=torch.float32, device=dev)
     rows, cols = fit.grid_hw

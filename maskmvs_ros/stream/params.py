@@ -113,6 +113,21 @@ PARAMS: tuple[ParamSpec, ...] = (
         1e6,
     ),
     ParamSpec(
+        "scale_fit_window",
+        9,
+        "the scale fit's local normalisation window, px at network size (odd): its photometric error ignores "
+        "exposure, gain and vignetting changes between views; 0 = off",
+        0,
+        63,
+    ),
+    ParamSpec(
+        "scale_fit_contrast_floor",
+        0.03,
+        "the least local contrast of that normalisation, in image standard deviations",
+        1e-4,
+        10.0,
+    ),
+    ParamSpec(
         "test_time_flip",
         False,
         "also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps: "
@@ -337,6 +352,8 @@ class NodeParams:
             scale_fit_rows=v["scale_fit_rows"],
             scale_fit_cols=v["scale_fit_cols"],
             scale_fit_prior_px=v["scale_fit_prior_px"],
+            scale_fit_window=v["scale_fit_window"],
+            scale_fit_contrast_floor=v["scale_fit_contrast_floor"],
             test_time_flip=v["test_time_flip"],
         ).validate()
 

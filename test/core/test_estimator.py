@@ -87,10 +87,15 @@ class TestPlaneSweepOnAnalyticPlane:
     def test_describe(self) -> None:
         text = _planesweep().describe()
         assert "method=planesweep" in text and "resolution=128x96" in text and "planes[16]" in text
-        assert " scale_fit=1.6 scale_fit_cells=6x8 scale_fit_prior_px=50 " in text  # the defaults
-        per_frame = _planesweep(scale_fit=2.0, scale_fit_rows=1, scale_fit_cols=1, scale_fit_prior_px=20.0)
+        assert " scale_fit=1.6 scale_fit_cells=6x8 scale_fit_prior_px=50 scale_fit_local=9px/0.03 " in text  # defaults
+        per_frame = _planesweep(
+            scale_fit=2.0, scale_fit_rows=1, scale_fit_cols=1, scale_fit_prior_px=20.0, scale_fit_window=0
+        )
         assert per_frame.scale_fit is not None and per_frame.scale_fit.per_frame
-        assert " scale_fit=2 scale_fit_cells=1x1 scale_fit_prior_px=20 " in per_frame.describe()
+        assert " scale_fit=2 scale_fit_cells=1x1 scale_fit_prior_px=20 scale_fit_local=off " in per_frame.describe()
+        local = _planesweep(scale_fit_window=15, scale_fit_contrast_floor=0.1)
+        assert local.scale_fit is not None and (local.scale_fit.window, local.scale_fit.contrast_floor) == (15, 0.1)
+        assert " scale_fit_local=15px/0.1 " in local.describe()
         assert " scale_fit=off " in _planesweep(scale_fit=0).describe()
 
 

@@ -10,7 +10,13 @@ import pytest
 import torch
 
 from maskmvs_ros.core.estimator_config import EstimatorConfig
-from maskmvs_ros.core.scale_fit import ScaleFit, _curve_minima, photometric_scale, photometric_scale_map
+from maskmvs_ros.core.scale_fit import (
+    ScaleFit,
+    _curve_minima,
+    local_normalise,
+    photometric_scale,
+    photometric_scale_map,
+)
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.stream.params import load_params_file, validate_params
 
@@ -72,14 +78,62 @@ def test_the_neighbours_own_intrinsics_are_used() -> None:
     assert abs(float(wrong_k) * 1.2 - 1.0) > 0.015  # the reference's K in its place misplaces every pixel
 
 
-def test_no_texture_or_a_scale_beyond_the_range_keeps_1() -> None:
+@pytest.mark.parametrize("window", [9, 0])
+def test_no_texture_or_a_scale_beyond_the_range_keeps_1(window: int) -> None:
     ref, src, K_b, K_src, T, inv = _scene(textured=False)
-    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 1.3, ScaleFit(1.6))[0]) == 1.0
+    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 1.3, ScaleFit(1.6, window=window))[0]) == 1.0
     ref, src, K_b, K_src, T, inv = _scene()
-    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6))[0]) == 1.0
-    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(3.0))[0]) * 2.5 == pytest.approx(
-        1.0, abs=0.02
-    )
+    beyond = float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6, window=window))[0])
+    if window == 0:
+        assert beyond == 1.0  # the error curve is flat over the whole grid
+    else:
+        # The locally normalised error still falls towards the minimum beyond the grid (the texture's blur),
+        # enough for a minimum inside it: the factor moves towards the truth, never away from it.
+        assert 1.0 <= beyond < 2.5
+    wide = float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(3.0, window=window))[0])
+    assert wide * 2.5 == pytest.approx(1.0, abs=0.02)
+
+
+def _exposed(src: torch.Tensor, gain: float, offset: float, ramp: float) -> torch.Tensor:
+    """The neighbour's image with another exposure: ``gain * src + offset`` plus a left-to-right ramp (vignetting)."""
+    return src * gain + offset + ramp * torch.linspace(0.0, 1.0, W).view(1, 1, 1, 1, W)
+
+
+@pytest.mark.parametrize(("gain", "offset", "ramp"), [(1.0, 0.0, 2.0), (1.5, 1.0, 2.0), (0.6, -1.0, 1.5)])
+def test_the_local_normalisation_ignores_an_exposure_change(gain: float, offset: float, ramp: float) -> None:
+    ref, src, K_b, K_src, T, inv = _scene()
+    src = _exposed(src, gain, offset, ramp)
+    for wrong in (1.0, 1.25, 0.8):
+        scale, _ = photometric_scale(ref, src, K_b, K_src, T, inv / wrong, ScaleFit(1.6))
+        assert float(scale) * wrong == pytest.approx(1.0, abs=0.015)
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, inv / 1.25, ScaleFit(1.6)) * 1.25
+    assert float(factor.min()) > 0.98 and float(factor.max()) < 1.02
+
+
+def test_without_the_local_normalisation_an_exposure_change_biases_the_fit() -> None:
+    ref, src, K_b, K_src, T, inv = _scene()
+    ramped = _exposed(src, 1.0, 0.0, 2.0)
+    unseen = ScaleFit(1.6, window=0)
+    assert float(photometric_scale(ref, ramped, K_b, K_src, T, inv, unseen)[0]) > 1.08  # right depth read 8% off
+    factor = photometric_scale_map(ref, ramped, K_b, K_src, T, inv, unseen)
+    assert float(factor.max()) > 1.15  # and some cells far more
+    both = _exposed(src, 1.5, 1.0, 2.0)  # a wrong depth is not corrected
+    assert float(photometric_scale(ref, both, K_b, K_src, T, inv / 1.25, unseen)[0]) * 1.25 > 1.2
+
+
+def test_local_normalise() -> None:
+    ref, src, *_ = _scene()
+    gray = src.mean(dim=2, keepdim=True)  # (1, 1, 1, H, W)
+    out = local_normalise(gray, 9, 0.03)
+    assert out.shape == gray.shape
+    same = local_normalise(2.0 * gray + 5.0, 9, 0.03)  # gain and offset: the same up to the floor's share
+    assert float((same - out).abs().mean()) < 0.03 and float((same - out).abs().max()) < 0.15
+    interior = out[..., 8:-8, 8:-8]
+    assert float(interior.mean().abs()) < 0.05 and 0.7 < float(interior.square().mean().sqrt()) < 1.0
+    flat = local_normalise(torch.full((2, H, W), 3.0), 9, 0.03)
+    assert float(flat.abs().max()) < 1e-5  # a flat image stays 0, its noise (here none) is not amplified
+    noise = 0.003 * torch.randn(H, W, generator=torch.Generator().manual_seed(0))
+    assert float(local_normalise(noise, 9, 0.03).abs().max()) < 0.5  # the floor bounds faint noise
 
 
 def _halves(inv: torch.Tensor, left: float, right: float) -> torch.Tensor:
@@ -217,12 +271,36 @@ def test_grid_and_config_checks() -> None:
         EstimatorConfig(scale_fit_rows=True).validate()
     with pytest.raises(ConfigError, match=r"scale_fit_prior_px: must be a pixel count in \[1, 1e6\], got -1.0"):
         EstimatorConfig(scale_fit_prior_px=-1.0).validate()
+    assert (fit.window, fit.contrast_floor) == (9, 0.03)
+    assert (EstimatorConfig().scale_fit_window, EstimatorConfig().scale_fit_contrast_floor) == (9, 0.03)
+    assert EstimatorConfig(scale_fit_window=0).validate().scale_fit_window == 0  # off
+    for bad in (8, 1, 65, -3, True):
+        with pytest.raises(ValueError, match=r"window: must be 0 \(off\) or an odd integer in \[3, 63\] px"):
+            ScaleFit(1.6, window=bad)
+        with pytest.raises(ConfigError, match=rf"scale_fit_window: must be 0 \(off\) or an odd .*, got {bad!r}"):
+            EstimatorConfig(scale_fit_window=bad).validate()
+    with pytest.raises(ValueError, match=r"contrast_floor: must be in \[1e-4, 10\] \(normalised units\), got 0.0"):
+        ScaleFit(1.6, contrast_floor=0.0)
+    with pytest.raises(ConfigError, match=r"scale_fit_contrast_floor: must be in \[1e-4, 10\] .*, got 20.0"):
+        EstimatorConfig(scale_fit_contrast_floor=20.0).validate()
 
 
 def test_the_node_parameters_reach_the_estimator_config() -> None:
-    cfg = validate_params({"scale_fit_rows": 3, "scale_fit_cols": 4, "scale_fit_prior_px": 80}).estimator_config()
+    cfg = validate_params(
+        {
+            "scale_fit_rows": 3,
+            "scale_fit_cols": 4,
+            "scale_fit_prior_px": 80,
+            "scale_fit_window": 15,
+            "scale_fit_contrast_floor": 0.1,
+        }
+    ).estimator_config()
     assert (cfg.scale_fit_rows, cfg.scale_fit_cols, cfg.scale_fit_prior_px) == (3, 4, 80.0)
+    assert (cfg.scale_fit_window, cfg.scale_fit_contrast_floor) == (15, 0.1)
     shipped = load_params_file(Path(__file__).parents[2] / "config" / "maskmvs.yaml").estimator_config()
     assert (shipped.scale_fit_rows, shipped.scale_fit_cols, shipped.scale_fit_prior_px) == (6, 8, 50.0)
+    assert (shipped.scale_fit_window, shipped.scale_fit_contrast_floor) == (9, 0.03)
+    with pytest.raises(ConfigError, match="scale_fit_window"):
+        validate_params({"scale_fit_window": 8}).estimator_config()
     with pytest.raises(ConfigError, match="scale_fit_rows"):
         validate_params({"scale_fit_rows": 0})
