@@ -47,10 +47,12 @@
     # the scored pixels at which a cell's own scale counts half against the frame's (more: smoother)
     scale_fit_prior_px: 50.0
     # the scale fit's local normalisation window, px at network size (odd): its photometric error ignores
-    # exposure, gain and vignetting changes between views; 0 = off
+    # exposure, gain and vignetting changes between views; 0 = off, else odd, 3-63
     scale_fit_window: 9
-    # the least local contrast of that normalisation, in image standard deviations
+    # the least local contrast of that normalisation, in per-image standard deviations
     scale_fit_contrast_floor: 0.03
+    # the least relative drop of the scale fit's error from factor 1 that counts as a fit (frame and cells)
+    scale_fit_min_gain: 0.04
     # also estimate the left-right mirrored views (K and poses mirrored) and average the two depth maps:
     # about twice the network time, a few percent lower error
     test_time_flip: false

@@ -201,6 +201,7 @@ class DepthEstimator:
                 prior_pixels=config.scale_fit_prior_px,
                 window=config.scale_fit_window,
                 contrast_floor=config.scale_fit_contrast_floor,
+                min_gain=config.scale_fit_min_gain,
             )
         # OpenCV (resizing, undistortion) runs in the calling thread, so that it
         # never competes with torch's threads for the cores.
@@ -285,7 +286,7 @@ class DepthEstimator:
         local = f"{fit.window}px/{fit.contrast_floor:g}" if fit.window else "off"
         return (
             f"scale_fit={fit.scale_range:g} scale_fit_cells={rows}x{cols} scale_fit_prior_px={fit.prior_pixels:g} "
-            f"scale_fit_local={local}"
+            f"scale_fit_local={local} scale_fit_min_gain={fit.min_gain:g}"
         )
 
     def use_threads(self) -> None:

@@ -177,6 +177,9 @@ class EstimatorConfig:
             exposure, gain and vignetting changes between the views.
         scale_fit_contrast_floor: the least local contrast of that
             normalisation, in per-image standard deviations (default 0.03).
+        scale_fit_min_gain: the least relative drop of the error from
+            factor 1 that counts as a fit, for the frame and for each cell
+            (default 0.04; session 16's per-image error used 0.02).
         test_time_flip: also run the method on the left-right mirrored views
             (:func:`~maskmvs_ros.core.estimator.mirror_view`: K and poses mirrored) and
             average inverse depth, masks and confidence with the mirror image of
@@ -204,6 +207,7 @@ class EstimatorConfig:
     scale_fit_prior_px: float = 50.0
     scale_fit_window: int = 9
     scale_fit_contrast_floor: float = 0.03
+    scale_fit_min_gain: float = 0.04
     test_time_flip: bool = False
 
     def validate(self) -> EstimatorConfig:
@@ -225,6 +229,7 @@ class EstimatorConfig:
             "scale_fit",
             "scale_fit_prior_px",
             "scale_fit_contrast_floor",
+            "scale_fit_min_gain",
         ):
             _check_real(self, name)
         if self.scale_fit != 0 and not 1.05 <= self.scale_fit <= 4.0:
@@ -240,8 +245,12 @@ class EstimatorConfig:
             raise ConfigError(f"scale_fit_window: must be 0 (off) or an odd integer in [3, 63] px, got {w!r}")
         if not 1e-4 <= self.scale_fit_contrast_floor <= 10.0:
             raise ConfigError(
-                f"scale_fit_contrast_floor: must be in [1e-4, 10] (image standard deviations), "
+                f"scale_fit_contrast_floor: must be in [1e-4, 10] (per-image standard deviations), "
                 f"got {self.scale_fit_contrast_floor!r}"
+            )
+        if not 0.0 <= self.scale_fit_min_gain <= 0.5:
+            raise ConfigError(
+                f"scale_fit_min_gain: must be a relative drop in [0, 0.5], got {self.scale_fit_min_gain!r}"
             )
         for name in ("height", "width"):
             v = getattr(self, name)

@@ -43,14 +43,15 @@ class ScaleFit:
     Args:
         scale_range: the largest factor searched either way (> 1), e.g. 1.6 for 0.625-1.6.
         log_step: the grid's step in log scale (0.036: 3.7%); the grid always holds 1.
-        truncate: the photometric error's truncation, in normalised image units (std of the image).
-        min_gain: the least relative drop of the error from scale 1 that counts as a fit.
+        truncate: the photometric error's truncation, in the compared images' units (local contrasts with
+            ``window``, else per-image standard deviations).
+        min_gain: the least relative drop of the error from scale 1 that counts as a fit (frame and cells).
         max_pixels: the most pixels scored with one factor per frame (evenly spread over the more textured half).
         grid_hw: cells (rows, columns), each with its own factor; (1, 1) is one factor per frame.
         prior_pixels: the scored pixels at which a cell's own scale counts half against the frame's.
         grid_max_pixels: the most pixels scored with more than one cell (the frame's factor uses the same pixels).
         window: the local normalisation's window (px at the depth map's size, odd; 0: the images as given).
-        contrast_floor: the local normalisation's least contrast, in the images' normalised units.
+        contrast_floor: the local normalisation's least contrast, in per-image standard deviations.
     """
 
     def __init__(
@@ -58,7 +59,7 @@ class ScaleFit:
         scale_range: float = 1.6,
         log_step: float = 0.036,
         truncate: float = 1.0,
-        min_gain: float = 0.02,
+        min_gain: float = 0.04,
         max_pixels: int = 2048,
         grid_hw: tuple[int, int] = (6, 8),
         prior_pixels: float = 50.0,
@@ -72,10 +73,12 @@ class ScaleFit:
             raise ValueError(f"grid_hw: must be two integers in [1, 64] (rows, columns), got {grid_hw}")
         if not 1.0 <= prior_pixels <= 1e6:
             raise ValueError(f"prior_pixels: must be a pixel count in [1, 1e6], got {prior_pixels}")
+        if not 0.0 <= min_gain < 1.0:
+            raise ValueError(f"min_gain: must be a relative drop in [0, 1), got {min_gain!r}")
         if type(window) is not int or not (window == 0 or (3 <= window <= 63 and window % 2 == 1)):
             raise ValueError(f"window: must be 0 (off) or an odd integer in [3, 63] px, got {window!r}")
-        if not 1e-4 <= contrast_floor <= 10.0:
-            raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor}")
+        if isinstance(contrast_floor, bool) or not 1e-4 <= contrast_floor <= 10.0:
+            raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor!r}")
         self.window, self.contrast_floor = window, float(contrast_floor)
         half = max(1, math.ceil(math.log(scale_range) / log_step))
         self.scale_range, self.steps, self.truncate, self.min_gain = scale_range, 2 * half + 1, truncate, min_gain
@@ -97,16 +100,17 @@ class ScaleFit:
         return self.grid_hw == (1, 1)
 
 
-def local_normalise(gray_hw: torch.Tensor, window: int, floor: float) -> torch.Tensor:
+def local_normalise(gray_xhw: torch.Tensor, window: int, floor: float) -> torch.Tensor:
     """Grey images (..., H, W) locally normalised: each pixel minus its window's mean, over the window's contrast.
 
     The contrast is the root mean square of that difference over the window,
-    plus ``floor`` (in the images' units), so that a flat region stays near 0
+    plus ``floor`` (in the images' units: per-image standard deviations for
+    normalised images), so that a flat region stays near 0
     instead of amplifying its noise without bound. The windows are
     ``window`` x ``window`` px, cut at the image's edges.
     """
-    shape = gray_hw.shape
-    x = gray_hw.reshape(-1, 1, *shape[-2:])
+    shape = gray_xhw.shape
+    x = gray_xhw.reshape(-1, 1, *shape[-2:])
     pad = window // 2
     detail = x - F.avg_pool2d(x, window, 1, pad, count_include_pad=False)
     contrast = F.avg_pool2d(detail * detail, window, 1, pad, count_include_pad=False).sqrt_()
@@ -187,7 +191,7 @@ def photometric_scale(
     size (H x W), ``K_*`` in px at that size, ``src_T_ref_bn44`` in m (the
     reference camera frame to each neighbour's), ``inv_depth_b1hw`` in m^-1.
     The error is that of the channel means (grey), locally normalised
-    (:attr:`ScaleFit.window`, :func:`local_normalise`), on at most
+    (:func:`local_normalise`) unless :attr:`ScaleFit.window` is 0, on at most
     :attr:`ScaleFit.max_pixels` of the more textured half of the pixels
     (:attr:`ScaleFit.grid_max_pixels` unless the grid is 1 x 1).
     A frame without a clear minimum inside the grid gets 1.

@@ -116,16 +116,23 @@ PARAMS: tuple[ParamSpec, ...] = (
         "scale_fit_window",
         9,
         "the scale fit's local normalisation window, px at network size (odd): its photometric error ignores "
-        "exposure, gain and vignetting changes between views; 0 = off",
+        "exposure, gain and vignetting changes between views; 0 = off, else odd, 3-63",
         0,
         63,
     ),
     ParamSpec(
         "scale_fit_contrast_floor",
         0.03,
-        "the least local contrast of that normalisation, in image standard deviations",
+        "the least local contrast of that normalisation, in per-image standard deviations",
         1e-4,
         10.0,
+    ),
+    ParamSpec(
+        "scale_fit_min_gain",
+        0.04,
+        "the least relative drop of the scale fit's error from factor 1 that counts as a fit (frame and cells)",
+        0.0,
+        0.5,
     ),
     ParamSpec(
         "test_time_flip",
@@ -354,6 +361,7 @@ class NodeParams:
             scale_fit_prior_px=v["scale_fit_prior_px"],
             scale_fit_window=v["scale_fit_window"],
             scale_fit_contrast_floor=v["scale_fit_contrast_floor"],
+            scale_fit_min_gain=v["scale_fit_min_gain"],
             test_time_flip=v["test_time_flip"],
         ).validate()
 

@@ -83,26 +83,33 @@ def test_no_texture_or_a_scale_beyond_the_range_keeps_1(window: int) -> None:
     ref, src, K_b, K_src, T, inv = _scene(textured=False)
     assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 1.3, ScaleFit(1.6, window=window))[0]) == 1.0
     ref, src, K_b, K_src, T, inv = _scene()
-    beyond = float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6, window=window))[0])
-    if window == 0:
-        assert beyond == 1.0  # the error curve is flat over the whole grid
+    # Beyond the grid the error curve is a plateau with dips of 2-3% (the locally normalised one here too):
+    # the 4% gain keeps them from counting as a fit.
+    assert float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6, window=window))[0]) == 1.0
+    loose = float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(1.6, window=window, min_gain=0.02))[0])
+    if window:
+        assert loose > 1.2  # with session 16's 2% the dip counts, and moves depth further from the truth
     else:
-        # The locally normalised error still falls towards the minimum beyond the grid (the texture's blur),
-        # enough for a minimum inside it: the factor moves towards the truth, never away from it.
-        assert 1.0 <= beyond < 2.5
+        assert loose == 1.0
     wide = float(photometric_scale(ref, src, K_b, K_src, T, inv / 2.5, ScaleFit(3.0, window=window))[0])
     assert wide * 2.5 == pytest.approx(1.0, abs=0.02)
 
 
-def _exposed(src: torch.Tensor, gain: float, offset: float, ramp: float) -> torch.Tensor:
-    """The neighbour's image with another exposure: ``gain * src + offset`` plus a left-to-right ramp (vignetting)."""
-    return src * gain + offset + ramp * torch.linspace(0.0, 1.0, W).view(1, 1, 1, 1, W)
+def _exposed(image: torch.Tensor, gain: float, offset: float, ramp: float) -> torch.Tensor:
+    """An image (..., H, W) with another exposure: ``gain * image + offset`` plus a left-to-right ramp (vignetting)."""
+    return image * gain + offset + ramp * torch.linspace(0.0, 1.0, W)
 
 
+@pytest.mark.parametrize("exposed", ["neighbour", "reference"])
 @pytest.mark.parametrize(("gain", "offset", "ramp"), [(1.0, 0.0, 2.0), (1.5, 1.0, 2.0), (0.6, -1.0, 1.5)])
-def test_the_local_normalisation_ignores_an_exposure_change(gain: float, offset: float, ramp: float) -> None:
+def test_the_local_normalisation_ignores_an_exposure_change(
+    gain: float, offset: float, ramp: float, exposed: str
+) -> None:
     ref, src, K_b, K_src, T, inv = _scene()
-    src = _exposed(src, gain, offset, ramp)
+    if exposed == "neighbour":
+        src = _exposed(src, gain, offset, ramp)
+    else:
+        ref = _exposed(ref, gain, offset, ramp)
     for wrong in (1.0, 1.25, 0.8):
         scale, _ = photometric_scale(ref, src, K_b, K_src, T, inv / wrong, ScaleFit(1.6))
         assert float(scale) * wrong == pytest.approx(1.0, abs=0.015)
@@ -113,12 +120,28 @@ def test_the_local_normalisation_ignores_an_exposure_change(gain: float, offset:
 def test_without_the_local_normalisation_an_exposure_change_biases_the_fit() -> None:
     ref, src, K_b, K_src, T, inv = _scene()
     ramped = _exposed(src, 1.0, 0.0, 2.0)
-    unseen = ScaleFit(1.6, window=0)
+    unseen = ScaleFit(1.6, window=0, min_gain=0.02)  # session 16's fit
     assert float(photometric_scale(ref, ramped, K_b, K_src, T, inv, unseen)[0]) > 1.08  # right depth read 8% off
     factor = photometric_scale_map(ref, ramped, K_b, K_src, T, inv, unseen)
     assert float(factor.max()) > 1.15  # and some cells far more
     both = _exposed(src, 1.5, 1.0, 2.0)  # a wrong depth is not corrected
     assert float(photometric_scale(ref, both, K_b, K_src, T, inv / 1.25, unseen)[0]) * 1.25 > 1.2
+    ref_both = _exposed(ref, 1.5, 1.0, 2.0)  # nor with the reference's exposure changed instead
+    assert float(photometric_scale(ref_both, src, K_b, K_src, T, inv / 1.25, unseen)[0]) * 1.25 > 1.2
+
+
+def test_the_window_and_the_floor_reach_the_error() -> None:
+    ref, src, K_b, K_src, T, inv = _scene()
+    src = _exposed(src, 1.0, 0.0, 2.0)
+
+    def curve(window: int = 9, contrast_floor: float = 0.03) -> torch.Tensor:
+        fit = ScaleFit(1.6, window=window, contrast_floor=contrast_floor)
+        return photometric_scale(ref, src, K_b, K_src, T, inv / 1.25, fit)[1]
+
+    default = curve()
+    torch.testing.assert_close(default, curve(window=9, contrast_floor=0.03), rtol=0, atol=0)
+    for other in (curve(window=15), curve(contrast_floor=0.3), curve(window=0)):
+        assert float((other - default).abs().max()) > 1e-3
 
 
 def test_local_normalise() -> None:
@@ -271,7 +294,12 @@ def test_grid_and_config_checks() -> None:
         EstimatorConfig(scale_fit_rows=True).validate()
     with pytest.raises(ConfigError, match=r"scale_fit_prior_px: must be a pixel count in \[1, 1e6\], got -1.0"):
         EstimatorConfig(scale_fit_prior_px=-1.0).validate()
-    assert (fit.window, fit.contrast_floor) == (9, 0.03)
+    assert (fit.window, fit.contrast_floor, fit.min_gain) == (9, 0.03, 0.04)
+    assert EstimatorConfig().scale_fit_min_gain == 0.04
+    with pytest.raises(ValueError, match=r"min_gain: must be a relative drop in \[0, 1\), got -0.1"):
+        ScaleFit(1.6, min_gain=-0.1)
+    with pytest.raises(ConfigError, match=r"scale_fit_min_gain: must be a relative drop in \[0, 0.5\], got 0.6"):
+        EstimatorConfig(scale_fit_min_gain=0.6).validate()
     assert (EstimatorConfig().scale_fit_window, EstimatorConfig().scale_fit_contrast_floor) == (9, 0.03)
     assert EstimatorConfig(scale_fit_window=0).validate().scale_fit_window == 0  # off
     for bad in (8, 1, 65, -3, True):
@@ -293,14 +321,15 @@ def test_the_node_parameters_reach_the_estimator_config() -> None:
             "scale_fit_prior_px": 80,
             "scale_fit_window": 15,
             "scale_fit_contrast_floor": 0.1,
+            "scale_fit_min_gain": 0.02,
         }
     ).estimator_config()
     assert (cfg.scale_fit_rows, cfg.scale_fit_cols, cfg.scale_fit_prior_px) == (3, 4, 80.0)
-    assert (cfg.scale_fit_window, cfg.scale_fit_contrast_floor) == (15, 0.1)
+    assert (cfg.scale_fit_window, cfg.scale_fit_contrast_floor, cfg.scale_fit_min_gain) == (15, 0.1, 0.02)
     shipped = load_params_file(Path(__file__).parents[2] / "config" / "maskmvs.yaml").estimator_config()
     assert (shipped.scale_fit_rows, shipped.scale_fit_cols, shipped.scale_fit_prior_px) == (6, 8, 50.0)
-    assert (shipped.scale_fit_window, shipped.scale_fit_contrast_floor) == (9, 0.03)
+    assert (shipped.scale_fit_window, shipped.scale_fit_contrast_floor, shipped.scale_fit_min_gain) == (9, 0.03, 0.04)
     with pytest.raises(ConfigError, match="scale_fit_window"):
-        validate_params({"scale_fit_window": 8}).estimator_config()
+        validate_params({"scale_fit_window": 8})  # validate_params builds the estimator config
     with pytest.raises(ConfigError, match="scale_fit_rows"):
         validate_params({"scale_fit_rows": 0})
