@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
-__all__ = ["ScaleFit", "local_normalise", "photometric_scale", "photometric_scale_map"]
+__all__ = ["ScaleFit", "box_mean", "local_normalise", "photometric_scale", "photometric_scale_map"]
 
 
 class ScaleFit:
@@ -105,24 +105,42 @@ def local_normalise(gray_xhw: torch.Tensor, window: int, floor: float) -> torch.
 
     The contrast is the root mean square of that difference over the window,
     plus ``floor`` (in the images' units: per-image standard deviations for
-    normalised images), so that a flat region stays near 0
-    instead of amplifying its noise without bound. The windows are
-    ``window`` x ``window`` px, cut at the image's edges.
+    normalised images), so that a flat region stays near 0 instead of
+    amplifying its noise without bound. The windows are ``window`` x
+    ``window`` px, cut at the image's edges.
     """
     shape = gray_xhw.shape
-    x = gray_xhw.reshape(-1, 1, *shape[-2:])
-    pad = window // 2
-    detail = x - F.avg_pool2d(x, window, 1, pad, count_include_pad=False)
-    contrast = F.avg_pool2d(detail * detail, window, 1, pad, count_include_pad=False).sqrt_()
+    x = gray_xhw.reshape(-1, *shape[-2:])
+    detail = x - box_mean(x, window)
+    contrast = box_mean(detail * detail, window).clamp_min_(0.0).sqrt_()  # rounding can leave -1e-12
     return (detail / contrast.add_(floor)).reshape(shape)
 
 
+def box_mean(x_nhw: torch.Tensor, window: int) -> torch.Tensor:
+    """The mean of every ``window`` x ``window`` px window (odd) of images (N, H, W), cut at the image's edges.
+
+    The same as ``avg_pool2d`` with ``count_include_pad=False``, from a float64 integral image (a tenth of
+    its time on a CPU core at 160x128, and as exact).
+    """
+    H, W = x_nhw.shape[-2:]
+    p = window // 2
+    c = F.pad(x_nhw.double(), (p + 1, p, p + 1, p)).cumsum_(-1).cumsum_(-2)
+    sums = c[:, window:, window:] - c[:, :-window, window:] - c[:, window:, :-window] + c[:, :-window, :-window]
+    ys, xs = torch.arange(H, device=x_nhw.device), torch.arange(W, device=x_nhw.device)
+    rows = (ys + p).clamp_max(H - 1) - (ys - p).clamp_min(0) + 1  # each window's height after the cut
+    cols = (xs + p).clamp_max(W - 1) - (xs - p).clamp_min(0) + 1
+    return (sums / (rows[:, None] * cols[None, :])).to(x_nhw.dtype)
+
+
 def _textured_pixels(gray_hw: torch.Tensor, max_pixels: int) -> torch.Tensor:
-    """Flat indices (at most ``max_pixels``, evenly spread) of the pixels whose gradient is above the median."""
+    """Flat indices (at most ``max_pixels``, evenly spread) of the pixels whose gradient is above the median.
+
+    A gradient of 1e-6 or less (a flat region, where :func:`box_mean`'s rounding is all there is) never counts.
+    """
     gx = F.pad(gray_hw[:, 1:] - gray_hw[:, :-1], (0, 1, 0, 0)).abs()
     gy = F.pad(gray_hw[1:, :] - gray_hw[:-1, :], (0, 0, 0, 1)).abs()
     mag = (gx + gy).flatten()
-    idx = torch.nonzero(mag > mag.median()).flatten()
+    idx = torch.nonzero(mag > mag.median().clamp_min(1e-6)).flatten()
     stride = max(1, -(-idx.numel() // max_pixels))
     return idx[::stride]
 

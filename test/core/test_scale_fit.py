@@ -8,11 +8,13 @@ import cv2
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.scale_fit import (
     ScaleFit,
     _curve_minima,
+    box_mean,
     local_normalise,
     photometric_scale,
     photometric_scale_map,
@@ -144,6 +146,15 @@ def test_the_window_and_the_floor_reach_the_error() -> None:
         assert float((other - default).abs().max()) > 1e-3
 
 
+@pytest.mark.parametrize(("window", "hw"), [(3, (7, 5)), (9, (128, 160)), (15, (40, 33)), (63, (16, 20))])
+def test_box_mean_is_the_mean_of_each_window_cut_at_the_edges(window: int, hw: tuple[int, int]) -> None:
+    x = 3.0 + torch.randn(2, *hw, generator=torch.Generator().manual_seed(window))
+    pooled = F.avg_pool2d(x[:, None], window, 1, window // 2, count_include_pad=False)[:, 0]
+    torch.testing.assert_close(box_mean(x, window), pooled, rtol=0, atol=1e-5)
+    corner = x[:, : window // 2 + 1, : window // 2 + 1].mean(dim=(1, 2))  # the top-left window, cut to its quarter
+    torch.testing.assert_close(box_mean(x, window)[:, 0, 0], corner, rtol=0, atol=1e-5)
+
+
 def test_local_normalise() -> None:
     ref, src, *_ = _scene()
     gray = src.mean(dim=2, keepdim=True)  # (1, 1, 1, H, W)
@@ -155,6 +166,11 @@ def test_local_normalise() -> None:
     assert float(interior.mean().abs()) < 0.05 and 0.7 < float(interior.square().mean().sqrt()) < 1.0
     flat = local_normalise(torch.full((2, H, W), 3.0), 9, 0.03)
     assert float(flat.abs().max()) < 1e-5  # a flat image stays 0, its noise (here none) is not amplified
+    for seed, value in ((0, 0.1), (1, 0.0), (2, -0.3), (3, 0.0)):
+        half = _scene(seed)[0].mean(dim=1)
+        half[..., W // 2 :] = value  # a flat half beside texture: the integral image's rounding must not make NaN
+        out = local_normalise(half, 9, 0.03)
+        assert bool(torch.isfinite(out).all()) and float(out[..., W // 2 + 8 :].abs().max()) < 1e-5
     noise = 0.003 * torch.randn(H, W, generator=torch.Generator().manual_seed(0))
     assert float(local_normalise(noise, 9, 0.03).abs().max()) < 0.5  # the floor bounds faint noise
 
