@@ -19,6 +19,7 @@ import numpy as np
 from maskmvs_ros.core.networks.masknet import MASKNET_COSTS
 from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
 from maskmvs_ros.core.precision import Precision
+from maskmvs_ros.core.scale_fit import is_window
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.yamlio import load_yaml
 
@@ -240,9 +241,10 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
         if not 1.0 <= self.scale_fit_prior_px <= 1e6:
             raise ConfigError(f"scale_fit_prior_px: must be a pixel count in [1, 1e6], got {self.scale_fit_prior_px!r}")
-        w = self.scale_fit_window
-        if isinstance(w, bool) or not isinstance(w, int) or not (w == 0 or (3 <= w <= 63 and w % 2 == 1)):
-            raise ConfigError(f"scale_fit_window: must be 0 (off) or an odd integer in [3, 63] px, got {w!r}")
+        if not is_window(self.scale_fit_window):
+            raise ConfigError(
+                f"scale_fit_window: must be 0 (off) or an odd integer in [3, 63] px, got {self.scale_fit_window!r}"
+            )
         if not 1e-4 <= self.scale_fit_contrast_floor <= 10.0:
             raise ConfigError(
                 f"scale_fit_contrast_floor: must be in [1e-4, 10] (per-image standard deviations), "

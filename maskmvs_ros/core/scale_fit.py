@@ -34,7 +34,12 @@ import torch.nn.functional as F
 
 from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
-__all__ = ["ScaleFit", "box_mean", "local_normalise", "photometric_scale", "photometric_scale_map"]
+__all__ = ["ScaleFit", "box_mean", "is_window", "local_normalise", "photometric_scale", "photometric_scale_map"]
+
+
+def is_window(window: object) -> bool:
+    """Whether ``window`` is a local normalisation window (px): 0 (off) or an odd integer in [3, 63]."""
+    return type(window) is int and (window == 0 or (3 <= window <= 63 and window % 2 == 1))
 
 
 class ScaleFit:
@@ -75,7 +80,7 @@ class ScaleFit:
             raise ValueError(f"prior_pixels: must be a pixel count in [1, 1e6], got {prior_pixels}")
         if not 0.0 <= min_gain < 1.0:
             raise ValueError(f"min_gain: must be a relative drop in [0, 1), got {min_gain!r}")
-        if type(window) is not int or not (window == 0 or (3 <= window <= 63 and window % 2 == 1)):
+        if not is_window(window):
             raise ValueError(f"window: must be 0 (off) or an odd integer in [3, 63] px, got {window!r}")
         if isinstance(contrast_floor, bool) or not 1e-4 <= contrast_floor <= 10.0:
             raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor!r}")
