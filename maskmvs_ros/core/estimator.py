@@ -199,6 +199,7 @@ class DepthEstimator:
                 config.scale_fit,
                 grid_hw=grid_hw,
                 prior_pixels=config.scale_fit_prior_px,
+                gain_ref=config.scale_fit_gain_ref,
                 window=config.scale_fit_window,
                 contrast_floor=config.scale_fit_contrast_floor,
                 min_gain=config.scale_fit_min_gain,
@@ -286,7 +287,7 @@ class DepthEstimator:
         local = f"{fit.window}px/{fit.contrast_floor:g}" if fit.window else "off"
         return (
             f"scale_fit={fit.scale_range:g} scale_fit_cells={rows}x{cols} scale_fit_prior_px={fit.prior_pixels:g} "
-            f"scale_fit_local={local} scale_fit_min_gain={fit.min_gain:g}"
+            f"scale_fit_gain_ref={fit.gain_ref:g} scale_fit_local={local} scale_fit_min_gain={fit.min_gain:g}"
         )
 
     def use_threads(self) -> None:

@@ -170,8 +170,13 @@ class EstimatorConfig:
         scale_fit_rows, scale_fit_cols: the scale fit's grid of cells, each
             with its own factor, moved towards the frame's by its evidence
             (default 6 x 8; 1 x 1: one factor per frame).
-        scale_fit_prior_px: a cell's scored pixels at which its own factor
-            counts half against the frame's (default 50).
+        scale_fit_prior_px: a cell's evidence at which its own factor counts
+            half against the frame's (default 50): its scored pixels, each
+            weighted by the cell's gain (the relative drop of its error from
+            the frame's factor to its own minimum) over ``scale_fit_gain_ref``.
+        scale_fit_gain_ref: the gain at which a cell's scored pixels count at
+            face value (default 0.1; 0: each counts 1 whatever the gain, as in
+            sessions 16-17).
         scale_fit_window: the scale fit's local normalisation window (px at
             network size, odd; default 9; 0 = off: the per-image normalised
             images as they are), which makes its photometric error blind to
@@ -206,6 +211,7 @@ class EstimatorConfig:
     scale_fit_rows: int = 6
     scale_fit_cols: int = 8
     scale_fit_prior_px: float = 50.0
+    scale_fit_gain_ref: float = 0.1
     scale_fit_window: int = 9
     scale_fit_contrast_floor: float = 0.03
     scale_fit_min_gain: float = 0.04
@@ -229,6 +235,7 @@ class EstimatorConfig:
             "plane_max_depth_m",
             "scale_fit",
             "scale_fit_prior_px",
+            "scale_fit_gain_ref",
             "scale_fit_contrast_floor",
             "scale_fit_min_gain",
         ):
@@ -241,6 +248,10 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
         if not 1.0 <= self.scale_fit_prior_px <= 1e6:
             raise ConfigError(f"scale_fit_prior_px: must be a pixel count in [1, 1e6], got {self.scale_fit_prior_px!r}")
+        if not (self.scale_fit_gain_ref == 0 or 1e-3 <= self.scale_fit_gain_ref <= 1.0):
+            raise ConfigError(
+                f"scale_fit_gain_ref: must be 0 (off) or a relative drop in [0.001, 1], got {self.scale_fit_gain_ref!r}"
+            )
         if not is_window(self.scale_fit_window):
             raise ConfigError(
                 f"scale_fit_window: must be 0 (off) or an odd integer in [3, 63] px, got {self.scale_fit_window!r}"

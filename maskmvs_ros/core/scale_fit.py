@@ -18,8 +18,13 @@ ends, or where the error curve is flat, the frame keeps scale 1.
 
 With a grid of cells (:attr:`ScaleFit.grid_hw`, default 6 x 8) each cell's
 pixels also give the cell its own error curve and scale, which moves the
-frame's scale there in proportion to the cell's evidence: the weight
-``n / (n + prior_pixels)`` for ``n`` scored pixels. The cells' log factors,
+frame's scale there in proportion to the cell's evidence ``e``: the weight
+``e / (e + prior_pixels)``, with ``e = n * gain / gain_ref`` for ``n``
+scored pixels whose mean error drops by ``gain`` (relative) from the
+frame's factor to the cell's own minimum (``e = n`` with ``gain_ref`` 0).
+A cell whose own factor explains its pixels barely better than the frame's
+(a shallow curve: blur, noise, pose error) then moves the frame's factor
+less than one with a deep minimum over as many pixels. The cells' log factors,
 upsampled bilinearly, make a smooth factor map that fixes the low-frequency
 part of what the network got wrong (a far wall read too near, a floor's
 slope) from parallax.
@@ -53,7 +58,11 @@ class ScaleFit:
         min_gain: the least relative drop of the error from scale 1 that counts as a fit (frame and cells).
         max_pixels: the most pixels scored with one factor per frame (evenly spread over the more textured half).
         grid_hw: cells (rows, columns), each with its own factor; (1, 1) is one factor per frame.
-        prior_pixels: the scored pixels at which a cell's own scale counts half against the frame's.
+        prior_pixels: the evidence (scored pixels, weighted by ``gain_ref``) at which a cell's own scale counts
+            half against the frame's.
+        gain_ref: the relative drop of a cell's error from the frame's factor to the cell's own minimum at
+            which its scored pixels count at face value (twice the drop: twice the evidence); 0: every scored
+            pixel counts 1, whatever the drop (sessions 16-17).
         grid_max_pixels: the most pixels scored with more than one cell (the frame's factor uses the same pixels).
         window: the local normalisation's window (px at the depth map's size, odd; 0: the images as given).
         contrast_floor: the local normalisation's least contrast, in per-image standard deviations.
@@ -71,6 +80,7 @@ class ScaleFit:
         grid_max_pixels: int = 8192,
         window: int = 9,
         contrast_floor: float = 0.03,
+        gain_ref: float = 0.1,
     ) -> None:
         if not (scale_range > 1.0 and math.isfinite(scale_range)):
             raise ValueError(f"scale_range: must be a finite factor above 1, got {scale_range}")
@@ -84,7 +94,9 @@ class ScaleFit:
             raise ValueError(f"window: must be 0 (off) or an odd integer in [3, 63] px, got {window!r}")
         if isinstance(contrast_floor, bool) or not 1e-4 <= contrast_floor <= 10.0:
             raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor!r}")
-        self.window, self.contrast_floor = window, float(contrast_floor)
+        if isinstance(gain_ref, bool) or not (gain_ref == 0 or 1e-3 <= gain_ref <= 1.0):
+            raise ValueError(f"gain_ref: must be 0 (off) or a relative drop in [0.001, 1], got {gain_ref!r}")
+        self.window, self.contrast_floor, self.gain_ref = window, float(contrast_floor), float(gain_ref)
         half = max(1, math.ceil(math.log(scale_range) / log_step))
         self.scale_range, self.steps, self.truncate, self.min_gain = scale_range, 2 * half + 1, truncate, min_gain
         self.max_pixels, self.grid_max_pixels = max_pixels, grid_max_pixels
@@ -236,8 +248,10 @@ def photometric_scale_map(
 
     Inputs as :func:`photometric_scale`. A cell's own scale (from the error
     curve of its scored pixels, each averaged over the neighbours that see
-    it) counts with the weight ``n / (n + prior_pixels)`` for its ``n``
-    pixels, and 0 without a clear minimum or with fewer than 16 pixels; the
+    it) counts with the weight ``e / (e + prior_pixels)`` for its evidence
+    ``e``: its ``n`` pixels times the relative drop of its error from the
+    frame's factor to its own minimum, over :attr:`ScaleFit.gain_ref` (``n``
+    with ``gain_ref`` 0); 0 without a clear minimum or with fewer than 16 pixels. The
     cells' log factors are upsampled bilinearly to H x W. A 1 x 1 grid
     gives the frame's factor of :func:`photometric_scale` everywhere.
     """
@@ -248,6 +262,22 @@ def photometric_scale_map(
     if cells_b1rc is None:
         return scale_b.view(-1, 1, 1, 1).expand(-1, 1, H, W)
     return F.interpolate(cells_b1rc, size=(H, W), mode="bilinear", align_corners=False).exp_()
+
+
+def _gain_from(c_gs: torch.Tensor, log_s: torch.Tensor, fit: ScaleFit) -> torch.Tensor:
+    """(G,): each error curve's (G, steps) relative drop from its value at log scale ``log_s`` to its least value.
+
+    ``log_s`` is a 0-d tensor; the curves are interpolated linearly between the grid's scales (clamped to its ends).
+    The drop is 0 where a curve is 0 at ``log_s``.
+    """
+    S = c_gs.shape[1]
+    log_scales_s = fit.log_scales_on(c_gs.device)
+    pos = ((log_s.to(log_scales_s.dtype) - log_scales_s[0]) / (log_scales_s[1] - log_scales_s[0])).clamp(0, S - 1)
+    i0 = pos.floor().long().clamp_max(S - 2)
+    frac = (pos - i0).to(c_gs.dtype)
+    at = c_gs[:, i0] * (1 - frac) + c_gs[:, i0 + 1] * frac
+    drop = (at - c_gs.min(dim=1).values).clamp_min(0)
+    return torch.where(at > 0, drop / at.clamp_min(torch.finfo(at.dtype).tiny), torch.zeros_like(at))
 
 
 def _fit(
@@ -298,7 +328,9 @@ def _fit(
         cell_p = (idx // W * rows // H) * cols + (idx % W) * cols // W
         n_g = torch.zeros(rows * cols, dtype=torch.float64, device=dev).index_add_(0, cell_p, (seen_p > 0).double())
         sum_gs = torch.zeros(S, rows * cols, dtype=torch.float64, device=dev).index_add_(1, cell_p, e_sp).T
-        log_g, clear_g = _curve_minima(sum_gs / n_g.clamp_min(1)[:, None], fit)
-        w_g = torch.where(clear_g & (n_g >= 16), n_g / (n_g + fit.prior_pixels), torch.zeros_like(n_g))
+        c_gs = sum_gs / n_g.clamp_min(1)[:, None]
+        log_g, clear_g = _curve_minima(c_gs, fit)
+        e_g = n_g * (_gain_from(c_gs, log_s, fit) / fit.gain_ref) if fit.gain_ref else n_g  # the cells' evidence
+        w_g = torch.where(clear_g & (n_g >= 16), e_g / (e_g + fit.prior_pixels), torch.zeros_like(n_g))
         cells_b1rc[i, 0] = (log_s + w_g * (log_g - log_s)).float().view(rows, cols)
     return scale_b, curves_bs, cells_b1rc

@@ -108,9 +108,19 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "scale_fit_prior_px",
         50.0,
-        "the scored pixels at which a cell's own scale counts half against the frame's (more: smoother)",
+        "the evidence (scored pixels, weighted by scale_fit_gain_ref) at which a cell's own scale counts half "
+        "against the frame's (more: smoother)",
         1.0,
         1e6,
+    ),
+    ParamSpec(
+        "scale_fit_gain_ref",
+        0.1,
+        "the relative drop of a cell's error from the frame's factor to the cell's own minimum at which its scored "
+        "pixels count at face value in its evidence (a deeper drop counts more, a shallower one less); "
+        "0 = every pixel counts 1",
+        0.0,
+        1.0,
     ),
     ParamSpec(
         "scale_fit_window",
@@ -359,6 +369,7 @@ class NodeParams:
             scale_fit_rows=v["scale_fit_rows"],
             scale_fit_cols=v["scale_fit_cols"],
             scale_fit_prior_px=v["scale_fit_prior_px"],
+            scale_fit_gain_ref=v["scale_fit_gain_ref"],
             scale_fit_window=v["scale_fit_window"],
             scale_fit_contrast_floor=v["scale_fit_contrast_floor"],
             scale_fit_min_gain=v["scale_fit_min_gain"],

@@ -88,7 +88,8 @@ class TestPlaneSweepOnAnalyticPlane:
         text = _planesweep().describe()
         assert "method=planesweep" in text and "resolution=128x96" in text and "planes[16]" in text
         defaults = (
-            " scale_fit=1.6 scale_fit_cells=6x8 scale_fit_prior_px=50 scale_fit_local=9px/0.03 scale_fit_min_gain=0.04 "
+            " scale_fit=1.6 scale_fit_cells=6x8 scale_fit_prior_px=50 scale_fit_gain_ref=0.1 scale_fit_local=9px/0.03"
+            " scale_fit_min_gain=0.04 "
         )
         assert defaults in text
         per_frame = _planesweep(
@@ -98,10 +99,12 @@ class TestPlaneSweepOnAnalyticPlane:
             scale_fit_prior_px=20.0,
             scale_fit_window=0,
             scale_fit_min_gain=0.02,
+            scale_fit_gain_ref=0.0,
         )
         assert per_frame.scale_fit is not None and per_frame.scale_fit.per_frame
         session_16 = (
-            " scale_fit=2 scale_fit_cells=1x1 scale_fit_prior_px=20 scale_fit_local=off scale_fit_min_gain=0.02 "
+            " scale_fit=2 scale_fit_cells=1x1 scale_fit_prior_px=20 scale_fit_gain_ref=0 scale_fit_local=off"
+            " scale_fit_min_gain=0.02 "
         )
         assert session_16 in per_frame.describe()
         local = _planesweep(scale_fit_window=15, scale_fit_contrast_floor=0.1)

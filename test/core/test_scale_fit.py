@@ -14,6 +14,7 @@ from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.scale_fit import (
     ScaleFit,
     _curve_minima,
+    _gain_from,
     box_mean,
     local_normalise,
     photometric_scale,
@@ -280,10 +281,53 @@ def test_a_large_prior_keeps_the_frames_factor_everywhere() -> None:
     wrong = _halves(inv, 1.3, 0.8)
     frame = photometric_scale(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4)))[0]
     factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=1e6))
-    # about 300 pixels a cell: weight 3e-4 on log factors 0.5 apart
+    # about 300 pixels a cell with gains up to about 0.9 over gain_ref 0.1: weight < 4e-3 on log factors 0.5 apart
+    assert torch.allclose(factor, frame.view(1, 1, 1, 1).expand(1, 1, H, W), rtol=2e-3)
+    pixels_only = ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=1e6, gain_ref=0.0)  # weight 3e-4
+    factor = photometric_scale_map(ref, src, K_b, K_src, T, wrong, pixels_only)
     assert torch.allclose(factor, frame.view(1, 1, 1, 1).expand(1, 1, H, W), rtol=3e-4)
     small = photometric_scale_map(ref, src, K_b, K_src, T, wrong, ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=5.0))
     assert float((small - frame).abs().max()) > 0.1  # and a small prior does move the cells
+
+
+def _moved(noise: float, gain_ref: float) -> float:
+    """How far the right half's cells move from the frame's factor towards their own (0: none, 1: all the way).
+
+    The right half's depth is 0.8 times the truth and the left's 1.3 times (the frame's factor follows the left);
+    ``noise`` std of noise on the neighbour's right half makes the error curves there shallower.
+    """
+    ref, src, K_b, K_src, T, inv = _scene(seed=8)
+    src[..., W // 2 :] += noise * torch.randn(src[..., W // 2 :].shape, generator=torch.Generator().manual_seed(0))
+    wrong = _halves(inv, 1.3, 0.8)
+    fit = ScaleFit(1.6, grid_hw=(4, 4), prior_pixels=200.0, gain_ref=gain_ref)
+    frame = float(photometric_scale(ref, src, K_b, K_src, T, wrong, fit)[0])
+    right = float(photometric_scale_map(ref, src, K_b, K_src, T, wrong, fit)[..., -W // 8 :].median())
+    assert frame * 1.3 == pytest.approx(1.0, abs=0.03)
+    return float((np.log(right) - np.log(frame)) / (np.log(1 / 0.8) - np.log(frame)))
+
+
+def test_the_gain_weights_each_cells_evidence() -> None:
+    """With ``gain_ref`` a cell's pixels count by how much better its own factor explains them than the frame's."""
+    clean, noisy = _moved(0.0, 0.1), _moved(1.5, 0.1)
+    # a deep drop from the frame's factor (1.25 times the depth: gain ~0.5) counts ~5 times its pixels
+    assert clean > 0.85
+    assert noisy < clean - 0.05  # the shallower curve of a noisy cell moves it less
+    # with gain_ref 0 a pixel is a pixel: ~300 pixels against a prior of 200 move both the same, 0.6 of the way
+    assert _moved(0.0, 0.0) == pytest.approx(_moved(1.5, 0.0), abs=0.02)
+    assert _moved(0.0, 0.0) < 0.65
+
+
+def test_the_gain_from_the_frames_factor_on_random_curves() -> None:
+    fit = ScaleFit(1.6)
+    S, log_scales = fit.steps, fit.log_scales_s.numpy()
+    curves = np.random.default_rng(1).uniform(0.2, 1.0, (50, S))
+    curves[0] = 0.0  # an all-zero curve: gain 0
+    for log_s in (0.0, float(log_scales[3]), 0.5 * float(log_scales[4] + log_scales[5]), -0.2, 0.3, 9.0, -9.0):
+        gain = _gain_from(torch.from_numpy(curves), torch.tensor(log_s, dtype=torch.float64), fit).numpy()
+        at = np.array([np.interp(np.clip(log_s, log_scales[0], log_scales[-1]), log_scales, c) for c in curves])
+        want = np.where(at > 0, (at - curves.min(axis=1)) / np.where(at > 0, at, 1.0), 0.0)
+        np.testing.assert_allclose(gain, want, rtol=1e-12, atol=1e-13)
+        assert gain[0] == 0.0 and (gain >= 0).all() and (gain < 1).all()
 
 
 def test_grid_and_config_checks() -> None:
@@ -327,6 +371,18 @@ def test_grid_and_config_checks() -> None:
         ScaleFit(1.6, contrast_floor=0.0)
     with pytest.raises(ConfigError, match=r"scale_fit_contrast_floor: must be in \[1e-4, 10\] .*, got 20.0"):
         EstimatorConfig(scale_fit_contrast_floor=20.0).validate()
+    assert fit.gain_ref == EstimatorConfig().scale_fit_gain_ref == 0.1
+    assert ScaleFit(1.6, gain_ref=0).gain_ref == 0
+    assert EstimatorConfig(scale_fit_gain_ref=0).validate().scale_fit_gain_ref == 0
+    for bad in (-0.1, 1e-4, 1.5, True):
+        with pytest.raises(
+            ValueError, match=rf"gain_ref: must be 0 \(off\) or a relative drop in \[0.001, 1\], got {bad}"
+        ):
+            ScaleFit(1.6, gain_ref=bad)
+    with pytest.raises(ConfigError, match=r"scale_fit_gain_ref: must be 0 \(off\) or a relative drop in \[0.001, 1\]"):
+        EstimatorConfig(scale_fit_gain_ref=2.0).validate()
+    with pytest.raises(ConfigError, match="scale_fit_gain_ref"):
+        EstimatorConfig(scale_fit_gain_ref=float("nan")).validate()
 
 
 def test_the_node_parameters_reach_the_estimator_config() -> None:
@@ -335,15 +391,17 @@ def test_the_node_parameters_reach_the_estimator_config() -> None:
             "scale_fit_rows": 3,
             "scale_fit_cols": 4,
             "scale_fit_prior_px": 80,
+            "scale_fit_gain_ref": 0.2,
             "scale_fit_window": 15,
             "scale_fit_contrast_floor": 0.1,
             "scale_fit_min_gain": 0.02,
         }
     ).estimator_config()
-    assert (cfg.scale_fit_rows, cfg.scale_fit_cols, cfg.scale_fit_prior_px) == (3, 4, 80.0)
+    assert (cfg.scale_fit_rows, cfg.scale_fit_cols, cfg.scale_fit_prior_px, cfg.scale_fit_gain_ref) == (3, 4, 80.0, 0.2)
     assert (cfg.scale_fit_window, cfg.scale_fit_contrast_floor, cfg.scale_fit_min_gain) == (15, 0.1, 0.02)
     shipped = load_params_file(Path(__file__).parents[2] / "config" / "maskmvs.yaml").estimator_config()
     assert (shipped.scale_fit_rows, shipped.scale_fit_cols, shipped.scale_fit_prior_px) == (6, 8, 50.0)
+    assert shipped.scale_fit_gain_ref == 0.1
     assert (shipped.scale_fit_window, shipped.scale_fit_contrast_floor, shipped.scale_fit_min_gain) == (9, 0.03, 0.04)
     with pytest.raises(ConfigError, match="scale_fit_window"):
         validate_params({"scale_fit_window": 8})  # validate_params builds the estimator config
