@@ -27,7 +27,7 @@ EXPERIMENTS = sorted((REPO / "experiments").glob("train_*.yaml"))
 
 
 def test_config_holds_the_shipped_lineage_and_nothing_else() -> None:
-    assert len(LINEAGE) == 8 and not list((REPO / "config").glob("train_*.yaml"))
+    assert len(LINEAGE) == 9 and not list((REPO / "config").glob("train_*.yaml"))
 
 
 @pytest.mark.parametrize("doc", ["docs/training.md", "experiments/README.md", "README.md"])
