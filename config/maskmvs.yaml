@@ -44,12 +44,12 @@
     scale_fit_rows: 6
     # the scale fit's grid of cells (columns); see scale_fit_rows
     scale_fit_cols: 8
-    # the evidence (scored pixels, weighted by scale_fit_gain_ref) at which a cell's own scale counts half
-    # against the frame's (more: smoother)
+    # the evidence (scored pixels, each weighted by the cell's gain over scale_fit_gain_ref) at which a cell's
+    # own scale counts half against the frame's (more: smoother)
     scale_fit_prior_px: 50.0
     # the relative drop of a cell's error from the frame's factor to the cell's own minimum at which its scored
     # pixels count at face value in its evidence (a deeper drop counts more, a shallower one less); 0 = every
-    # pixel counts 1
+    # pixel counts 1; else 0.001-1
     scale_fit_gain_ref: 0.1
     # the scale fit's local normalisation window, px at network size (odd): its photometric error ignores
     # exposure, gain and vignetting changes between views; 0 = off, else odd, 3-63

@@ -2,8 +2,8 @@
 # step 9: constant rates 1e-4 / 6e-5, balanced BCE, float32 snapshots every 100 steps) from the session-17 shipped
 # weights, seed 69, bf16 autocast with channels_last on an AVX512-BF16 machine (0.93 s a step on one core, against
 # 2.7 s in fp32 on the AVX2 machine of sessions 13-17), 2400 stage-1 steps and no stage 2. The shipped weights are
-# the mean of the session-17 weights and the mean of the first 12 snapshots (steps 100-1200, constant rates: the
-# same bits as a 1200-step run):
+# the mean of the session-17 weights and the mean of the first 12 snapshots (steps 100-1200; at constant rates a
+# 1200-step run should write the same 12 snapshots, not checked):
 #   maskmvs train run --config config/training/train_w025_ft69_swa_long_bf16_seed69.yaml --run-dir ~/.cache/maskmvs/ft69 \
 #     --init-weights <the session-17 weights: git show 6727ea9:maskmvs_ros/weights/maskmvs_w025.safetensors>
 model:

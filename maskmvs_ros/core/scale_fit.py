@@ -58,8 +58,8 @@ class ScaleFit:
         min_gain: the least relative drop of the error from scale 1 that counts as a fit (frame and cells).
         max_pixels: the most pixels scored with one factor per frame (evenly spread over the more textured half).
         grid_hw: cells (rows, columns), each with its own factor; (1, 1) is one factor per frame.
-        prior_pixels: the evidence (scored pixels, weighted by ``gain_ref``) at which a cell's own scale counts
-            half against the frame's.
+        prior_pixels: the evidence (scored pixels, each weighted by the cell's gain over ``gain_ref``) at which a
+            cell's own scale counts half against the frame's.
         gain_ref: the relative drop of a cell's error from the frame's factor to the cell's own minimum at
             which its scored pixels count at face value (twice the drop: twice the evidence); 0: every scored
             pixel counts 1, whatever the drop (sessions 16-17).
@@ -268,14 +268,15 @@ def _gain_from(c_gs: torch.Tensor, log_s: torch.Tensor, fit: ScaleFit) -> torch.
     """(G,): each error curve's (G, steps) relative drop from its value at log scale ``log_s`` to its least value.
 
     ``log_s`` is a 0-d tensor; the curves are interpolated linearly between the grid's scales (clamped to its ends).
-    The drop is 0 where a curve is 0 at ``log_s``.
+    The drop is 0 where a curve is 0 at ``log_s``. The grid index stays on the device (no host sync on CUDA).
     """
     S = c_gs.shape[1]
     log_scales_s = fit.log_scales_on(c_gs.device)
     pos = ((log_s.to(log_scales_s.dtype) - log_scales_s[0]) / (log_scales_s[1] - log_scales_s[0])).clamp(0, S - 1)
     i0 = pos.floor().long().clamp_max(S - 2)
     frac = (pos - i0).to(c_gs.dtype)
-    at = c_gs[:, i0] * (1 - frac) + c_gs[:, i0 + 1] * frac
+    pair_g2 = c_gs.index_select(1, torch.stack([i0, i0 + 1]).reshape(2))  # a 0-d index would call .item()
+    at = pair_g2[:, 0] * (1 - frac) + pair_g2[:, 1] * frac
     drop = (at - c_gs.min(dim=1).values).clamp_min(0)
     return torch.where(at > 0, drop / at.clamp_min(torch.finfo(at.dtype).tiny), torch.zeros_like(at))
 

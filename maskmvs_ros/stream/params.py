@@ -108,8 +108,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "scale_fit_prior_px",
         50.0,
-        "the evidence (scored pixels, weighted by scale_fit_gain_ref) at which a cell's own scale counts half "
-        "against the frame's (more: smoother)",
+        "the evidence (scored pixels, each weighted by the cell's gain over scale_fit_gain_ref) at which a cell's "
+        "own scale counts half against the frame's (more: smoother)",
         1.0,
         1e6,
     ),
@@ -118,7 +118,7 @@ PARAMS: tuple[ParamSpec, ...] = (
         0.1,
         "the relative drop of a cell's error from the frame's factor to the cell's own minimum at which its scored "
         "pixels count at face value in its evidence (a deeper drop counts more, a shallower one less); "
-        "0 = every pixel counts 1",
+        "0 = every pixel counts 1; else 0.001-1",
         0.0,
         1.0,
     ),

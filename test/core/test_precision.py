@@ -112,9 +112,12 @@ def test_bf16_depth_matches_fp32_on_real_frames(shared_data) -> None:
 
     Measured here (2026-12-16, session 7 code) for these frames, mean and p99 of |bf16 - fp32| / fp32:
     0.41% and 1.1% at 160x128 (the training size), 0.66% and 3.9% at 320x240.
-    The bounds are about twice that. The networks are compared without the scale fit (session 14 on), whose
-    cells can settle on another factor for a change of depth this small (session 18, on an AVX512-BF16
-    machine: mean 1.3% and p99 21% with the default cells, 0.29% and 0.83% without the fit, 160x128).
+    The bounds are about twice that. The networks are compared without the scale fit (a default since session
+    14): a few of its cells can settle on another factor for a change of depth this small. Session 18, on an
+    AVX512-BF16 machine with the session-17 weights at 160x128: mean 1.3% and p99 21% with the default cells,
+    0.29% and 0.83% without the fit; with the session-18 weights and the fit, 0.21% / 0.61% at 160x128 and
+    0.81% / 15.5% at 320x240. With the fit only the mean is bounded (by 3%), a guard against a fit that bf16
+    throws off everywhere.
     """
     from maskmvs_ros.data.datasets.sevenscenes import load_sevenscenes
 
@@ -134,3 +137,10 @@ def test_bf16_depth_matches_fp32_on_real_frames(shared_data) -> None:
         assert rel.mean() < max_mean, (h, w, rel.mean())
         assert np.percentile(rel, 99) < max_p99, (h, w, np.percentile(rel, 99))
         assert np.abs(b.confidence_hw - a.confidence_hw).mean() < 0.005
+        fitted = [
+            DepthEstimator.from_config(EstimatorConfig(device="cpu", precision=p, height=h, width=w)).estimate(
+                views[1], [views[0], views[2]]
+            )
+            for p in ("fp32", "bf16")
+        ]
+        assert (np.abs(fitted[1].depth_hw - fitted[0].depth_hw) / fitted[0].depth_hw).mean() < 0.03, (h, w)

@@ -10,6 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from maskmvs_ros.core import scale_fit
 from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.scale_fit import (
     ScaleFit,
@@ -309,12 +310,38 @@ def _moved(noise: float, gain_ref: float) -> float:
 def test_the_gain_weights_each_cells_evidence() -> None:
     """With ``gain_ref`` a cell's pixels count by how much better its own factor explains them than the frame's."""
     clean, noisy = _moved(0.0, 0.1), _moved(1.5, 0.1)
-    # a deep drop from the frame's factor (1.25 times the depth: gain ~0.5) counts ~5 times its pixels
+    # a deep drop from the frame's factor (the right half's depth is 1.6 times off it: gain ~0.8) counts ~8 times
     assert clean > 0.85
     assert noisy < clean - 0.05  # the shallower curve of a noisy cell moves it less
-    # with gain_ref 0 a pixel is a pixel: ~300 pixels against a prior of 200 move both the same, 0.6 of the way
+    # with gain_ref 0 a pixel is a pixel: ~210 scored pixels against a prior of 200 move both alike, half the way
     assert _moved(0.0, 0.0) == pytest.approx(_moved(1.5, 0.0), abs=0.02)
     assert _moved(0.0, 0.0) < 0.65
+
+
+def test_the_gain_is_measured_from_the_frames_factor(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cells' gain starts at the frame's fitted factor (not at factor 1, where ``min_gain`` is judged)."""
+    ref, src, K_b, K_src, T, inv = _scene(seed=8)
+    wrong = _halves(inv, 1.3, 0.8)
+    fit = ScaleFit(1.6, grid_hw=(4, 4))
+    seen: list[float] = []
+
+    def spy(c_gs: torch.Tensor, log_s: torch.Tensor, f: ScaleFit) -> torch.Tensor:
+        seen.append(float(log_s))
+        return _gain_from(c_gs, log_s, f)
+
+    monkeypatch.setattr(scale_fit, "_gain_from", spy)
+    photometric_scale_map(ref, src, K_b, K_src, T, wrong, fit)
+    frame = float(photometric_scale(ref, src, K_b, K_src, T, wrong, fit)[0])
+    assert len(seen) == 1 and np.exp(seen[0]) == pytest.approx(frame, rel=1e-6)
+    assert abs(np.log(frame)) > 0.1  # far from factor 1, so the start matters
+
+
+def test_the_gain_needs_no_host_sync() -> None:
+    """On the meta device any ``.item()`` (a CUDA host sync) raises: the grid index stays a device tensor."""
+    fit = ScaleFit(1.6)
+    c_gs = torch.rand(48, fit.steps, dtype=torch.float64)
+    gain = _gain_from(c_gs.to("meta"), torch.tensor(0.1, dtype=torch.float64, device="meta"), fit)
+    assert gain.shape == (48,) and gain.device.type == "meta"
 
 
 def test_the_gain_from_the_frames_factor_on_random_curves() -> None:
