@@ -21,17 +21,17 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from maskmvs_ros.core.estimator_config import PhotoCost
 from maskmvs_ros.core.methods.base import MethodOutput
-from maskmvs_ros.core.scale_fit import box_mean
 
 __all__ = ["PlaneSweepMethod"]
 
 
 def _box(x: torch.Tensor, window: int) -> torch.Tensor:
-    """Windowed mean over the last two dims of (M, C, H, W), edges renormalised (:func:`box_mean`)."""
-    return box_mean(x.flatten(0, 1), window).view_as(x)
+    """Windowed mean over the last two dims of (M, C, H, W), edges renormalised."""
+    return F.avg_pool2d(x, window, stride=1, padding=window // 2, count_include_pad=False)
 
 
 def _sqrt(x: torch.Tensor) -> torch.Tensor:
