@@ -19,7 +19,7 @@ import numpy as np
 from maskmvs_ros.core.networks.masknet import MASKNET_COSTS
 from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
 from maskmvs_ros.core.precision import Precision
-from maskmvs_ros.core.scale_fit import is_window
+from maskmvs_ros.core.scale_fit import is_gain_ref, is_window
 from maskmvs_ros.errors import ConfigError
 from maskmvs_ros.yamlio import load_yaml
 
@@ -248,7 +248,7 @@ class EstimatorConfig:
                 raise ConfigError(f"{name}: must be an integer in [1, 64] cells, got {v!r}")
         if not 1.0 <= self.scale_fit_prior_px <= 1e6:
             raise ConfigError(f"scale_fit_prior_px: must be a pixel count in [1, 1e6], got {self.scale_fit_prior_px!r}")
-        if not (self.scale_fit_gain_ref == 0 or 1e-3 <= self.scale_fit_gain_ref <= 1.0):
+        if not is_gain_ref(self.scale_fit_gain_ref):
             raise ConfigError(
                 f"scale_fit_gain_ref: must be 0 (off) or a relative drop in [0.001, 1], got {self.scale_fit_gain_ref!r}"
             )

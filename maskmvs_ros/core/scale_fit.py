@@ -39,12 +39,27 @@ import torch.nn.functional as F
 
 from maskmvs_ros.core.geometry.warp import _grid_constants, plane_sweep_affine
 
-__all__ = ["ScaleFit", "box_mean", "is_window", "local_normalise", "photometric_scale", "photometric_scale_map"]
+__all__ = [
+    "ScaleFit",
+    "box_mean",
+    "is_gain_ref",
+    "is_window",
+    "local_normalise",
+    "photometric_scale",
+    "photometric_scale_map",
+]
 
 
 def is_window(window: object) -> bool:
     """Whether ``window`` is a local normalisation window (px): 0 (off) or an odd integer in [3, 63]."""
     return type(window) is int and (window == 0 or (3 <= window <= 63 and window % 2 == 1))
+
+
+def is_gain_ref(gain_ref: object) -> bool:
+    """Whether ``gain_ref`` is a cells' evidence reference gain: 0 (off) or a relative drop in [0.001, 1]."""
+    return (
+        isinstance(gain_ref, (int, float)) and type(gain_ref) is not bool and (gain_ref == 0 or 1e-3 <= gain_ref <= 1.0)
+    )
 
 
 class ScaleFit:
@@ -94,7 +109,7 @@ class ScaleFit:
             raise ValueError(f"window: must be 0 (off) or an odd integer in [3, 63] px, got {window!r}")
         if isinstance(contrast_floor, bool) or not 1e-4 <= contrast_floor <= 10.0:
             raise ValueError(f"contrast_floor: must be in [1e-4, 10] (normalised units), got {contrast_floor!r}")
-        if isinstance(gain_ref, bool) or not (gain_ref == 0 or 1e-3 <= gain_ref <= 1.0):
+        if not is_gain_ref(gain_ref):
             raise ValueError(f"gain_ref: must be 0 (off) or a relative drop in [0.001, 1], got {gain_ref!r}")
         self.window, self.contrast_floor, self.gain_ref = window, float(contrast_floor), float(gain_ref)
         half = max(1, math.ceil(math.log(scale_range) / log_step))
