@@ -90,13 +90,16 @@ class KeyframeConfig:
         """
         if not self.baseline_depth_m > 0 or median_depth_m is None or not median_depth_m > 0:
             return self
-        f = min(max(median_depth_m / self.baseline_depth_m, _MIN_BASELINE_SCALE), _MAX_BASELINE_SCALE)
+        return self.scaled(min(max(median_depth_m / self.baseline_depth_m, _MIN_BASELINE_SCALE), _MAX_BASELINE_SCALE))
+
+    def scaled(self, factor: float) -> KeyframeConfig:
+        """These limits with the baselines and ``keyframe_min_distance`` multiplied by ``factor``."""
         return dataclasses.replace(
             self,
-            keyframe_min_distance=self.keyframe_min_distance * f,
-            optimal_baseline=self.optimal_baseline * f,
-            min_baseline=self.min_baseline * f,
-            max_baseline=self.max_baseline * f,
+            keyframe_min_distance=self.keyframe_min_distance * factor,
+            optimal_baseline=self.optimal_baseline * factor,
+            min_baseline=self.min_baseline * factor,
+            max_baseline=self.max_baseline * factor,
         )
 
     def validate(self) -> KeyframeConfig:

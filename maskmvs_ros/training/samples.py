@@ -3,7 +3,10 @@
 Frames (real or pre-rendered synthetic) are resized once to the training
 resolution and held in memory as uint8 images, float32 depth (m, NaN
 invalid), camera-to-world poses (m) and K (px). Neighbours are chosen with
-the keyframe buffer's baseline penalty (:func:`maskmvs_ros.stream.keyframes.select_neighbours`).
+the keyframe buffer's baseline penalty (:func:`maskmvs_ros.stream.keyframes.select_neighbours`),
+in the unscaled scene, or with ``metric_baselines`` in the scene after its
+scale augmentation, so that the baselines are the node's in metres at every
+scale (a far wall then comes with the short baseline it has in the node).
 """
 
 from __future__ import annotations
@@ -22,7 +25,10 @@ from maskmvs_ros.errors import DataError
 from maskmvs_ros.stream.keyframes import KeyframeConfig, select_neighbours
 from maskmvs_ros.types import PosedImage, SequenceFrame
 
-__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter"]
+__all__ = ["FrameStore", "TupleSampler", "Batch", "photometric_jitter", "SCALE_BIN_STEP"]
+
+SCALE_BIN_STEP = 1.1
+"""With ``metric_baselines`` a tuple's neighbours are chosen for its scale factor rounded to a power of this."""
 
 
 @dataclass
@@ -119,6 +125,7 @@ class TupleSampler:
         flip: float = 0.0,
         scale_range: tuple[float, float] = (1.0, 1.0),
         seed: int = 0,
+        metric_baselines: bool = False,
     ) -> None:
         if not stores:
             raise DataError("training data: no frame stores")
@@ -132,18 +139,21 @@ class TupleSampler:
         self.jitter = jitter
         self.flip = flip
         self.scale_range = (float(scale_range[0]), float(scale_range[1]))
+        self.metric_baselines = metric_baselines
         self.rng = np.random.default_rng(seed)
-        self._pools: dict[tuple[int, int], list[int]] = {}
+        self._pools: dict[tuple[int, int, int], list[int]] = {}
 
-    def _pool(self, s: int, i: int) -> list[int]:
+    def _pool(self, s: int, i: int, scale_bin: int = 0) -> list[int]:
         """Indices of the best 2N neighbours of frame ``i`` of store ``s`` (cached).
 
         The keyframe penalty ranks the candidates; drawing N of the best 2N
-        adds variety.
+        adds variety. ``scale_bin`` k chooses them for the store's scene scaled
+        by ``SCALE_BIN_STEP ** k``: its baselines hold in the scaled scene.
         """
-        key = (s, i)
+        key = (s, i, scale_bin)
         if key not in self._pools:
             store = self.stores[s]
+            kf = self.kf.scaled(SCALE_BIN_STEP ** (-scale_bin)) if scale_bin else self.kf
             ref = store.view(i)
             cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
             chosen = select_neighbours(
@@ -154,25 +164,35 @@ class TupleSampler:
                 self.median_depth_m,
                 ref.K_33,
                 store.images.shape[1:3],
-                self.kf,
+                kf,
             )
             self._pools[key] = [int(np.flatnonzero(store.stamps == n.stamp_ns)[0]) for n in chosen.neighbours]
         return self._pools[key]
 
-    def _tuple(self) -> tuple[FrameStore, int, list[int]]:
+    def _scale(self, store: FrameStore) -> float:
+        """A scene scale factor, log-uniform in the store's ``scale_range`` (else the sampler's); 1 when off."""
+        lo, hi = store.scale_range or self.scale_range
+        if (lo, hi) == (1.0, 1.0):  # drawn only when on, so older configs draw as before
+            return 1.0
+        return math.exp(self.rng.uniform(math.log(lo), math.log(hi)))
+
+    def _tuple(self) -> tuple[FrameStore, int, list[int], float | None]:
+        """A store, reference index and neighbour indices, and the scale factor when ``metric_baselines`` drew it."""
         for _ in range(200):
             s = int(self.rng.choice(len(self.stores), p=self.p))
             store = self.stores[s]
             i = int(self.rng.integers(len(store)))
             if not np.all(np.isfinite(store.poses[i])):
                 continue
-            pool = self._pool(s, i)
+            scale = self._scale(store) if self.metric_baselines else None
+            scale_bin = round(math.log(scale) / math.log(SCALE_BIN_STEP)) if scale is not None else 0
+            pool = self._pool(s, i, scale_bin)
             if pool:
                 k = min(self.num_neighbours, len(pool))
                 idx = [pool[j] for j in self.rng.choice(len(pool), size=k, replace=False)]
                 while len(idx) < self.num_neighbours:
                     idx.append(idx[0])
-                return store, i, idx
+                return store, i, idx, scale
         raise DataError("training data: no reference frame has a qualifying neighbour (check baselines)")
 
     def batch(self, batch_size: int) -> Batch:
@@ -184,14 +204,15 @@ class TupleSampler:
         """
         refs, srcs, Ks, rel, deps = [], [], [], [], []
         for _ in range(batch_size):
-            store, i, idx = self._tuple()
+            store, i, idx, scale = self._tuple()
             images = [store.images[k] for k in [i, *idx]]
             depth, K, poses = store.depths[i], store.Ks[i], [store.poses[k] for k in [i, *idx]]
             if self.rng.random() < self.flip:  # drawn always, so the flip rate leaves the other draws alone
                 images, depth, K, poses = _flip_tuple(images, depth, K, poses)
-            lo, hi = store.scale_range or self.scale_range
-            if (lo, hi) != (1.0, 1.0):  # drawn only when on, so older configs draw as before
-                depth, poses = _scale_tuple(depth, poses, math.exp(self.rng.uniform(math.log(lo), math.log(hi))))
+            if scale is None:
+                scale = self._scale(store)
+            if scale != 1.0:
+                depth, poses = _scale_tuple(depth, poses, scale)
             if self.jitter > 0:
                 images = [photometric_jitter(im, self.rng, self.jitter) for im in images]
             refs.append(normalise_image(images[0]))

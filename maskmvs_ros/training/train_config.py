@@ -189,6 +189,11 @@ class TrainConfig:
         scale_range: ``[lo, hi]`` scene scale factors; each tuple's depths and
             camera positions are scaled by one drawn log-uniformly from it
             (``[1, 1]`` = off, see :func:`maskmvs_ros.training.samples._scale_tuple`).
+        metric_baselines: choose each tuple's neighbours after its scale factor
+            is drawn, with the keyframe baselines (m) holding in the scaled
+            scene, as they do in the node; false chooses them in the unscaled
+            scene, so a tuple's baseline grows with its scale and scaled-up far
+            surfaces come with more parallax than the node will give them.
         plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
             swept with its own planes, uniform in inverse depth, far / near
             drawn log-uniformly from the range, centred on the tuple's median
@@ -235,6 +240,7 @@ class TrainConfig:
     jitter: float = 1.0
     flip: float = 0.0
     scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    metric_baselines: bool = False
     plane_ratio_range: list[float] | None = None
     plane_centre_range: list[float] = field(default_factory=lambda: [0.8, 1.25])
     checkpoint_every: int = 100
@@ -271,6 +277,8 @@ class TrainConfig:
         if not 0.0 <= self.flip <= 1.0:
             raise ConfigError(f"flip: a probability in [0, 1], got {self.flip}")
         _check_scale_range(self.scale_range, "scale_range")
+        if not isinstance(self.metric_baselines, bool):
+            raise ConfigError(f"metric_baselines: expected true or false, got {self.metric_baselines!r}")
         if self.plane_ratio_range is not None and (
             len(self.plane_ratio_range) != 2 or not 1.0 < self.plane_ratio_range[0] <= self.plane_ratio_range[1]
         ):

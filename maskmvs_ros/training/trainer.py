@@ -227,6 +227,7 @@ class Trainer:
             flip=config.flip,
             scale_range=cast(tuple[float, float], tuple(config.scale_range)),
             seed=config.seed + 1000 * self.rank,
+            metric_baselines=config.metric_baselines,
         )
         self.val = None
         if config.val:

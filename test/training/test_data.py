@@ -121,3 +121,42 @@ def test_a_store_scale_range_overrides_the_sampler_range(store: FrameStore) -> N
         store.scale_range = None
     plain = TupleSampler([store], [1.0], 2, jitter=0.0, seed=4).batch(4)
     np.testing.assert_array_equal(kept.depth_b1hw.numpy(), plain.depth_b1hw.numpy())
+
+
+@pytest.fixture(scope="module")
+def handheld() -> FrameStore:
+    """A 30-frame handheld sequence at 10 Hz: baselines from a few cm to beyond the 0.15 m optimum."""
+    cfg = SyntheticConfig(width=80, height=64, frames=30, seed=1000)
+    return FrameStore(generate_sequence(cfg), 64, 80, "handheld")
+
+
+def _baselines_and_scales(sampler: TupleSampler, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per tuple: the neighbours' baselines in the (scaled) tuple, m, and the tuple's scale factor."""
+    base, scale = [], []
+    for _ in range(n):
+        store, i, idx, drawn = sampler._tuple()
+        f = drawn if drawn is not None else sampler._scale(store)
+        base += [f * float(np.linalg.norm(relative_pose(store.poses[i], store.poses[j])[:3, 3])) for j in idx]
+        scale += [f] * len(idx)
+    return np.array(base), np.array(scale)
+
+
+def test_metric_baselines_hold_in_metres_at_every_scale(handheld: FrameStore) -> None:
+    kw = {"jitter": 0.0, "scale_range": (0.6, 1.6), "seed": 7}
+    scaled_b, scaled_f = _baselines_and_scales(TupleSampler([handheld], [1.0], 2, **kw), 300)
+    metric_b, metric_f = _baselines_and_scales(TupleSampler([handheld], [1.0], 2, metric_baselines=True, **kw), 300)
+    big, small = scaled_f > 1.3, scaled_f < 0.77
+    # Chosen in the unscaled scene, the baseline follows the scale factor ...
+    assert np.median(scaled_b[big]) > 1.6 * np.median(scaled_b[small])
+    # ... chosen in the scaled scene it stays near the 0.15 m optimum whatever the factor.
+    big, small = metric_f > 1.3, metric_f < 0.77
+    assert np.median(metric_b[big]) == pytest.approx(np.median(metric_b[small]), rel=0.15)
+    assert np.median(metric_b) == pytest.approx(0.15, rel=0.15)
+    assert metric_f.min() >= 0.6 - 1e-9 and metric_f.max() <= 1.6 + 1e-9
+
+
+def test_metric_baselines_change_nothing_without_scale_augmentation(handheld: FrameStore) -> None:
+    plain = TupleSampler([handheld], [1.0], 2, jitter=0.0, seed=5).batch(6)
+    metric = TupleSampler([handheld], [1.0], 2, jitter=0.0, seed=5, metric_baselines=True).batch(6)
+    np.testing.assert_array_equal(metric.src_T_ref_bn44.numpy(), plain.src_T_ref_bn44.numpy())
+    np.testing.assert_array_equal(metric.ref_b3hw.numpy(), plain.ref_b3hw.numpy())

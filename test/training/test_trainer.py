@@ -313,6 +313,7 @@ def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.Ca
         ({"scale_range": [1.5, 0.7]}, "scale_range"),
         ({"scale_range": [0.0, 1.0]}, "scale_range"),
         ({"scale_range": [1.0]}, "scale_range"),
+        ({"metric_baselines": "yes"}, "metric_baselines"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "scale_range": [2.0, 1.0]}]}, "data[0].scale_range"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "low_texture_fraction": 2.0}]}, "low_texture_fraction"),
         ({"data": [{"kind": "synthetic", "sequences": 1, "motion_blur": -0.1}]}, "motion_blur"),

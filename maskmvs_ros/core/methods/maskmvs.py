@@ -12,7 +12,7 @@ from maskmvs_ros.core.geometry.warp import rgbw_buffer
 from maskmvs_ros.core.methods.base import MethodOutput
 from maskmvs_ros.core.model import MaskMVSModel
 from maskmvs_ros.core.networks.blocks import fold_batchnorm, fuse_activations
-from maskmvs_ros.core.networks.masknet import MASKNET_COSTS, MaskNet
+from maskmvs_ros.core.networks.masknet import MASKNET_COSTS, MaskNet, masknet_in_channels
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
 from maskmvs_ros.core.precision import Precision, cpu_bf16_convolutions
 
@@ -157,7 +157,7 @@ def interleave_first_conv(masknet: MaskNet, num_planes: int) -> None:
     conv = next(m for m in masknet.modules() if isinstance(m, nn.Conv2d))
     w = conv.weight.detach()
     D, cost, (c_out, c_in, kh, kw) = num_planes, masknet.cost, w.shape
-    if c_in != masknet.in_channels or c_in != 3 + 3 * D + (D if cost == "absdiff" else 0):
+    if c_in != masknet.in_channels or c_in != masknet_in_channels(D, cost):
         raise ValueError(f"interleave_first_conv: {c_in} input channels do not fit D={D} planes with cost {cost!r}")
     groups = D + (1 if cost == "absdiff" else 0)
     inter = w.new_zeros(c_out, groups, 4, kh, kw)

@@ -20,7 +20,7 @@ import torch.nn as nn
 
 from maskmvs_ros.core.networks.blocks import conv_bn, crop_to, pad_to_multiple, scaled, upsample_to
 
-__all__ = ["MaskNet", "MASKNET_COSTS", "absdiff_cost", "widen_first_conv"]
+__all__ = ["MaskNet", "MASKNET_COSTS", "absdiff_cost", "masknet_in_channels", "widen_first_conv"]
 
 _ENC = (128, 256, 512, 512, 512)
 _DEC = (512, 512, 256, 128, 64)
@@ -47,6 +47,11 @@ def widen_first_conv(state: dict[str, torch.Tensor], c_in: int) -> dict[str, tor
     out = dict(state)
     out[key] = torch.cat([w, w.new_zeros(w.shape[0], c_in - w.shape[1], *w.shape[2:])], dim=1)
     return out
+
+
+def masknet_in_channels(num_planes: int, cost: str) -> int:
+    """MaskNet's input channels: reference RGB, each plane's warped RGB and, with ``absdiff``, each plane's cost."""
+    return 3 * (1 + num_planes) + (num_planes if cost == "absdiff" else 0)
 
 
 class MaskNet(nn.Module):
@@ -83,7 +88,7 @@ class MaskNet(nn.Module):
         self.cost = cost
         enc = [scaled(c, width) for c in _ENC]
         dec = [scaled(c, width) for c in _DEC]
-        c_in = self.in_channels = 3 * (1 + num_planes) + (num_planes if cost == "absdiff" else 0)
+        c_in = self.in_channels = masknet_in_channels(num_planes, cost)
         blocks = []
         for c_out, k in zip(enc, _KERNELS):
             blocks.append(nn.Sequential(conv_bn(c_in, c_out, k, 1), conv_bn(c_out, c_out, k, 2)))
