@@ -93,7 +93,10 @@ class KeyframeConfig:
         return self.scaled(min(max(median_depth_m / self.baseline_depth_m, _MIN_BASELINE_SCALE), _MAX_BASELINE_SCALE))
 
     def scaled(self, factor: float) -> KeyframeConfig:
-        """These limits with the baselines and ``keyframe_min_distance`` multiplied by ``factor``."""
+        """These limits with the baselines and ``keyframe_min_distance`` multiplied by ``factor`` (unitless).
+
+        ``baseline_depth_m`` is kept.
+        """
         return dataclasses.replace(
             self,
             keyframe_min_distance=self.keyframe_min_distance * factor,

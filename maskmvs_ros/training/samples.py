@@ -148,12 +148,17 @@ class TupleSampler:
 
         The keyframe penalty ranks the candidates; drawing N of the best 2N
         adds variety. ``scale_bin`` k chooses them for the store's scene scaled
-        by ``SCALE_BIN_STEP ** k``: its baselines hold in the scaled scene.
+        by ``f = SCALE_BIN_STEP ** k``: the keyframe baselines (m) are divided by
+        ``f`` so that they hold in metres once the scene is scaled, and so is
+        ``baseline_depth_m``, because the scaled scene's median depth is ``f`` times the store's.
         """
         key = (s, i, scale_bin)
         if key not in self._pools:
             store = self.stores[s]
-            kf = self.kf.scaled(SCALE_BIN_STEP ** (-scale_bin)) if scale_bin else self.kf
+            kf = self.kf
+            if scale_bin:
+                f = SCALE_BIN_STEP**scale_bin
+                kf = replace(kf.scaled(1.0 / f), baseline_depth_m=kf.baseline_depth_m / f)
             ref = store.view(i)
             cands = [store.view(j) for j in range(len(store)) if j != i and np.all(np.isfinite(store.poses[j]))]
             chosen = select_neighbours(
@@ -177,7 +182,13 @@ class TupleSampler:
         return math.exp(self.rng.uniform(math.log(lo), math.log(hi)))
 
     def _tuple(self) -> tuple[FrameStore, int, list[int], float | None]:
-        """A store, reference index and neighbour indices, and the scale factor when ``metric_baselines`` drew it."""
+        """A store, reference index, neighbour indices and scale factor.
+
+        The factor is None unless ``metric_baselines``; then it is the tuple's
+        factor (1.0 when its range is off). A reference whose factor's bin has
+        no neighbours is drawn again with a new factor (only rotation-only
+        sequences have none, at every bin).
+        """
         for _ in range(200):
             s = int(self.rng.choice(len(self.stores), p=self.p))
             store = self.stores[s]
@@ -200,7 +211,8 @@ class TupleSampler:
 
         Each is left-right flipped with probability ``flip`` and, when
         its store's ``scale_range`` (else the sampler's) is not (1, 1),
-        scaled by a factor drawn log-uniformly from it (see :func:`_scale_tuple`).
+        scaled by a factor drawn log-uniformly from it (see :func:`_scale_tuple`);
+        with ``metric_baselines`` the factor is drawn in :meth:`_tuple`, before the neighbours are chosen.
         """
         refs, srcs, Ks, rel, deps = [], [], [], [], []
         for _ in range(batch_size):

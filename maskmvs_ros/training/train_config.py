@@ -193,7 +193,9 @@ class TrainConfig:
             is drawn, with the keyframe baselines (m) holding in the scaled
             scene, as they do in the node; false chooses them in the unscaled
             scene, so a tuple's baseline grows with its scale and scaled-up far
-            surfaces come with more parallax than the node will give them.
+            surfaces come with more parallax than the node will give them. No
+            effect where the scale range is [1, 1]; the neighbours are chosen
+            for the factor rounded to a power of 1.1.
         plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
             swept with its own planes, uniform in inverse depth, far / near
             drawn log-uniformly from the range, centred on the tuple's median

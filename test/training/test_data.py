@@ -7,6 +7,7 @@ import pytest
 
 from maskmvs_ros.core.geometry.poses import MIRROR_X_44, relative_pose
 from maskmvs_ros.data.synthetic.sequence import SyntheticConfig, generate_sequence
+from maskmvs_ros.stream.keyframes import KeyframeConfig
 from maskmvs_ros.training.samples import FrameStore, TupleSampler, _flip_tuple, _scale_tuple
 
 
@@ -160,3 +161,13 @@ def test_metric_baselines_change_nothing_without_scale_augmentation(handheld: Fr
     metric = TupleSampler([handheld], [1.0], 2, jitter=0.0, seed=5, metric_baselines=True).batch(6)
     np.testing.assert_array_equal(metric.src_T_ref_bn44.numpy(), plain.src_T_ref_bn44.numpy())
     np.testing.assert_array_equal(metric.ref_b3hw.numpy(), plain.ref_b3hw.numpy())
+
+
+def test_metric_baselines_scale_depth_relative_baselines_with_the_scene(handheld: FrameStore) -> None:
+    """With ``baseline_depth_m`` the node's baselines follow the scaled scene's median depth, and so must training's."""
+    kf = KeyframeConfig(baseline_depth_m=2.0)
+    kw = {"jitter": 0.0, "scale_range": (0.6, 1.6), "seed": 7, "keyframes": kf, "median_depth_m": 2.0}
+    base, f = _baselines_and_scales(TupleSampler([handheld], [1.0], 2, metric_baselines=True, **kw), 300)
+    # At median depth 2 m times f, the node's baselines are 0.15 f m: the ratio to f stays put.
+    big, small = f > 1.3, f < 0.77
+    assert np.median(base[big] / f[big]) == pytest.approx(np.median(base[small] / f[small]), rel=0.15)
