@@ -164,17 +164,29 @@ def box_mean(x_nhw: torch.Tensor, window: int) -> torch.Tensor:
     return (sums / (rows[:, None] * cols[None, :])).to(x_nhw.dtype)
 
 
-def _textured_pixels(gray_hw: torch.Tensor, max_pixels: int) -> torch.Tensor:
-    """Flat indices (at most ``max_pixels``, evenly spread) of the pixels whose gradient is above the median.
+def _textured_pixels(gray_hw: torch.Tensor, max_pixels: int, fixed_size: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat indices (P,) of at most ``max_pixels`` evenly spread pixels with a gradient above the median; (P,): real.
 
     A gradient of 1e-6 or less (a flat region, where :func:`box_mean`'s rounding is all there is) never counts.
+    The pixels are every ``ceil(n / max_pixels)``-th of the ``n`` above the median, in raster order. With
+    ``fixed_size`` (on CUDA, where ``torch.nonzero`` waits for the GPU) ``P`` is ``min(max_pixels, H W // 2)``
+    whatever ``n``: the chosen pixels first, then slots marked False in the second tensor; otherwise ``P`` is
+    their number and every slot is real.
     """
     gx = F.pad(gray_hw[:, 1:] - gray_hw[:, :-1], (0, 1, 0, 0)).abs()
     gy = F.pad(gray_hw[1:, :] - gray_hw[:-1, :], (0, 0, 0, 1)).abs()
     mag = (gx + gy).flatten()
-    idx = torch.nonzero(mag > mag.median().clamp_min(1e-6)).flatten()
-    stride = max(1, -(-idx.numel() // max_pixels))
-    return idx[::stride]
+    above = mag > mag.median().clamp_min(1e-6)  # at most H W // 2 pixels
+    rank = above.cumsum(0) - 1  # each pixel's place among them
+    stride = rank[-1].clamp_min(0).div(max_pixels, rounding_mode="floor").add_(1)  # ceil(n / max_pixels), n = 0: 1
+    chosen = above & (rank % stride == 0)
+    if not fixed_size:
+        idx = torch.nonzero(chosen).flatten()
+        return idx, torch.ones_like(idx, dtype=torch.bool)
+    slots = min(max_pixels, mag.numel() // 2)
+    order = torch.arange(mag.numel(), device=mag.device)
+    idx = torch.where(chosen, order, order + mag.numel()).topk(slots, largest=False, sorted=True).indices
+    return idx, chosen[idx]
 
 
 def _errors(
@@ -305,8 +317,13 @@ def _fit(
     inv_depth_b1hw: torch.Tensor,
     fit: ScaleFit,
     cells: bool,
+    fixed_size: bool | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-    """The frame's factor (B,), its error curve (B, steps), with ``cells`` the cells' log factors (B, 1, rows, cols)."""
+    """The frame's factor (B,), its error curve (B, steps), with ``cells`` the cells' log factors (B, 1, rows, cols).
+
+    ``fixed_size`` (default: off the CPU) scores a fixed number of pixel slots (:func:`_textured_pixels`), so
+    nothing waits for the device.
+    """
     B, N, C, H, W = src_bn3hw.shape
     S = fit.steps
     dev = ref_b3hw.device
@@ -326,10 +343,11 @@ def _fit(
     cells_b1rc = torch.zeros(B, 1, rows, cols, dtype=torch.float32, device=dev) if cells else None
     max_pixels = fit.max_pixels if fit.per_frame else fit.grid_max_pixels
     for i in range(B):
-        idx = _textured_pixels(ref_gray[i], max_pixels)
+        idx, real = _textured_pixels(ref_gray[i], max_pixels, dev.type != "cpu" if fixed_size is None else fixed_size)
         pix_3p = torch.cat([pix_2p[:, idx], torch.ones(1, idx.numel(), device=dev)])
         rho_sp = inv_depth_b1hw[i].reshape(-1)[idx].float().unsqueeze(0) * inv_s.unsqueeze(1)  # (S, P)
         err, use = _errors(A[i] @ pix_3p, b[i], rho_sp, src_gray[i], ref_gray[i].reshape(-1)[idx], fit.truncate)
+        use &= real
         err.masked_fill_(~use, 0.0)
         c = (err.sum(dim=2) / use.sum(dim=2).clamp_min(1)).mean(dim=0).double()  # (S,): the neighbours' mean
         curves_bs[i] = c.float()

@@ -15,7 +15,9 @@ from maskmvs_ros.core.estimator_config import EstimatorConfig
 from maskmvs_ros.core.scale_fit import (
     ScaleFit,
     _curve_minima,
+    _fit,
     _gain_from,
+    _textured_pixels,
     box_mean,
     local_normalise,
     photometric_scale,
@@ -342,6 +344,42 @@ def test_the_gain_needs_no_host_sync() -> None:
     c_gs = torch.rand(48, fit.steps, dtype=torch.float64)
     gain = _gain_from(c_gs.to("meta"), torch.tensor(0.1, dtype=torch.float64, device="meta"), fit)
     assert gain.shape == (48,) and gain.device.type == "meta"
+
+
+@pytest.mark.parametrize("flat_share", [0.0, 0.3, 0.8, 1.0])
+@pytest.mark.parametrize(("hw", "max_pixels"), [((128, 160), 8192), ((128, 160), 2048), ((8, 8), 5), ((5, 3), 100)])
+def test_the_fixed_size_pixel_slots_hold_the_same_pixels(
+    hw: tuple[int, int], max_pixels: int, flat_share: float
+) -> None:
+    """Both ways of choosing the scored pixels give the pixels of an explicit stride over the nonzero list."""
+    gray = torch.rand(*hw, generator=torch.Generator().manual_seed(hw[0] + max_pixels))
+    gray[: int(hw[0] * flat_share)] = 0.5  # ties at a low gradient: fewer pixels above the median
+    gx = F.pad(gray[:, 1:] - gray[:, :-1], (0, 1, 0, 0)).abs()
+    gy = F.pad(gray[1:, :] - gray[:-1, :], (0, 0, 0, 1)).abs()
+    mag = (gx + gy).flatten()
+    above = torch.nonzero(mag > mag.median().clamp_min(1e-6)).flatten()
+    want = above[:: max(1, -(-above.numel() // max_pixels))]
+    idx, real = _textured_pixels(gray, max_pixels, fixed_size=False)
+    assert torch.equal(idx, want) and bool(real.all())
+    idx, real = _textured_pixels(gray, max_pixels, fixed_size=True)
+    assert idx.numel() == min(max_pixels, gray.numel() // 2)
+    assert torch.equal(idx[real], want) and bool(real[: want.numel()].all()) and not bool(real[want.numel() :].any())
+
+
+def test_the_scale_map_needs_no_host_sync() -> None:
+    """The factor map runs on the meta device, where ``nonzero`` and ``.item()`` (CUDA host syncs) raise.
+
+    Its fixed-size pixel slots give the CPU's factors to the last bit.
+    """
+    ref, src, K_b, K_src, T, inv = _scene(seed=3)
+    fit = ScaleFit(1.6)
+    meta = photometric_scale_map(*(t.to("meta") for t in (ref, src, K_b, K_src, T, inv / 1.2)), fit)
+    assert meta.shape == (1, 1, H, W) and meta.device.type == "meta"
+    for cells in (False, True):
+        on_cpu = _fit(ref, src, K_b, K_src, T, _rows(inv, 1.2, 0.9), fit, cells, fixed_size=False)
+        slots = _fit(ref, src, K_b, K_src, T, _rows(inv, 1.2, 0.9), fit, cells, fixed_size=True)
+        for a, b in zip(on_cpu, slots, strict=True):
+            assert (a is None and b is None) or torch.equal(a, b)
 
 
 def test_the_gain_from_the_frames_factor_on_random_curves() -> None:
