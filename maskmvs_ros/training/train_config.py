@@ -110,6 +110,8 @@ class DataSource:
             of the run's ``scale_range`` (``[1, 1]`` keeps its scale).
         texture_photos / photo_fraction: for ``synthetic``, photographs as
             surface textures (see :mod:`maskmvs_ros.data.synthetic.photos`).
+        room_scale: for ``synthetic`` indoor rooms, the walls' distance from
+            the camera's region times this factor (>= 1), the objects unmoved.
     """
 
     kind: SourceKind = SourceKind.SEVENSCENES
@@ -126,6 +128,7 @@ class DataSource:
     scale_range: list[float] | None = None
     texture_photos: list[str] = field(default_factory=list)
     photo_fraction: float = 0.0
+    room_scale: float = 1.0
 
     def validate(self, section: str = "data") -> DataSource:
         """Return self (``kind`` as a :class:`SourceKind`), or raise ConfigError naming ``section.field``."""
@@ -155,6 +158,7 @@ class DataSource:
                         motion_blur=self.motion_blur,
                         texture_photos=tuple(self.texture_photos),
                         photo_fraction=self.photo_fraction,
+                        room_scale=self.room_scale,
                     ).validate()
                 except DataError as err:
                     raise ConfigError(

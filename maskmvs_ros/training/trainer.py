@@ -101,6 +101,7 @@ def _source_frames(src: DataSource, height: int, width: int) -> list[FrameStore]
             motion_blur=src.motion_blur,
             texture_photos=tuple(src.texture_photos),
             photo_fraction=src.photo_fraction,
+            room_scale=src.room_scale,
         )
         stores.append(FrameStore(generate_sequence(cfg), height, width, f"synthetic:{src.seed + k}"))
     return stores

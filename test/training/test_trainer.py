@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -453,3 +454,13 @@ class TestPrecisionChoice:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             assert _uses_bf16(TrainPrecision.BF16, torch.device("cpu")) is True
+
+
+def test_a_synthetic_source_s_room_scale_reaches_the_rendered_rooms() -> None:
+    """``room_scale`` on a data source renders its rooms with farther walls; a bad factor names the field."""
+    src = DataSource(kind="synthetic", sequences=1, frames_per_sequence=3, seed=1003)
+    (plain,), _ = trainer_module.build_stores([src], 48, 64)
+    (far,), _ = trainer_module.build_stores([dataclasses.replace(src, room_scale=1.6)], 48, 64)
+    assert np.median(far.depths) > np.median(plain.depths) and far.depths.max() > plain.depths.max()
+    with pytest.raises(ConfigError, match="room_scale"):
+        dataclasses.replace(src, room_scale=0.5).validate("data[1]")

@@ -319,6 +319,7 @@ class Scene:
         texture_size: int = 256,
         photos: tuple = (),
         photo_fraction: float = 0.0,
+        room_scale: float = 1.0,
     ) -> Scene:
         """Sample a procedural scene; the same generator state gives the same scene bit for bit.
 
@@ -336,6 +337,8 @@ class Scene:
             texture_size: texture tile side in texels.
             photos: photograph paths for photo tiles (:mod:`maskmvs_ros.data.synthetic.photos`).
             photo_fraction: probability that a textured surface wears a photo tile.
+            room_scale: ``indoor`` only: the walls' distance beyond the walkable region times this factor
+                (>= 1; the objects stay inside the room of factor 1), for rooms with far walls.
         """
         try:
             profile = DepthProfile(profile)
@@ -344,7 +347,7 @@ class Scene:
                 f"profile: unknown profile {profile!r}; choose one of {[p.value for p in DepthProfile]}"
             ) from err
         return _SceneSampler(
-            rng, profile, low_texture_fraction, min_depth, max_depth, texture_size, photos, photo_fraction
+            rng, profile, low_texture_fraction, min_depth, max_depth, texture_size, photos, photo_fraction, room_scale
         ).sample(keep_out_n3, n_objects)
 
 
@@ -390,7 +393,16 @@ class _SceneSampler:
     PHOTO_TILES = 8  # photo tiles in a scene's bank when photographs are given
 
     def __init__(
-        self, rng, profile, low_fraction, min_depth, max_depth, texture_size, photos=(), photo_fraction=0.0
+        self,
+        rng,
+        profile,
+        low_fraction,
+        min_depth,
+        max_depth,
+        texture_size,
+        photos=(),
+        photo_fraction=0.0,
+        room_scale=1.0,
     ) -> None:
         spec = PROFILES[profile]
         self.rng, self.profile, self.spec = rng, profile, spec
@@ -414,6 +426,10 @@ class _SceneSampler:
                 f"with {len(photos)} photographs"
             )
         self.photo_fraction = float(photo_fraction)
+        indoor = profile is DepthProfile.INDOOR
+        if not (np.isfinite(room_scale) and room_scale >= 1.0) or (room_scale != 1.0 and not indoor):
+            raise DataError(f"room_scale: a factor >= 1 for indoor rooms, got {room_scale} for {profile.value}")
+        self.room_scale = float(room_scale)
         self.textures = [make_texture(k, rng, self.size) for k in (*TEXTURED_KINDS, *TEXTURED_KINDS)]
         self.n_procedural = len(self.textures)
         if self.photo_fraction > 0:
@@ -456,11 +472,17 @@ class _SceneSampler:
         self.rects.extend(_box_faces(name, c_3, R_33, half_3, mats))
 
     def _room(self) -> tuple[np.ndarray, np.ndarray]:
-        """Indoor: floor, ceiling and four inward-facing walls; returns room (lo_3, hi_3)."""
+        """Indoor: floor, ceiling and four inward-facing walls; returns the objects' room (lo_3, hi_3)."""
         rng, (wx, wy, _) = self.rng, self.spec.walk_half_3
         # 5.4-9.2 m x 4.2-6.6 m x 2.5-3.2 m: every wall point is within ~8 m of the walkable region
         hx, hy, hz = rng.uniform(wx + 1.1, wx + 3.0), rng.uniform(wy + 1.0, wy + 2.2), rng.uniform(2.5, 3.2)
         cx, cy = rng.uniform(-0.3, 0.3) * (hx - wx - 1.1), rng.uniform(-0.3, 0.3) * (hy - wy - 1.0)
+        inner = np.array([cx - hx, cy - hy, 0.0]), np.array([cx + hx, cy + hy, hz])  # where the objects go
+        if self.room_scale != 1.0:  # the walls' distance beyond the walkable region (|x| <= wx, |y| <= wy), scaled
+            f = self.room_scale
+            wall_lo = np.array([-wx - f * (hx - cx - wx), -wy - f * (hy - cy - wy)])
+            wall_hi = np.array([wx + f * (cx + hx - wx), wy + f * (cy + hy - wy)])
+            (cx, cy), (hx, hy) = (wall_lo + wall_hi) / 2, (wall_hi - wall_lo) / 2
         e = 0.01  # overlap at the corners so no ray slips between two walls
         X, Y = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
         nX, nY, nZ = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)
@@ -475,7 +497,7 @@ class _SceneSampler:
         for name, c, u, v, a, b in walls:
             mat = self._material(self._low(), max(hx, hy))
             self.rects.append(Rect(name, c, u, v, a + e, b + e, mat, True))
-        return np.array([cx - hx, cy - hy, 0.0]), np.array([cx + hx, cy + hy, hz])
+        return inner
 
     def _outdoor(self) -> tuple[np.ndarray, np.ndarray]:
         """Outdoor: a 100 m ground square and a ring of buildings; open sky above."""

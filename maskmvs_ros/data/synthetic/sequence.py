@@ -68,6 +68,10 @@ class SyntheticConfig:
         scene_scale: metric scale of the whole scene: depths and camera
             positions are multiplied by it, the images stay the same (0.25
             turns a 0.4-5 m room into a 0.1-1.25 m near-range scene).
+        room_scale: ``indoor`` only, >= 1: the walls' distance beyond the
+            camera's walkable region times this factor, the objects where
+            they would be (1.6: far walls at up to about 12 m instead of 8 m);
+            the default ``max_depth`` grows by the same factor.
     """
 
     width: int = 320
@@ -94,6 +98,7 @@ class SyntheticConfig:
     texture_photos: tuple[str, ...] = ()
     photo_fraction: float = 0.0
     scene_scale: float = 1.0
+    room_scale: float = 1.0
 
     def __post_init__(self) -> None:
         for name, enum in (("profile", DepthProfile), ("trajectory", TrajectoryKind)):
@@ -119,7 +124,7 @@ class SyntheticConfig:
         spec = PROFILES[DepthProfile(self.profile)]
         return (
             spec.min_depth if self.min_depth is None else float(self.min_depth),
-            spec.max_depth if self.max_depth is None else float(self.max_depth),
+            spec.max_depth * self.room_scale if self.max_depth is None else float(self.max_depth),
         )
 
     def K_33(self) -> np.ndarray:
@@ -164,6 +169,10 @@ class SyntheticConfig:
             raise DataError(f"photo_fraction: {self.photo_fraction} needs texture_photos (folders of photographs)")
         if not np.isfinite(self.scene_scale) or self.scene_scale <= 0:
             raise DataError(f"scene_scale: must be a positive factor, got {self.scene_scale}")
+        if not (np.isfinite(self.room_scale) and self.room_scale >= 1.0):
+            raise DataError(f"room_scale: must be a factor >= 1, got {self.room_scale}")
+        if self.room_scale != 1.0 and self.profile is not DepthProfile.INDOOR:
+            raise DataError(f"room_scale: {self.room_scale} needs the indoor profile, got {self.profile.value}")
         lo, hi = self.depth_range
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0 or lo >= hi:
             raise DataError(f"depth range: need 0 < min_depth < max_depth, got min_depth={lo}, max_depth={hi}")
@@ -225,6 +234,7 @@ def sequence_setup(config: SyntheticConfig) -> tuple[Scene, Trajectory, np.ndarr
         texture_size=config.texture_size,
         photos=list_photos(config.texture_photos) if config.photo_fraction > 0 else (),
         photo_fraction=config.photo_fraction,
+        room_scale=config.room_scale,
     )
     if not config.shading:
         scene = dataclasses.replace(scene, ambient=1.0)

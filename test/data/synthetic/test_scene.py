@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from maskmvs_ros.data.synthetic.render import raycast, render_views, shade
-from maskmvs_ros.data.synthetic.scene import PROFILES, Scene, fronto_parallel_plane_scene
+from maskmvs_ros.data.synthetic.scene import PROFILES, DepthProfile, Scene, fronto_parallel_plane_scene
 from maskmvs_ros.data.synthetic.sequence import pinhole_K
 from maskmvs_ros.data.synthetic.textures import TEXTURED_KINDS, TextureKind, gradient_energy, make_texture
 from maskmvs_ros.data.synthetic.trajectories import camera_poses
@@ -82,6 +82,26 @@ def _rect_distance(p_3: np.ndarray, r) -> float:
     return float(np.sqrt(max(abs(a) - r.half_u, 0) ** 2 + max(abs(b) - r.half_v, 0) ** 2 + n * n))
 
 
+WALLS = ("floor", "ceiling", "wall+x", "wall-x", "wall+y", "wall-y")
+
+
+def test_room_scale_moves_only_the_walls_out_from_the_walkable_region() -> None:
+    """The walls' distance beyond the walkable region scales; every object stays where factor 1 puts it."""
+    (wx, wy, _), f = PROFILES[DepthProfile.INDOOR].walk_half_3, 1.5
+    plain = Scene.sample(np.random.default_rng(3), "indoor", texture_size=32)
+    far = Scene.sample(np.random.default_rng(3), "indoor", texture_size=32, room_scale=f)
+    walls = {r.name: r for r in plain.rects if r.name in WALLS}
+    far_walls = {r.name: r for r in far.rects if r.name in WALLS}
+    for name, axis, half in (("wall+x", 0, wx), ("wall-x", 0, -wx), ("wall+y", 1, wy), ("wall-y", 1, -wy)):
+        gap, far_gap = walls[name].center_3[axis] - half, far_walls[name].center_3[axis] - half
+        assert far_gap == pytest.approx(f * gap, rel=1e-9) and abs(gap) > 1.0
+    assert far_walls["floor"].center_3[2] == 0.0 and far_walls["ceiling"].center_3[2] == walls["ceiling"].center_3[2]
+    assert [r for r in plain.rects if r.name not in WALLS] == [r for r in far.rects if r.name not in WALLS]
+    assert plain.spheres == far.spheres and len(plain.rects) > 6
+    with pytest.raises(DataError, match="room_scale"):
+        Scene.sample(np.random.default_rng(3), "outdoor", texture_size=32, room_scale=f)
+
+
 def test_objects_keep_clear_of_the_camera_path() -> None:
     path = np.stack([np.linspace(-1.5, 1.5, 40), 0.3 * np.sin(np.linspace(0, 6, 40)), np.full(40, 1.4)], axis=1)
     scene = Scene.sample(np.random.default_rng(8), "indoor", keep_out_n3=path, n_objects=25, texture_size=64)
@@ -107,6 +127,8 @@ def test_camera_path_outside_the_room_is_an_error() -> None:
         ({"min_depth": -1.0}, "depth range"),
         ({"low_texture_fraction": 1.5}, "low_texture_fraction"),
         ({"n_objects": -2}, "n_objects"),
+        ({"room_scale": 0.8}, "room_scale"),
+        ({"room_scale": float("nan")}, "room_scale"),
     ],
 )
 def test_bad_scene_parameters_are_clear_errors(kwargs: dict, field: str) -> None:

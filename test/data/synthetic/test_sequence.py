@@ -103,6 +103,22 @@ def test_outdoor_profile_has_sky_and_far_depth() -> None:
     assert np.nanmax(depth) > 15.0 and np.nanmax(depth) < 80.0
 
 
+def test_room_scale_gives_far_walls_and_the_same_objects() -> None:
+    """With ``room_scale`` the walls move out (and the default depth range with them); nothing comes nearer.
+
+    Every object lies inside the room of factor 1, which a ray crosses before it meets a moved wall, so a pixel
+    keeps its depth unless it saw a wall (or the floor or ceiling past the old walls), and then it is farther.
+    """
+    config = dataclasses.replace(SMALL, width=80, height=60, seed=1000, frames=6)
+    plain = np.stack([f.depth_hw for f in generate_sequence(config)])
+    far = np.stack([f.depth_hw for f in generate_sequence(dataclasses.replace(config, room_scale=1.6))])
+    assert dataclasses.replace(config, room_scale=1.6).depth_range == (0.3, 16.0)
+    assert np.isfinite(plain).all() and np.isfinite(far).all()  # still a closed room: no sky
+    assert (far >= plain - 1e-4).all()
+    assert (far > 4.0).mean() > (plain > 4.0).mean() + 0.1
+    assert 0.1 < np.isclose(far, plain, rtol=1e-6).mean() < 0.9  # the objects (and the floor near the camera)
+
+
 def test_config_coerces_names_to_enums() -> None:
     config = SyntheticConfig(profile="outdoor", trajectory="sideways", tracking_loss=[[1, 2]])
     assert config.profile is DepthProfile.OUTDOOR and config.trajectory is TrajectoryKind.SIDEWAYS
@@ -129,6 +145,8 @@ def test_config_coerces_names_to_enums() -> None:
         ({"low_texture_fraction": 1.1}, "low_texture_fraction"),
         ({"tracking_loss": ((10, 2),)}, "tracking_loss"),
         ({"tracking_loss": ((1, 0),)}, "tracking_loss"),
+        ({"room_scale": 0.9}, "room_scale"),
+        ({"room_scale": 1.5, "profile": DepthProfile.OUTDOOR}, "room_scale"),
     ],
 )
 def test_bad_parameters_are_clear_errors(changes: dict, field: str) -> None:
