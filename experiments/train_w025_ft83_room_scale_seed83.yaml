@@ -1,6 +1,6 @@
 # Run 83 (session 20, issue 12): run 73 (the step-10 recipe with metric_baselines, from the session-18 shipped
 # weights) with `room_scale: 1.4` on its three synthetic sources: the walls' distance beyond the camera's region
-# times 1.4, the objects where they were (pixels beyond 4 m: 20% instead of 3% on generator seeds 1000-1007),
+# times 1.4, the objects where they were (pixels beyond 4 m: 22% instead of 3% on generator seeds 1000-1007),
 # against runs 74 and 77, whose scaled rooms also moved and enlarged the objects. Seed 83.
 #   maskmvs train run --config <this file> --run-dir ~/.cache/maskmvs/ft83 --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
 model:
