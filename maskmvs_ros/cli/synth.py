@@ -47,7 +47,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--focal", type=float, default=None, help="focal length fx = fy, px (default 0.9 * width)")
     parser.add_argument("--fps", type=float, default=d.fps, help=f"frame rate, Hz (default {d.fps:g})")
     parser.add_argument("--min-depth", type=float, default=None, help="near depth, m (default: profile's)")
-    parser.add_argument("--max-depth", type=float, default=None, help="far depth, m (default: profile's)")
+    parser.add_argument("--max-depth", type=float, default=None, help="far depth, m (default: profile's x room scale)")
     parser.add_argument(
         "--noise",
         type=float,
@@ -85,6 +85,12 @@ def register(subparsers: Any) -> None:
         default=d.scene_scale,
         help="scale depths and camera positions by this factor, images unchanged (0.25: a near-range scene; default 1)",
     )
+    parser.add_argument(
+        "--room-scale",
+        type=float,
+        default=d.room_scale,
+        help="indoor: move the walls out from the camera's region by this factor, objects unmoved (default 1)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     parser.add_argument("--compress", action="store_true", help="zstd-compress the mcap chunks")
@@ -111,6 +117,7 @@ def config_from_args(args: argparse.Namespace) -> SyntheticConfig:
         texture_photos=tuple(args.texture_photos),
         photo_fraction=(0.7 if args.texture_photos else 0.0) if args.photo_fraction is None else args.photo_fraction,
         scene_scale=args.scene_scale,
+        room_scale=args.room_scale,
     )
     return config.validate()
 

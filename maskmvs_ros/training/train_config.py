@@ -164,6 +164,8 @@ class DataSource:
                     raise ConfigError(
                         f"{section}: synthetic source with trajectories {self.trajectories}: {err}"
                     ) from err
+        if self.kind is not SourceKind.SYNTHETIC and self.room_scale != 1.0:
+            raise ConfigError(f"{section}.room_scale: only for synthetic sources, got {self.room_scale!r}")
         if self.kind is SourceKind.SYNTHETIC and self.sequences < 1:
             raise ConfigError(f"{section}.sequences: need >= 1 synthetic sequence, got {self.sequences}")
         return self

@@ -98,6 +98,19 @@ def test_synth_tracking_loss_and_outdoor(tmp_path: Path) -> None:
     assert np.isnan(depth).any() and np.nanmax(depth) > 10.0  # sky and far structure
 
 
+def test_synth_room_scale_renders_the_generator_s_far_walls(tmp_path: Path) -> None:
+    """``--room-scale`` gives the bag the depth of ``SyntheticConfig(room_scale=...)``."""
+    bag = tmp_path / "far"
+    flags = ["--frames", "3", "--width", "40", "--height", "30", "--seed", "1000", "--room-scale", "1.6"]
+    assert main(["synth", "--out", str(bag), "--quiet", *flags]) == 0
+    depth = np.stack([image_to_depth(m) for m in _read(bag)["/camera/depth_gt"]])
+    config = SyntheticConfig(frames=3, width=40, height=30, seed=1000, room_scale=1.6)
+    want = np.stack([f.depth_hw for f in generate_sequence(config)])
+    plain = np.stack([f.depth_hw for f in generate_sequence(SyntheticConfig(frames=3, width=40, height=30, seed=1000))])
+    np.testing.assert_array_equal(depth, want)
+    assert depth.max() > plain.max()
+
+
 @pytest.mark.parametrize(
     "flags,words",
     [
@@ -106,6 +119,8 @@ def test_synth_tracking_loss_and_outdoor(tmp_path: Path) -> None:
         (["--min-depth", "3", "--max-depth", "2"], ["min_depth", "3.0", "max_depth=2.0"]),
         (["--profile", "mars"], ["profile", "mars"]),
         (["--trajectory", "spiral"], ["trajectory", "spiral"]),
+        (["--room-scale", "0.5"], ["room_scale", "0.5"]),
+        (["--room-scale", "1.5", "--profile", "outdoor"], ["room_scale", "indoor"]),
     ],
 )
 def test_bad_parameters_exit_2_with_one_clear_line(tmp_path: Path, capsys, flags, words) -> None:

@@ -464,3 +464,5 @@ def test_a_synthetic_source_s_room_scale_reaches_the_rendered_rooms() -> None:
     assert np.median(far.depths) > np.median(plain.depths) and far.depths.max() > plain.depths.max()
     with pytest.raises(ConfigError, match="room_scale"):
         dataclasses.replace(src, room_scale=0.5).validate("data[1]")
+    with pytest.raises(ConfigError, match=r"data\[0\]\.room_scale: only for synthetic sources, got 1\.4"):
+        DataSource(kind="tum", path="../shared/data/tum", room_scale=1.4).validate("data[0]")

@@ -333,12 +333,14 @@ class Scene:
             low_texture_fraction: probability that a wall / object is low-texture.
             n_objects: number of boxes, spheres and slanted planes (default random).
             min_depth: nearest depth in m (default: the profile's).
-            max_depth: farthest depth in m (default: the profile's).
+            max_depth: farthest depth in m (default: the profile's, times ``room_scale``).
             texture_size: texture tile side in texels.
             photos: photograph paths for photo tiles (:mod:`maskmvs_ros.data.synthetic.photos`).
             photo_fraction: probability that a textured surface wears a photo tile.
             room_scale: ``indoor`` only: the walls' distance beyond the walkable region times this factor
-                (>= 1; the objects stay inside the room of factor 1), for rooms with far walls.
+                (>= 1; the objects stay inside the room of factor 1), for rooms with far walls. The floor's,
+                ceiling's and walls' texel density follows the room's larger half-extent, as at factor 1, so
+                their texture is coarser in a larger room.
         """
         try:
             profile = DepthProfile(profile)
@@ -406,8 +408,12 @@ class _SceneSampler:
     ) -> None:
         spec = PROFILES[profile]
         self.rng, self.profile, self.spec = rng, profile, spec
+        indoor = profile is DepthProfile.INDOOR
+        if not _is_factor(room_scale) or not room_scale >= 1.0 or (room_scale != 1.0 and not indoor):
+            raise DataError(f"room_scale: a factor >= 1 for indoor rooms, got {room_scale!r} for {profile.value}")
+        self.room_scale = float(room_scale)
         self.min_depth = spec.min_depth if min_depth is None else float(min_depth)
-        self.max_depth = spec.max_depth if max_depth is None else float(max_depth)
+        self.max_depth = spec.max_depth * self.room_scale if max_depth is None else float(max_depth)
         if not (0.0 < self.min_depth < self.max_depth) or not np.isfinite(self.max_depth):
             raise DataError(
                 f"depth range: need 0 < min_depth < max_depth, got min_depth={self.min_depth}, "
@@ -426,10 +432,6 @@ class _SceneSampler:
                 f"with {len(photos)} photographs"
             )
         self.photo_fraction = float(photo_fraction)
-        indoor = profile is DepthProfile.INDOOR
-        if not (np.isfinite(room_scale) and room_scale >= 1.0) or (room_scale != 1.0 and not indoor):
-            raise DataError(f"room_scale: a factor >= 1 for indoor rooms, got {room_scale} for {profile.value}")
-        self.room_scale = float(room_scale)
         self.textures = [make_texture(k, rng, self.size) for k in (*TEXTURED_KINDS, *TEXTURED_KINDS)]
         self.n_procedural = len(self.textures)
         if self.photo_fraction > 0:
@@ -474,7 +476,7 @@ class _SceneSampler:
     def _room(self) -> tuple[np.ndarray, np.ndarray]:
         """Indoor: floor, ceiling and four inward-facing walls; returns the objects' room (lo_3, hi_3)."""
         rng, (wx, wy, _) = self.rng, self.spec.walk_half_3
-        # 5.4-9.2 m x 4.2-6.6 m x 2.5-3.2 m: every wall point is within ~8 m of the walkable region
+        # 5.4-9.2 m x 4.2-6.6 m x 2.5-3.2 m: every wall point is within ~8 m of the walkable region (room_scale 1)
         hx, hy, hz = rng.uniform(wx + 1.1, wx + 3.0), rng.uniform(wy + 1.0, wy + 2.2), rng.uniform(2.5, 3.2)
         cx, cy = rng.uniform(-0.3, 0.3) * (hx - wx - 1.1), rng.uniform(-0.3, 0.3) * (hy - wy - 1.0)
         inner = np.array([cx - hx, cy - hy, 0.0]), np.array([cx + hx, cy + hy, hz])  # where the objects go
@@ -600,6 +602,11 @@ class _SceneSampler:
             max_depth=self.max_depth,
             light_3=tuple(_unit3(self.rng.uniform((-0.5, -0.5, 0.7), (0.5, 0.5, 1.0)))),
         )
+
+
+def _is_factor(x: object) -> bool:
+    """Whether ``x`` is a finite real number (not a bool)."""
+    return isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) and bool(np.isfinite(x))
 
 
 def _unit3(v: np.ndarray) -> np.ndarray:

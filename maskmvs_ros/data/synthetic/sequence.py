@@ -70,7 +70,7 @@ class SyntheticConfig:
             turns a 0.4-5 m room into a 0.1-1.25 m near-range scene).
         room_scale: ``indoor`` only, >= 1: the walls' distance beyond the
             camera's walkable region times this factor, the objects where
-            they would be (1.6: far walls at up to about 12 m instead of 8 m);
+            they would be (1.6: walls up to about 11 m away instead of 8.5 m);
             the default ``max_depth`` grows by the same factor.
     """
 
@@ -169,6 +169,8 @@ class SyntheticConfig:
             raise DataError(f"photo_fraction: {self.photo_fraction} needs texture_photos (folders of photographs)")
         if not np.isfinite(self.scene_scale) or self.scene_scale <= 0:
             raise DataError(f"scene_scale: must be a positive factor, got {self.scene_scale}")
+        if isinstance(self.room_scale, bool) or not isinstance(self.room_scale, (int, float)):
+            raise DataError(f"room_scale: must be a number, got {self.room_scale!r}")
         if not (np.isfinite(self.room_scale) and self.room_scale >= 1.0):
             raise DataError(f"room_scale: must be a factor >= 1, got {self.room_scale}")
         if self.room_scale != 1.0 and self.profile is not DepthProfile.INDOOR:

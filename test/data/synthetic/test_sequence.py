@@ -146,6 +146,7 @@ def test_config_coerces_names_to_enums() -> None:
         ({"tracking_loss": ((10, 2),)}, "tracking_loss"),
         ({"tracking_loss": ((1, 0),)}, "tracking_loss"),
         ({"room_scale": 0.9}, "room_scale"),
+        ({"room_scale": "1.4"}, "room_scale"),
         ({"room_scale": 1.5, "profile": DepthProfile.OUTDOOR}, "room_scale"),
     ],
 )
