@@ -27,7 +27,10 @@ EXPERIMENTS = sorted((REPO / "experiments").glob("train_*.yaml"))
 
 
 def test_config_holds_the_shipped_lineage_and_nothing_else() -> None:
-    assert len(LINEAGE) == 9 and not list((REPO / "config").glob("train_*.yaml"))
+    """docs/training.md's steps 1-11: nine recipes, then the four seeds of step 11 (session 20)."""
+    assert len(LINEAGE) == 13 and not list((REPO / "config").glob("train_*.yaml"))
+    step_11 = [p.name for p in LINEAGE if "room_scale" in p.name]
+    assert step_11 == [f"train_w025_ft{n}_room_scale_seed{n}.yaml" for n in (83, 84, 86, 87)]
 
 
 @pytest.mark.parametrize("doc", ["docs/training.md", "experiments/README.md", "README.md"])
