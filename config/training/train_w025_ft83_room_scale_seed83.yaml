@@ -1,8 +1,8 @@
-# Run 83 (session 20, issue 12): run 73 (the step-10 recipe with metric_baselines, from the session-18 shipped
-# weights) with `room_scale: 1.4` on its three synthetic sources: the walls' distance beyond the camera's region
+# The shipped lineage, step 11 of docs/training.md (session 20, issue 12), one of its four runs: run 83 is run 73 (the step-10
+# recipe with metric_baselines, from the session-18 shipped weights) with `room_scale: 1.4` on its three synthetic sources: the walls' distance beyond the camera's region
 # times 1.4, the objects where they were (pixels beyond 4 m: 22% instead of 3% on generator seeds 1000-1007),
 # against runs 74 and 77, whose scaled rooms also moved and enlarged the objects. Seed 83.
-#   maskmvs train run --config config/training/<this file> --run-dir ~/.cache/maskmvs/ft83 --init-weights maskmvs_ros/weights/maskmvs_w025.safetensors
+#   maskmvs train run --config config/training/train_w025_ft83_room_scale_seed83.yaml --run-dir ~/.cache/maskmvs/ft83 --init-weights <the session-18 weights: git show c480662:maskmvs_ros/weights/maskmvs_w025.safetensors>
 model:
   masknet_width: 0.25
   dispnet_width: 0.25
