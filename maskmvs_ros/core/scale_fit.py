@@ -342,8 +342,9 @@ def _fit(
     rows, cols = fit.grid_hw
     cells_b1rc = torch.zeros(B, 1, rows, cols, dtype=torch.float32, device=dev) if cells else None
     max_pixels = fit.max_pixels if fit.per_frame else fit.grid_max_pixels
+    slots = dev.type != "cpu" if fixed_size is None else fixed_size
     for i in range(B):
-        idx, real = _textured_pixels(ref_gray[i], max_pixels, dev.type != "cpu" if fixed_size is None else fixed_size)
+        idx, real = _textured_pixels(ref_gray[i], max_pixels, slots)
         pix_3p = torch.cat([pix_2p[:, idx], torch.ones(1, idx.numel(), device=dev)])
         rho_sp = inv_depth_b1hw[i].reshape(-1)[idx].float().unsqueeze(0) * inv_s.unsqueeze(1)  # (S, P)
         err, use = _errors(A[i] @ pix_3p, b[i], rho_sp, src_gray[i], ref_gray[i].reshape(-1)[idx], fit.truncate)
