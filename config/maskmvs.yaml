@@ -14,11 +14,11 @@
     network_height: 0
     # network input width in px (0 = the weights' / 320 for planesweep)
     network_width: 0
-    # planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path
+    # planes swept: auto (the weights' / inverse), inverse, log, adaptive, paper or a planes YAML path
     planes: "auto"
-    # nearest plane for 'inverse' and 'adaptive' (start), m; e.g. 0.2 for a manipulation bin
+    # nearest plane for 'inverse', 'log' and 'adaptive' (start), m; e.g. 0.2 for a manipulation bin
     plane_min_depth_m: 0.5
-    # farthest plane for 'inverse' and 'adaptive' (start), m; e.g. 1.5 for a manipulation bin
+    # farthest plane for 'inverse', 'log' and 'adaptive' (start), m; e.g. 1.5 for a manipulation bin
     plane_max_depth_m: 10.0
     # planesweep number of planes (maskmvs uses its weights')
     num_planes: 16

@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from maskmvs_ros.core.networks.masknet import MASKNET_COSTS
-from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes
+from maskmvs_ros.core.planes import PAPER_HIST16_M, check_planes, inverse_depth_planes, load_planes, log_depth_planes
 from maskmvs_ros.core.precision import Precision
 from maskmvs_ros.core.scale_fit import is_gain_ref, is_window
 from maskmvs_ros.errors import ConfigError
@@ -79,7 +79,8 @@ class ModelConfig:
         normalisation: input normalisation; ``per_image`` = per-channel
             zero-mean unit-variance per image.
         min_depth_m / max_depth_m: clamp range of the output depth (m).
-        plane_set: provenance of the planes (``histogram``, ``inverse``, ``paper``).
+        plane_set: provenance of the planes (``histogram``, ``inverse``, ``log``, ``paper``); ``log``
+            weights start ``planes: adaptive`` uniform in log depth.
         masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
             32 is all its five stride-2 stages need, but weights trained with 64
             (every weights file before this key existed) lose accuracy without it.
@@ -148,13 +149,15 @@ class EstimatorConfig:
             (``maskmvs``) or 240 x 320 (``planesweep``).
         planes: the plane set swept: ``auto`` (the weights' own planes for
             ``maskmvs``, ``inverse`` for ``planesweep``), ``inverse`` (uniform
-            in inverse depth over ``plane_min/max_depth_m``), ``adaptive``
-            (each frame's planes from the previous frame's depth, starting from
-            ``inverse``; see :class:`~maskmvs_ros.core.planes.AdaptivePlanes`),
+            in inverse depth over ``plane_min/max_depth_m``), ``log`` (uniform in
+            log depth over that range), ``adaptive`` (each frame's planes from the
+            previous frame's depth, starting from the weights' spacing over that
+            range: ``log`` for weights trained on log planes, else ``inverse``;
+            see :class:`~maskmvs_ros.core.planes.AdaptivePlanes`),
             ``paper`` or a path to a planes YAML. ``maskmvs`` reads its output
             relative to the planes (:mod:`maskmvs_ros.core.plane_units`), so any set
             with the weights' plane count works.
-        plane_min_depth_m / plane_max_depth_m: range (m) for ``inverse`` and ``adaptive``.
+        plane_min_depth_m / plane_max_depth_m: range (m) for ``inverse``, ``log`` and ``adaptive``.
         num_planes: plane count for ``planesweep`` (``maskmvs`` uses its weights' count).
         cost / window: plane-sweep photometric cost and window size (px, odd).
         threads: CPU threads (0 = torch default, the core count).
@@ -318,16 +321,18 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, section: str = "", vali
     return check() if check else obj
 
 
-PLANE_SPECS = ("auto", "inverse", "adaptive", "paper")
+PLANE_SPECS = ("auto", "inverse", "log", "adaptive", "paper")
 """Named plane sets of :attr:`EstimatorConfig.planes` (besides a planes YAML path)."""
 
 
 def resolve_planes(spec: str, d_min: float, d_max: float, num_planes: int) -> np.ndarray:
-    """Plane depths (m) from ``inverse``, ``paper`` or a planes-YAML path."""
+    """Plane depths (m) from ``inverse``, ``log``, ``paper`` or a planes-YAML path."""
     if spec == "inverse":
         return inverse_depth_planes(d_min, d_max, num_planes)
+    if spec == "log":
+        return log_depth_planes(d_min, d_max, num_planes)
     if spec == "paper":
         return np.asarray(PAPER_HIST16_M, dtype=np.float64)
     if spec.endswith((".yaml", ".yml")):
         return load_planes(spec)
-    raise ConfigError(f"planes: expected 'inverse', 'paper' or a .yaml path, got {spec!r}")
+    raise ConfigError(f"planes: expected 'inverse', 'log', 'paper' or a .yaml path, got {spec!r}")

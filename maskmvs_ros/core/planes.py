@@ -20,6 +20,7 @@ from maskmvs_ros.yamlio import load_yaml
 
 __all__ = [
     "inverse_depth_planes",
+    "log_depth_planes",
     "DepthHistogram",
     "histogram_planes",
     "load_planes",
@@ -67,6 +68,23 @@ def inverse_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np
     i = np.arange(num_planes, dtype=np.float64)
     inv = (1.0 / d_min - 1.0 / d_max) * i / (num_planes - 1) + 1.0 / d_max
     return np.sort(1.0 / inv)
+
+
+def log_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np.ndarray:
+    """Planes uniform in log depth (a geometric series), nearest first, in metres.
+
+    ``d_i = d_min (d_max / d_min)^(i / (D - 1))`` for i = 0..D-1: every plane is the
+    same factor deeper than the one before, so the relative depth step (what L1-rel
+    measures) is the same everywhere, where uniform inverse depth leaves its last gap
+    ``d_max / d_{D-2}`` wide (4.41-10 m for 16 planes over 0.5-10 m).
+    """
+    if num_planes < 2:
+        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
+    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
+        raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+    d = np.geomspace(d_min, d_max, num_planes)
+    d[0], d[-1] = d_min, d_max
+    return d
 
 
 class DepthHistogram:

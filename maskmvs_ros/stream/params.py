@@ -60,10 +60,14 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("network_height", 0, "network input height in px (0 = the weights' / 240 for planesweep)", 0, 4096),
     ParamSpec("network_width", 0, "network input width in px (0 = the weights' / 320 for planesweep)", 0, 4096),
     ParamSpec(
-        "planes", "auto", "planes swept: auto (the weights' / inverse), inverse, adaptive, paper or a planes YAML path"
+        "planes",
+        "auto",
+        "planes swept: auto (the weights' / inverse), inverse, log, adaptive, paper or a planes YAML path",
     ),
-    ParamSpec("plane_min_depth_m", 0.5, "nearest plane for 'inverse' and 'adaptive' (start), m", 0.01, 1000.0),
-    ParamSpec("plane_max_depth_m", 10.0, "farthest plane for 'inverse' and 'adaptive' (start), m", 0.02, 10000.0),
+    ParamSpec("plane_min_depth_m", 0.5, "nearest plane for 'inverse', 'log' and 'adaptive' (start), m", 0.01, 1000.0),
+    ParamSpec(
+        "plane_max_depth_m", 10.0, "farthest plane for 'inverse', 'log' and 'adaptive' (start), m", 0.02, 10000.0
+    ),
     ParamSpec("num_planes", 16, "planesweep number of planes (maskmvs uses its weights')", 2, 256),
     ParamSpec("planesweep_cost", "zncc", "planesweep photometric cost", choices=("zncc", "sad")),
     ParamSpec("planesweep_window", 7, "planesweep cost window, px (odd)", 1, 31),

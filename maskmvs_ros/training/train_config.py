@@ -178,8 +178,9 @@ class TrainConfig:
     Attributes:
         model: the model to train (width, resolution, planes).
         planes: ``histogram`` (computed from the training depths at start,
-            theta range below), ``inverse`` (``plane_min/max_depth_m``),
-            ``paper`` or a planes YAML path.
+            theta range below), ``inverse`` (uniform in inverse depth over
+            ``plane_min/max_depth_m``), ``log`` (uniform in log depth over that
+            range), ``paper`` or a planes YAML path.
         data / val: training mix and validation sources.
         batch_size, neighbours: tuples per step, neighbours per tuple (1-2).
         masknet_steps / dispnet_steps / joint_steps: iterations of the two

@@ -49,7 +49,7 @@ from maskmvs_ros.core.model import (
     with_masknet_cost,
 )
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
-from maskmvs_ros.core.planes import DepthHistogram, histogram_planes
+from maskmvs_ros.core.planes import DepthHistogram, histogram_planes, inverse_depth_planes, log_depth_planes
 from maskmvs_ros.core.precision import cpu_bf16_units
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
@@ -343,7 +343,8 @@ class Trainer:
     def _tuple_planes(self, depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, random: bool) -> torch.Tensor:
         """(B, D) planes (m): the reference planes, or with ``plane_ratio_range`` a random set per tuple.
 
-        A random set is uniform in inverse depth with far / near drawn
+        A random set has the model's spacing (uniform in log depth for ``log``
+        planes, else uniform in inverse depth) with far / near drawn
         log-uniformly from the range and its geometric centre at the tuple's
         median GT depth times a log-uniform factor from ``plane_centre_range``.
         """
@@ -351,6 +352,7 @@ class Trainer:
         if self.cfg.plane_ratio_range is None or not random:
             return self.planes_t.expand(B, D)
         lo, hi = self.cfg.plane_ratio_range
+        spacing = log_depth_planes if self.model.config.plane_set == "log" else inverse_depth_planes
         rows = []
         for b in range(B):
             d = depth_b1hw[b][valid_b1hw[b]]
@@ -358,9 +360,8 @@ class Trainer:
             ratio = float(np.exp(self.plane_rng.uniform(np.log(lo), np.log(hi))))
             c_lo, c_hi = self.cfg.plane_centre_range
             centre = median * float(np.exp(self.plane_rng.uniform(np.log(c_lo), np.log(c_hi))))
-            i = torch.arange(D, dtype=torch.float32)
-            inv_near, inv_far = np.sqrt(ratio) / centre, 1.0 / (np.sqrt(ratio) * centre)
-            rows.append(1.0 / (inv_near - (inv_near - inv_far) * i / (D - 1)))  # nearest first
+            near, far = centre / np.sqrt(ratio), centre * np.sqrt(ratio)
+            rows.append(torch.as_tensor(spacing(near, far, D), dtype=torch.float32))  # nearest first
         return torch.stack(rows).to(self.device)
 
     def _volume(

@@ -16,7 +16,7 @@ from maskmvs_ros.core.estimator_config import EstimatorConfig, Method, ModelConf
 from maskmvs_ros.core.geometry.poses import MIRROR_X_44
 from maskmvs_ros.core.images import image_stats, normalise_images
 from maskmvs_ros.core.model import MaskMVSModel, save_weights
-from maskmvs_ros.core.planes import inverse_depth_planes
+from maskmvs_ros.core.planes import inverse_depth_planes, log_depth_planes
 from maskmvs_ros.errors import EstimatorError, WeightsError
 from maskmvs_ros.types import PosedImage
 
@@ -188,11 +188,12 @@ class TestMaskMVSMethod:
         np.testing.assert_allclose(out.K_33, pinhole(50.0, 48, 64), atol=1e-9)
 
 
-def _tiny_weights(tmp_path: Path) -> Path:
+def _tiny_weights(tmp_path: Path, plane_set: str = "paper") -> Path:
     """Untrained width-0.125 weights at 64x48 with four planes (seeded)."""
     torch.manual_seed(0)
     cfg = ModelConfig(
         planes_m=[0.8, 1.5, 3.0, 6.0],
+        plane_set=plane_set,
         masknet_width=0.125,
         dispnet_width=0.125,
         height=48,
@@ -201,6 +202,25 @@ def _tiny_weights(tmp_path: Path) -> Path:
         max_depth_m=20.0,
     )
     return save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
+
+
+@pytest.mark.parametrize(("plane_set", "spacing"), [("log", log_depth_planes), ("inverse", inverse_depth_planes)])
+def test_adaptive_planes_start_with_the_weights_spacing(tmp_path: Path, plane_set: str, spacing) -> None:
+    """``adaptive`` starts uniform in log depth for weights trained on log planes, else in inverse depth;
+    ``inverse`` and ``log`` are what they say whatever the weights.
+    """
+    w = str(_tiny_weights(tmp_path, plane_set))
+    est = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes="adaptive", **PLANE_ARGS))
+    np.testing.assert_allclose(
+        est.planes_m, spacing(PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"], 4)
+    )
+    for name, fixed in (("inverse", inverse_depth_planes), ("log", log_depth_planes)):
+        est = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes=name, **PLANE_ARGS))
+        np.testing.assert_allclose(
+            est.planes_m, fixed(PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"], 4)
+        )
+    auto = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes="auto", **PLANE_ARGS))
+    np.testing.assert_array_equal(auto.planes_m, [0.8, 1.5, 3.0, 6.0])
 
 
 def _project(view: PosedImage, X_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -47,7 +47,7 @@ class TestEstimatorConfig:
             (
                 "planes",
                 "uniform",
-                "planes: expected one of auto, inverse, adaptive, paper or a planes .yaml path, got 'uniform'",
+                "planes: expected one of auto, inverse, log, adaptive, paper or a planes .yaml path, got 'uniform'",
             ),
             ("device", None, "device: expected a string, got None"),
             ("test_time_flip", "yes", "test_time_flip: expected true or false, got 'yes'"),
@@ -134,8 +134,13 @@ class TestYamlAndPlanes:
     def test_resolve_planes(self, repo_root: Path) -> None:
         inv = resolve_planes("inverse", 0.5, 10.0, 4)
         np.testing.assert_allclose(1.0 / inv, [2.0, 2.0 - 1.9 / 3, 2.0 - 3.8 / 3, 0.1])  # nearest first
+        np.testing.assert_allclose(
+            resolve_planes("log", 0.5, 10.0, 4), [0.5, 0.5 * 20 ** (1 / 3), 0.5 * 20 ** (2 / 3), 10.0]
+        )
         np.testing.assert_array_equal(resolve_planes("paper", 0.5, 10.0, 4), PAPER_HIST16_M)
         from_file = resolve_planes(str(repo_root / "config" / "planes" / "paper_hist16.yaml"), 0.5, 10.0, 4)
         np.testing.assert_array_equal(from_file, PAPER_HIST16_M)
-        with pytest.raises(ConfigError, match="planes: expected 'inverse', 'paper' or a .yaml path, got 'histogram'"):
+        with pytest.raises(
+            ConfigError, match="planes: expected 'inverse', 'log', 'paper' or a .yaml path, got 'histogram'"
+        ):
             resolve_planes("histogram", 0.5, 10.0, 4)

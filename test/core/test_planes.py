@@ -15,6 +15,7 @@ from maskmvs_ros.core.planes import (
     histogram_planes,
     inverse_depth_planes,
     load_planes,
+    log_depth_planes,
     save_planes,
 )
 from maskmvs_ros.errors import ConfigError
@@ -58,6 +59,33 @@ class TestInverseDepthPlanes:
     def test_bad_parameters(self, args, match) -> None:
         with pytest.raises(ConfigError, match=match):
             inverse_depth_planes(*args)
+
+
+class TestLogDepthPlanes:
+    def test_a_geometric_series_with_exact_ends(self) -> None:
+        """Every plane is the same factor deeper than the one before; 0.5-10 m in 16 planes: 20^(1/15)."""
+        d = log_depth_planes(0.5, 10.0, 16)
+        assert d[0] == 0.5 and d[-1] == 10.0 and d.shape == (16,)
+        np.testing.assert_allclose(d[1:] / d[:-1], 20.0 ** (1 / 15), rtol=1e-12)
+
+    def test_its_widest_relative_gap_is_narrower_than_inverse_depths(self) -> None:
+        """Uniform inverse depth leaves 4.41-10 m as one gap (2.27x); log depth steps 1.22x everywhere."""
+        inv, log = inverse_depth_planes(0.5, 10.0, 16), log_depth_planes(0.5, 10.0, 16)
+        assert (inv[1:] / inv[:-1]).max() == pytest.approx(10.0 / 4.411765, rel=1e-6)
+        assert (log[1:] / log[:-1]).max() == pytest.approx(1.2211, rel=1e-4)
+
+    @pytest.mark.parametrize(
+        ("args", "match"),
+        [
+            ((0.5, 10.0, 1), "num_planes: need at least 2, got 1"),
+            ((0.0, 10.0, 16), "d_min=0.0"),
+            ((5.0, 2.0, 16), "d_max=2.0"),
+            ((0.5, float("inf"), 16), "d_max=inf"),
+        ],
+    )
+    def test_bad_parameters(self, args, match) -> None:
+        with pytest.raises(ConfigError, match=match):
+            log_depth_planes(*args)
 
 
 def _uniform_hist(lo: float, hi: float, d_max: float = 10.0, bins: int = 200) -> DepthHistogram:

@@ -281,6 +281,20 @@ def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_pat
     assert torch.equal(t.planes_t, torch.as_tensor(t.model.config.planes_m, dtype=torch.float32))
 
 
+def test_planes_from_config_re_planes_to_log_depth(tmp_path: Path) -> None:
+    """``planes: log`` with ``--planes-from-config``: the networks kept, the planes uniform in log depth, and the
+    exported weights say ``log`` (so ``planes: adaptive`` starts log-spaced).
+    """
+    w = _one_step_weights(tmp_path)
+    cfg = load_train_config(
+        _config(tmp_path, planes="log", plane_min_depth_m=0.5, plane_max_depth_m=10.0, masknet_steps=1, dispnet_steps=0)
+    )
+    t = Trainer(cfg, tmp_path / "run2", init_weights=w, quiet=True, planes_from_config=True)
+    np.testing.assert_allclose(t.model.config.planes_m, np.geomspace(0.5, 10.0, 16), rtol=1e-12)
+    assert t.model.config.plane_set == "log"
+    _assert_same_networks(t.model, load_weights(w))
+
+
 def test_planes_from_config_needs_init_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     args = [
         "train",
@@ -411,10 +425,13 @@ def test_bf16_steps_follow_fp32_on_identical_batches(tmp_path: Path) -> None:
         np.testing.assert_allclose(bf16, fp32, rtol=0.1)
 
 
-@pytest.mark.parametrize("centre", [None, [0.5, 2.0]])
-def test_plane_ratio_range_sweeps_each_tuple_with_its_own_planes(tmp_path: Path, centre: list[float] | None) -> None:
+@pytest.mark.parametrize(("centre", "planes"), [(None, "inverse"), ([0.5, 2.0], "inverse"), (None, "log")])
+def test_plane_ratio_range_sweeps_each_tuple_with_its_own_planes(
+    tmp_path: Path, centre: list[float] | None, planes: str
+) -> None:
+    """Each tuple's planes have the model's spacing (uniform in inverse or in log depth), a drawn range and centre."""
     extra = {} if centre is None else {"plane_centre_range": centre}
-    cfg = load_train_config(_config(tmp_path, plane_ratio_range=[3.0, 30.0], val=[], **extra))
+    cfg = load_train_config(_config(tmp_path, plane_ratio_range=[3.0, 30.0], val=[], planes=planes, **extra))
     c_lo, c_hi = centre or (0.8, 1.25)
     trainer = Trainer(cfg, tmp_path / "run", quiet=True)
     batch = trainer.sampler.batch(6)
@@ -422,8 +439,9 @@ def test_plane_ratio_range_sweeps_each_tuple_with_its_own_planes(tmp_path: Path,
     assert planes_bd.shape == (6, 16) and warped.shape[:3] == (6, 2, 16)
     ratios = (planes_bd[:, -1] / planes_bd[:, 0]).numpy()
     assert np.all((ratios >= 3.0 * 0.999) & (ratios <= 30.0 * 1.001)) and np.ptp(ratios) > 1.0
-    inv = 1.0 / planes_bd.numpy()
-    np.testing.assert_allclose(np.diff(inv, axis=1), np.diff(inv, axis=1)[:, :1].repeat(15, 1), rtol=1e-4)
+    uniform = 1.0 / planes_bd.numpy() if planes == "inverse" else np.log(planes_bd.numpy())
+    steps = np.diff(uniform, axis=1)
+    np.testing.assert_allclose(steps, steps[:, :1].repeat(15, 1), rtol=1e-4)
     for b in range(6):
         centre = float(torch.sqrt(planes_bd[b, 0] * planes_bd[b, -1]))
         median = float(depth[b][valid[b]].median())
