@@ -43,7 +43,7 @@ from maskmvs_ros.core.images import SourceImages, image_stats, normalise_images
 from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, MethodOutput, PlaneSweepMethod
 from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
-from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes, log_depth_planes
+from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes, is_log_spaced, log_depth_planes
 from maskmvs_ros.core.precision import Precision, resolve_precision
 from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale_map
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
@@ -232,8 +232,12 @@ class DepthEstimator:
         model = load_weights(path)
         mc = model.config
         h, w = config.height or mc.height, config.width or mc.width
-        log_spaced = mc.plane_set == "log"
-        planes = np.asarray(mc.planes_m) if config.planes == "auto" else _planes(config, mc.num_planes, log_spaced)
+        log_spaced = is_log_spaced(mc.planes_m)
+        planes = (
+            np.asarray(mc.planes_m)
+            if config.planes == "auto"
+            else _planes(config, mc.num_planes, log_spaced=log_spaced)
+        )
         if planes.size != mc.num_planes:
             raise ConfigError(
                 f"planes: {config.planes!r} gives {planes.size} planes; the weights {str(path)!r} "
@@ -457,7 +461,7 @@ def _planes(config: EstimatorConfig, num_planes: int, log_spaced: bool) -> np.nd
     """The configured plane set with ``num_planes`` planes where it is generated (m).
 
     ``adaptive`` starts from the weights' spacing over ``plane_min/max_depth_m``: uniform in
-    log depth for weights trained on ``log`` planes (``log_spaced``), else uniform in inverse depth.
+    log depth for weights whose planes are (``log_spaced``), else uniform in inverse depth.
     """
     if config.planes in ("auto", "adaptive"):
         spacing = log_depth_planes if log_spaced else inverse_depth_planes

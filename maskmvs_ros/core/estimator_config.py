@@ -79,8 +79,9 @@ class ModelConfig:
         normalisation: input normalisation; ``per_image`` = per-channel
             zero-mean unit-variance per image.
         min_depth_m / max_depth_m: clamp range of the output depth (m).
-        plane_set: provenance of the planes (``histogram``, ``inverse``, ``log``, ``paper``); ``log``
-            weights start ``planes: adaptive`` uniform in log depth.
+        plane_set: provenance of the planes (``histogram``, ``inverse``, ``log``, ``paper`` or the
+            planes YAML path they were trained with); weights whose planes are uniform in log depth
+            start ``planes: adaptive`` uniform in log depth, others uniform in inverse depth.
         masknet_pad_multiple: MaskNet pads its input to a multiple of this (px);
             32 is all its five stride-2 stages need, but weights trained with 64
             (every weights file before this key existed) lose accuracy without it.
@@ -152,7 +153,8 @@ class EstimatorConfig:
             in inverse depth over ``plane_min/max_depth_m``), ``log`` (uniform in
             log depth over that range), ``adaptive`` (each frame's planes from the
             previous frame's depth, starting from the weights' spacing over that
-            range: ``log`` for weights trained on log planes, else ``inverse``;
+            range: ``log`` for weights whose planes are uniform in log depth, else,
+            and for ``planesweep``, ``inverse``;
             see :class:`~maskmvs_ros.core.planes.AdaptivePlanes`),
             ``paper`` or a path to a planes YAML. ``maskmvs`` reads its output
             relative to the planes (:mod:`maskmvs_ros.core.plane_units`), so any set

@@ -1,4 +1,4 @@
-"""Depth-plane sets: uniform in inverse depth, or histogram-based (paper Sec. 3.1, 4.1).
+"""Depth-plane sets: uniform in inverse depth, uniform in log depth, or histogram-based (paper Sec. 3.1, 4.1).
 
 All depths are metres along the reference camera's optical axis. Plane sets
 are stored as YAML (``planes: [...]`` plus provenance) and loaded with
@@ -21,6 +21,7 @@ from maskmvs_ros.yamlio import load_yaml
 __all__ = [
     "inverse_depth_planes",
     "log_depth_planes",
+    "is_log_spaced",
     "DepthHistogram",
     "histogram_planes",
     "load_planes",
@@ -82,9 +83,13 @@ def log_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np.nda
         raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
     if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
         raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
-    d = np.geomspace(d_min, d_max, num_planes)
-    d[0], d[-1] = d_min, d_max
-    return d
+    return np.geomspace(d_min, d_max, num_planes)
+
+
+def is_log_spaced(depths_m: Iterable[float], rtol: float = 1e-4) -> bool:
+    """Whether a plane set (m, nearest first) is uniform in log depth (all neighbour ratios equal within ``rtol``)."""
+    steps = np.diff(np.log(np.asarray(list(depths_m), dtype=np.float64)))
+    return bool(steps.size > 0 and np.allclose(steps, steps.mean(), rtol=rtol, atol=0.0))
 
 
 class DepthHistogram:

@@ -204,7 +204,8 @@ class TrainConfig:
             effect where the scale range is [1, 1]; the neighbours are chosen
             for the factor rounded to a power of 1.1.
         plane_ratio_range: ``[lo, hi]`` or null. When set, every tuple is
-            swept with its own planes, uniform in inverse depth, far / near
+            swept with its own planes, with the model's spacing (uniform in log
+            depth when its planes are, else in inverse depth), far / near
             drawn log-uniformly from the range, centred on the tuple's median
             depth times a factor from ``plane_centre_range``, and DispNet is trained plane-relative
             (:mod:`maskmvs_ros.core.plane_units`); null sweeps the weights' planes.

@@ -49,7 +49,13 @@ from maskmvs_ros.core.model import (
     with_masknet_cost,
 )
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
-from maskmvs_ros.core.planes import DepthHistogram, histogram_planes, inverse_depth_planes, log_depth_planes
+from maskmvs_ros.core.planes import (
+    DepthHistogram,
+    histogram_planes,
+    inverse_depth_planes,
+    is_log_spaced,
+    log_depth_planes,
+)
 from maskmvs_ros.core.precision import cpu_bf16_units
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
@@ -343,8 +349,8 @@ class Trainer:
     def _tuple_planes(self, depth_b1hw: torch.Tensor, valid_b1hw: torch.Tensor, random: bool) -> torch.Tensor:
         """(B, D) planes (m): the reference planes, or with ``plane_ratio_range`` a random set per tuple.
 
-        A random set has the model's spacing (uniform in log depth for ``log``
-        planes, else uniform in inverse depth) with far / near drawn
+        A random set has the model's spacing (uniform in log depth when the
+        model's planes are, else uniform in inverse depth) with far / near drawn
         log-uniformly from the range and its geometric centre at the tuple's
         median GT depth times a log-uniform factor from ``plane_centre_range``.
         """
@@ -352,7 +358,7 @@ class Trainer:
         if self.cfg.plane_ratio_range is None or not random:
             return self.planes_t.expand(B, D)
         lo, hi = self.cfg.plane_ratio_range
-        spacing = log_depth_planes if self.model.config.plane_set == "log" else inverse_depth_planes
+        spacing = log_depth_planes if is_log_spaced(self.model.config.planes_m) else inverse_depth_planes
         rows = []
         for b in range(B):
             d = depth_b1hw[b][valid_b1hw[b]]

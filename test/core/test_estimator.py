@@ -188,11 +188,11 @@ class TestMaskMVSMethod:
         np.testing.assert_allclose(out.K_33, pinhole(50.0, 48, 64), atol=1e-9)
 
 
-def _tiny_weights(tmp_path: Path, plane_set: str = "paper") -> Path:
+def _tiny_weights(tmp_path: Path, planes_m: tuple[float, ...] = (0.8, 1.5, 3.0, 6.0), plane_set: str = "paper") -> Path:
     """Untrained width-0.125 weights at 64x48 with four planes (seeded)."""
     torch.manual_seed(0)
     cfg = ModelConfig(
-        planes_m=[0.8, 1.5, 3.0, 6.0],
+        planes_m=list(planes_m),
         plane_set=plane_set,
         masknet_width=0.125,
         dispnet_width=0.125,
@@ -204,23 +204,30 @@ def _tiny_weights(tmp_path: Path, plane_set: str = "paper") -> Path:
     return save_weights(tmp_path / "w.safetensors", MaskMVSModel(cfg))
 
 
-@pytest.mark.parametrize(("plane_set", "spacing"), [("log", log_depth_planes), ("inverse", inverse_depth_planes)])
-def test_adaptive_planes_start_with_the_weights_spacing(tmp_path: Path, plane_set: str, spacing) -> None:
-    """``adaptive`` starts uniform in log depth for weights trained on log planes, else in inverse depth;
-    ``inverse`` and ``log`` are what they say whatever the weights.
-    """
-    w = str(_tiny_weights(tmp_path, plane_set))
+@pytest.mark.parametrize(
+    ("planes_m", "plane_set", "spacing"),
+    [
+        ((0.8, 1.6, 3.2, 6.4), "log", log_depth_planes),
+        ((0.8, 1.6, 3.2, 6.4), "config/planes/mine.yaml", log_depth_planes),  # the planes decide, not the name
+        ((0.8, 1.5, 3.0, 6.0), "paper", inverse_depth_planes),
+    ],
+)
+def test_adaptive_planes_start_with_the_weights_spacing(tmp_path: Path, planes_m, plane_set: str, spacing) -> None:
+    """``adaptive`` starts uniform in log depth for weights whose planes are, else uniform in inverse depth."""
+    w = str(_tiny_weights(tmp_path, planes_m, plane_set))
     est = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes="adaptive", **PLANE_ARGS))
-    np.testing.assert_allclose(
-        est.planes_m, spacing(PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"], 4)
-    )
+    lo, hi = PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"]
+    np.testing.assert_allclose(est.planes_m, spacing(lo, hi, 4))
+    auto = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes="auto", **PLANE_ARGS))
+    np.testing.assert_array_equal(auto.planes_m, planes_m)
+
+
+def test_inverse_and_log_planes_are_what_they_say_whatever_the_weights(tmp_path: Path) -> None:
+    w = str(_tiny_weights(tmp_path, (0.8, 1.6, 3.2, 6.4), "log"))
+    lo, hi = PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"]
     for name, fixed in (("inverse", inverse_depth_planes), ("log", log_depth_planes)):
         est = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes=name, **PLANE_ARGS))
-        np.testing.assert_allclose(
-            est.planes_m, fixed(PLANE_ARGS["plane_min_depth_m"], PLANE_ARGS["plane_max_depth_m"], 4)
-        )
-    auto = DepthEstimator.from_config(EstimatorConfig(weights=w, device="cpu", planes="auto", **PLANE_ARGS))
-    np.testing.assert_array_equal(auto.planes_m, [0.8, 1.5, 3.0, 6.0])
+        np.testing.assert_allclose(est.planes_m, fixed(lo, hi, 4))
 
 
 def _project(view: PosedImage, X_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

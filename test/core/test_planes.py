@@ -14,6 +14,7 @@ from maskmvs_ros.core.planes import (
     check_planes,
     histogram_planes,
     inverse_depth_planes,
+    is_log_spaced,
     load_planes,
     log_depth_planes,
     save_planes,
@@ -73,6 +74,11 @@ class TestLogDepthPlanes:
         inv, log = inverse_depth_planes(0.5, 10.0, 16), log_depth_planes(0.5, 10.0, 16)
         assert (inv[1:] / inv[:-1]).max() == pytest.approx(10.0 / 4.411765, rel=1e-6)
         assert (log[1:] / log[:-1]).max() == pytest.approx(1.2211, rel=1e-4)
+
+    def test_is_log_spaced_tells_the_sets_apart(self) -> None:
+        assert is_log_spaced(log_depth_planes(0.5, 10.0, 16)) and is_log_spaced([0.8, 1.6, 3.2, 6.4])
+        assert not is_log_spaced(inverse_depth_planes(0.5, 10.0, 16)) and not is_log_spaced(PAPER_HIST16_M)
+        assert not is_log_spaced([1.0, 2.0, 4.0, 8.1])
 
     @pytest.mark.parametrize(
         ("args", "match"),

@@ -282,9 +282,7 @@ def test_init_with_planes_from_config_keeps_networks_and_replaces_planes(tmp_pat
 
 
 def test_planes_from_config_re_planes_to_log_depth(tmp_path: Path) -> None:
-    """``planes: log`` with ``--planes-from-config``: the networks kept, the planes uniform in log depth, and the
-    exported weights say ``log`` (so ``planes: adaptive`` starts log-spaced).
-    """
+    """``planes: log`` with ``--planes-from-config``: the networks kept, the planes log-uniform and named ``log``."""
     w = _one_step_weights(tmp_path)
     cfg = load_train_config(
         _config(tmp_path, planes="log", plane_min_depth_m=0.5, plane_max_depth_m=10.0, masknet_steps=1, dispnet_steps=0)
