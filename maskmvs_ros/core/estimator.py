@@ -18,7 +18,7 @@ upload and pass.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +43,7 @@ from maskmvs_ros.core.images import SourceImages, image_stats, normalise_images
 from maskmvs_ros.core.methods import DepthMethod, MaskMVSMethod, MethodOutput, PlaneSweepMethod
 from maskmvs_ros.core.methods.maskmvs import inside_count, view_coverage
 from maskmvs_ros.core.model import default_weights_path, load_weights
-from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes, is_log_spaced, log_depth_planes
+from maskmvs_ros.core.planes import AdaptivePlanes, inverse_depth_planes, spacing_of
 from maskmvs_ros.core.precision import Precision, resolve_precision
 from maskmvs_ros.core.scale_fit import ScaleFit, photometric_scale_map
 from maskmvs_ros.errors import ConfigError, EstimatorError, GeometryError, WeightsError
@@ -208,7 +208,7 @@ class DepthEstimator:
         # never competes with torch's threads for the cores.
         cv2.setNumThreads(1)
         if config.method is Method.PLANESWEEP:
-            planes = _planes(config, config.num_planes, log_spaced=False)
+            planes = _planes(config, config.num_planes, inverse_depth_planes)
             h, w = config.height or 240, config.width or 320
             sweep = PlaneSweepMethod(config.cost, config.window)
             return cls(
@@ -232,11 +232,10 @@ class DepthEstimator:
         model = load_weights(path)
         mc = model.config
         h, w = config.height or mc.height, config.width or mc.width
-        log_spaced = is_log_spaced(mc.planes_m)
         planes = (
             np.asarray(mc.planes_m)
             if config.planes == "auto"
-            else _planes(config, mc.num_planes, log_spaced=log_spaced)
+            else _planes(config, mc.num_planes, spacing_of(mc.planes_m))
         )
         if planes.size != mc.num_planes:
             raise ConfigError(
@@ -457,13 +456,12 @@ class DepthEstimator:
         )
 
 
-def _planes(config: EstimatorConfig, num_planes: int, log_spaced: bool) -> np.ndarray:
+def _planes(config: EstimatorConfig, num_planes: int, spacing: Callable[[float, float, int], np.ndarray]) -> np.ndarray:
     """The configured plane set with ``num_planes`` planes where it is generated (m).
 
-    ``adaptive`` starts from the weights' spacing over ``plane_min/max_depth_m``: uniform in
-    log depth for weights whose planes are (``log_spaced``), else uniform in inverse depth.
+    ``adaptive`` starts from ``spacing`` (the weights' :func:`~maskmvs_ros.core.planes.spacing_of`,
+    inverse depth for ``planesweep``) over ``plane_min/max_depth_m``.
     """
     if config.planes in ("auto", "adaptive"):
-        spacing = log_depth_planes if log_spaced else inverse_depth_planes
         return spacing(config.plane_min_depth_m, config.plane_max_depth_m, num_planes)
     return resolve_planes(config.planes, config.plane_min_depth_m, config.plane_max_depth_m, num_planes)

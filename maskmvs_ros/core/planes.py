@@ -8,7 +8,7 @@ are stored as YAML (``planes: [...]`` plus provenance) and loaded with
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ __all__ = [
     "inverse_depth_planes",
     "log_depth_planes",
     "is_log_spaced",
+    "spacing_of",
     "DepthHistogram",
     "histogram_planes",
     "load_planes",
@@ -56,16 +57,21 @@ def check_planes(depths_m: Iterable[float], name: str = "planes") -> np.ndarray:
     return d
 
 
+def _check_range(d_min: float, d_max: float, num_planes: int) -> None:
+    """Raise ConfigError unless ``num_planes >= 2`` and ``0 < d_min < d_max`` (m), both finite."""
+    if num_planes < 2:
+        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
+    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
+        raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+
+
 def inverse_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np.ndarray:
     """Planes uniform in inverse depth, nearest first (paper Sec. 4.1).
 
     ``1/d_i = (1/d_min - 1/d_max) * i / (D - 1) + 1/d_max`` for i = 0..D-1; the
     result is sorted so that index 0 is the nearest plane (``d_min``).
     """
-    if num_planes < 2:
-        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
-    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
-        raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+    _check_range(d_min, d_max, num_planes)
     i = np.arange(num_planes, dtype=np.float64)
     inv = (1.0 / d_min - 1.0 / d_max) * i / (num_planes - 1) + 1.0 / d_max
     return np.sort(1.0 / inv)
@@ -79,10 +85,7 @@ def log_depth_planes(d_min: float, d_max: float, num_planes: int = 16) -> np.nda
     measures) is the same everywhere, where uniform inverse depth leaves its last gap
     ``d_max / d_{D-2}`` wide (4.41-10 m for 16 planes over 0.5-10 m).
     """
-    if num_planes < 2:
-        raise ConfigError(f"num_planes: need at least 2, got {num_planes}")
-    if not (np.isfinite(d_min) and np.isfinite(d_max)) or d_min <= 0 or d_max <= d_min:
-        raise ConfigError(f"depth range: need 0 < d_min < d_max, got d_min={d_min}, d_max={d_max}")
+    _check_range(d_min, d_max, num_planes)
     return np.geomspace(d_min, d_max, num_planes)
 
 
@@ -90,6 +93,14 @@ def is_log_spaced(depths_m: Iterable[float], rtol: float = 1e-4) -> bool:
     """Whether a plane set (m, nearest first) is uniform in log depth (all neighbour ratios equal within ``rtol``)."""
     steps = np.diff(np.log(np.asarray(list(depths_m), dtype=np.float64)))
     return bool(steps.size > 0 and np.allclose(steps, steps.mean(), rtol=rtol, atol=0.0))
+
+
+def spacing_of(depths_m: Iterable[float]) -> Callable[[float, float, int], np.ndarray]:
+    """The generator of a plane set's spacing (new planes of the same kind over another range).
+
+    :func:`log_depth_planes` for a log-uniform set, else :func:`inverse_depth_planes`.
+    """
+    return log_depth_planes if is_log_spaced(depths_m) else inverse_depth_planes
 
 
 class DepthHistogram:

@@ -49,13 +49,7 @@ from maskmvs_ros.core.model import (
     with_masknet_cost,
 )
 from maskmvs_ros.core.plane_units import reference_to_inverse_depth
-from maskmvs_ros.core.planes import (
-    DepthHistogram,
-    histogram_planes,
-    inverse_depth_planes,
-    is_log_spaced,
-    log_depth_planes,
-)
+from maskmvs_ros.core.planes import DepthHistogram, histogram_planes, spacing_of
 from maskmvs_ros.core.precision import cpu_bf16_units
 from maskmvs_ros.data.datasets.common import parse_frame_slice
 from maskmvs_ros.errors import ConfigError
@@ -358,7 +352,7 @@ class Trainer:
         if self.cfg.plane_ratio_range is None or not random:
             return self.planes_t.expand(B, D)
         lo, hi = self.cfg.plane_ratio_range
-        spacing = log_depth_planes if is_log_spaced(self.model.config.planes_m) else inverse_depth_planes
+        spacing = spacing_of(self.model.config.planes_m)
         rows = []
         for b in range(B):
             d = depth_b1hw[b][valid_b1hw[b]]
